@@ -1,0 +1,174 @@
+"""The ``mjhover`` command line.
+
+Exit codes: 0 success; 1 a solver or simulation failed (the message gives the residual, or
+the time and state of a divergence); 2 bad input (unknown insect, missing or malformed spec
+file, invalid field value, bad option value), reported as one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from mjhover.errors import MjhoverError, SpecError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit code 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"mjhover: error: {message}\n")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return value
+
+
+def parse_assignments(text: str) -> dict[str, float]:
+    """``"u=0.01,theta=0.02"`` -> ``{"u": 0.01, "theta": 0.02}``."""
+    out: dict[str, float] = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise argparse.ArgumentTypeError(f"{item!r} is not of the form name=value")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r}: {value!r} is not a number") from None
+    return out
+
+
+def _cmd_trim(args: argparse.Namespace) -> int:
+    from mjhover.report import dumps, table
+    from mjhover.spec import load_spec
+    from mjhover.trim import resolve_stroke_amplitude, trim
+
+    spec = load_spec(args.insect)
+    if args.resolve_stroke_amplitude:
+        amplitude = resolve_stroke_amplitude(spec)
+        print(f"{spec.name}: smallest stroke amplitude >= 107 deg with max alpha <= 40 deg: "
+              f"{amplitude:.3f} deg")
+        return 0
+    result = trim(spec, raise_on_failure=False)
+    if args.json:
+        sys.stdout.write(dumps({"insect": spec.name, **result.to_dict()}))
+    else:
+        k = result.to_dict()["kinematics"]
+        rows = [[name, f"{value:.6g}"] for name, value in k.items()]
+        rows += [[name, f"{value:.3e}"] for name, value in result.residual.items()]
+        print(f"{spec.name}: body-fixed hover trim "
+              f"({'converged' if result.converged else 'NOT converged'}, "
+              f"{result.iterations} evaluations)")
+        print(table(rows, ["quantity", "value"]))
+    if not result.converged:
+        print(f"mjhover: error: trim did not converge (residual {result.max_residual:.3e})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from mjhover.simulate import make_simulator, simulate
+
+    sim = make_simulator(args.insect, args.body)
+    if args.out is not None and not args.out.endswith((".npz", ".csv")):
+        raise SpecError(f"--out: {args.out!r} must end in .npz or .csv")
+    result = simulate(sim, args.cycles, perturb=args.perturb,
+                      samples_per_wingbeat=args.samples_per_wingbeat,
+                      max_attitude_deg=args.max_attitude_deg,
+                      progress=None if args.cycles >= 5 else False)
+    print(result.summary(sim))
+    if args.out:
+        path = result.save(args.out)
+        print(f"  wrote {path}")
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    import mujoco
+
+    import mjhover
+    from mjhover.spec import BUILTIN_INSECTS
+
+    print(f"mjhover {mjhover.__version__}, MuJoCo {mujoco.__version__}")
+    print("aerodynamics backend: numpy (Python mjcb_passive callback)")
+    print(f"built-in insects: {', '.join(BUILTIN_INSECTS)}")
+    return 0
+
+
+def _cmd_build_assets(args: argparse.Namespace) -> int:
+    from mjhover.model import write_assets
+
+    for path in write_assets():
+        print(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mjhover", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("trim", help="body-fixed hover trim (alpha_d, alpha_u, phi_bar)")
+    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--resolve-stroke-amplitude", action="store_true",
+                   help="find the smallest stroke amplitude >= 107 deg that trims with "
+                        "alpha <= 40 deg (the dronefly rule)")
+    p.set_defaults(func=_cmd_trim)
+
+    p = sub.add_parser("simulate", help="headless free flight from the body-fixed trim")
+    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("--cycles", type=_positive_float, required=True, help="wingbeats to fly")
+    p.add_argument("--perturb", type=parse_assignments, default={},
+                   help="initial perturbation, e.g. u=0.01,theta=0.02 (velocities in U, "
+                        "rates in 1/T, angles in rad)")
+    p.add_argument("--body", choices=("planar", "free"), default="planar",
+                   help="planar sagittal joints or a 6-DoF free body (default planar)")
+    p.add_argument("--out", help="write the recording to FILE.npz or FILE.csv")
+    p.add_argument("--samples-per-wingbeat", type=_positive_int, default=50)
+    p.add_argument("--max-attitude-deg", type=_positive_float, default=90.0,
+                   help="stop as diverged when |pitch| or |roll| exceeds this (default 90)")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("info", help="versions and the aerodynamics backend")
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("build-assets", help="regenerate assets/*.xml from the spec files")
+    p.set_defaults(func=_cmd_build_assets)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except MjhoverError as exc:
+        print(f"mjhover: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("mjhover: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

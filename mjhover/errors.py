@@ -1,0 +1,53 @@
+"""Exceptions raised by mjhover.
+
+Every error a user can cause is a :class:`MjhoverError`; the CLI turns those into one line on
+stderr and an exit code (2 for bad input, 1 for a solver or simulation that failed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class MjhoverError(Exception):
+    """Base class of all errors that mjhover reports to a user."""
+
+    exit_code = 2
+
+
+class SpecError(MjhoverError, ValueError):
+    """An insect spec file, field or parameter is invalid.
+
+    The message names the offending field and the allowed range.
+    """
+
+
+class ConvergenceError(MjhoverError, RuntimeError):
+    """A solver (trim, shooting) did not converge; carries its final residual."""
+
+    exit_code = 1
+
+    def __init__(self, message: str, residual: float, result: object | None = None):
+        super().__init__(f"{message} (residual {residual:.3e})")
+        self.residual = residual
+        self.result = result
+
+
+class DivergenceError(MjhoverError, RuntimeError):
+    """A simulation left the admissible state space (NaN, or attitude beyond the limit)."""
+
+    exit_code = 1
+
+    def __init__(self, reason: str, time_ms: float, state: dict[str, float]):
+        shown = ", ".join(f"{k}={v:.4g}" for k, v in state.items())
+        super().__init__(f"simulation diverged at t = {time_ms:.4f} ms: {reason} [{shown}]")
+        self.time_ms = time_ms
+        self.state = state
+
+
+def require_finite(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise SpecError if it is NaN or infinite."""
+    value = float(value)
+    if not np.isfinite(value):
+        raise SpecError(f"{name}: must be a finite number, got {value}")
+    return value

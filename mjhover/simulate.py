@@ -1,0 +1,176 @@
+"""Headless free-flight simulation with recording and divergence checks.
+
+:func:`simulate` flies an insect for a number of wingbeats from a body state (default: the
+reference attitude at rest, plus an optional perturbation) with given wing kinematics (default:
+the body-fixed trim). It records, ``samples_per_wingbeat`` times per wingbeat, the time, the
+body state, the wing joint angles and the aerodynamic force and moment, and stops with a
+:class:`~mjhover.errors.DivergenceError` carrying the time and the state as soon as the state
+stops being finite, MuJoCo flags a bad acceleration, or the pitch or roll angle leaves
+``max_attitude_deg``.
+
+Perturbations are given in Sun's non-dimensional units: velocities in the reference velocity
+U = 2 Phi n r2, rates in 1/T, angles in rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from mjhover.aero import reference_velocity
+from mjhover.errors import DivergenceError, SpecError
+from mjhover.kinematics import SIDES, WingKinematics
+from mjhover.model import WING_JOINTS, BodyJoints
+from mjhover.report import write_csv_atomic, write_npz_atomic
+from mjhover.sim import Simulator
+
+PERTURBABLE = {"planar": ("u", "w", "q", "theta"),
+               "free": ("u", "w", "q", "theta", "v", "p", "r", "phi")}
+VELOCITY_KEYS = ("u", "w", "v")
+RATE_KEYS = ("q", "p", "r")
+MAX_ATTITUDE_DEG = 90.0
+
+
+def dimensional_state(sim: Simulator, nondim: dict[str, float]) -> dict[str, float]:
+    """Sun's non-dimensional state (u+, q+, angles) in simulation units (mm/ms, rad/ms)."""
+    allowed = PERTURBABLE[sim.body_joints]
+    out = {}
+    U = reference_velocity(sim.spec)
+    for key, value in nondim.items():
+        if key not in allowed:
+            raise SpecError(f"perturb: unknown state {key!r} for a {sim.body_joints} body; "
+                            f"allowed {', '.join(allowed)}")
+        value = float(value)
+        if not np.isfinite(value):
+            raise SpecError(f"perturb.{key}: must be finite, got {value}")
+        scale = U if key in VELOCITY_KEYS else 1 / sim.period if key in RATE_KEYS else 1.0
+        out[key] = value * scale
+    return out
+
+
+@dataclass
+class SimulationResult:
+    """Recorded flight. Units: ms, mm, rad, m/s (= mm/ms), rad/s, mN, mN mm."""
+
+    columns: dict[str, np.ndarray]
+    kinematics: dict[str, WingKinematics]
+    wingbeats: float
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``.npz`` or ``.csv`` (atomically)."""
+        path = Path(path)
+        if path.suffix == ".npz":
+            return write_npz_atomic(path, self.columns)
+        if path.suffix == ".csv":
+            return write_csv_atomic(path, self.columns)
+        raise SpecError(f"--out: {path.name!r} must end in .npz or .csv")
+
+    def summary(self, sim: Simulator) -> str:
+        c = self.columns
+        fz = np.mean(c["aero_fz_world_mN"])
+        lines = [
+            f"{sim.spec.name} ({sim.body_joints} body): {self.wingbeats:g} wingbeats, "
+            f"{c['t_ms'][-1]:.2f} ms simulated, {len(c['t_ms'])} samples",
+            f"  mean aerodynamic vertical force / weight: {fz / sim.weight:.6f}",
+            f"  final u = {c['u_m_s'][-1]:+.4f} m/s, w = {c['w_m_s'][-1]:+.4f} m/s, "
+            f"q = {c['q_rad_s'][-1]:+.4f} rad/s, theta = {np.degrees(c['theta_rad'][-1]):+.3f} deg",
+            f"  final position x = {c['x_mm'][-1]:+.3f} mm, z = {c['z_mm'][-1]:+.3f} mm",
+            f"  max |theta| = {np.degrees(np.max(np.abs(c['theta_rad']))):.3f} deg",
+        ]
+        return "\n".join(lines)
+
+
+def _check(sim: Simulator, d: mujoco.MjData, max_attitude: float, bad_acc0: int) -> None:
+    state = sim.body_state(d)
+    finite = np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
+    if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > bad_acc0:
+        raise DivergenceError("MuJoCo reported a bad acceleration", d.time, state)
+    if not finite:
+        raise DivergenceError("state is not finite", d.time, state)
+    for key in ("theta", "phi"):
+        if key in state and abs(state[key]) > max_attitude:
+            raise DivergenceError(
+                f"|{key}| exceeded {np.degrees(max_attitude):g} deg", d.time, state)
+
+
+def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None = None,
+             perturb: dict[str, float] | None = None, initial: dict[str, float] | None = None,
+             samples_per_wingbeat: int = 50, max_attitude_deg: float = MAX_ATTITUDE_DEG,
+             progress: bool | None = False) -> SimulationResult:
+    """Fly ``wingbeats`` wingbeats and record the flight (see the module docstring).
+
+    ``initial``: body state in simulation units (default: reference at rest); ``perturb``:
+    added to it, in Sun's non-dimensional units. ``progress=None`` shows a bar only on a
+    terminal.
+    """
+    if not (np.isfinite(wingbeats) and wingbeats > 0):
+        raise SpecError(f"cycles: must be a positive number, got {wingbeats}")
+    if samples_per_wingbeat < 1:
+        raise SpecError(f"samples_per_wingbeat: must be >= 1, got {samples_per_wingbeat}")
+    if kinematics is None:
+        from mjhover.trim import trim
+
+        kinematics = trim(sim).kinematics
+    sim.set_kinematics(kinematics)
+    start = dict(initial or {})
+    for key, value in dimensional_state(sim, perturb or {}).items():
+        start[key] = start.get(key, 0.0) + value
+    sim.reset(start)
+    d = sim.data
+    n_steps = round(wingbeats * sim.steps_per_wingbeat)
+    every = max(1, sim.steps_per_wingbeat // samples_per_wingbeat)
+    max_attitude = np.radians(max_attitude_deg)
+    bad_acc0 = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+    rows: list[np.ndarray] = []
+    names = _column_names(sim)
+    rows.append(_record(sim))
+    bar = tqdm(total=n_steps, unit="step", disable=None if progress is None else not progress,
+               desc=f"{sim.spec.name}", leave=False)
+    try:
+        for k in range(1, n_steps + 1):
+            sim.step()
+            if k % every == 0 or k == n_steps:
+                _check(sim, d, max_attitude, bad_acc0)
+                rows.append(_record(sim))
+                bar.update(every)
+    finally:
+        bar.close()
+    table = np.array(rows)
+    return SimulationResult(columns={n: table[:, i] for i, n in enumerate(names)},
+                            kinematics=sim.kinematics(), wingbeats=n_steps / sim.steps_per_wingbeat)
+
+
+def _column_names(sim: Simulator) -> list[str]:
+    names = ["t_ms", "u_m_s", "w_m_s", "q_rad_s", "theta_rad", "x_mm", "z_mm"]
+    if sim.body_joints == "free":
+        names += ["v_m_s", "p_rad_s", "r_rad_s", "phi_rad", "y_mm", "psi_rad"]
+    names += [f"{s}_{j}_rad" for s in SIDES for j in WING_JOINTS]
+    names += ["aero_fx_world_mN", "aero_fy_world_mN", "aero_fz_world_mN",
+              "aero_pitch_moment_mN_mm"]
+    return names
+
+
+def _record(sim: Simulator) -> np.ndarray:
+    d = sim.data
+    s = sim.body_state(d)
+    row = [d.time, s["u"], s["w"], s["q"] * 1e3, s["theta"], s["x"], s["z"]]
+    if sim.body_joints == "free":
+        row += [s["v"], s["p"] * 1e3, s["r"] * 1e3, s["phi"], s["y"], s["psi"]]
+    row += list(sim.wing_angles(d))
+    wrenches = sim.aero_wrenches(d)
+    force = sum(w.force for w in wrenches.values())
+    moment = sum(w.moment for w in wrenches.values())
+    rot = d.xmat[sim.handler.body_id].reshape(3, 3)
+    row += [*force, -(rot.T @ moment)[1]]
+    return np.array(row, dtype=float)
+
+
+def make_simulator(insect: str, body_joints: BodyJoints = "planar") -> Simulator:
+    """A simulator for a built-in insect name or a spec path."""
+    from mjhover.spec import load_spec
+
+    return Simulator(load_spec(insect), body_joints)

@@ -1,0 +1,190 @@
+"""Hover trim with the body held fixed at the reference attitude (SCIENCE.md section 3).
+
+The body is held at the reference attitude, optionally with a constant velocity (u, w, q) as
+in Sun's derivative procedure, while the wings follow the prescribed kinematics. At
+``steps_per_wingbeat`` uniform phases the wing joints are set to the analytic kinematics
+(exact rates), MuJoCo computes positions and velocities, and the aerodynamic wrench is taken
+from the same maths the passive callback applies. The cycle mean is the average over those
+phases (a trapezoidal rule, spectrally accurate for periodic integrands).
+
+Trim solves for (alpha_d, alpha_u, phi_bar) so that the mean aerodynamic vertical force equals
+the weight, and the mean horizontal force and the mean pitch moment about the body's centre
+of mass (the wings' weight included; their mean inertial moment vanishes for periodic
+motion) are zero. Residuals are non-dimensional: forces over the weight W, the moment over
+W times the mean chord.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize
+
+from mjhover.errors import ConvergenceError, SpecError
+from mjhover.kinematics import SIDES, WingKinematics
+from mjhover.sim import Simulator, spec_kinematics
+from mjhover.spec import InsectSpec
+from mjhover.units import M_PER_S2_TO_MM_PER_MS2
+
+TRIM_TOLERANCE = 1e-10
+
+
+@dataclass(frozen=True)
+class CycleMean:
+    """Cycle-mean loads on the held body, body axes at the reference attitude (MuJoCo axes:
+    x forward, y left, z up). ``aero_*``: aerodynamic force (mN) and moment about the body
+    CoM (mN mm); ``wing_weight_moment``: mean moment of the wings' weight about the CoM."""
+
+    aero_force: np.ndarray
+    aero_moment: np.ndarray
+    wing_weight_moment: np.ndarray
+    per_wing_force: dict[str, np.ndarray]
+
+    @property
+    def pitch_moment(self) -> float:
+        """Nose-up moment (about -y), aero plus wing weight, mN mm."""
+        return float(-(self.aero_moment[1] + self.wing_weight_moment[1]))
+
+
+def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinematics],
+               body_velocity: dict[str, float] | None = None) -> CycleMean:
+    """Cycle-mean wrench on the body held at the reference with constant ``body_velocity``."""
+    if isinstance(kinematics, WingKinematics):
+        sim.set_kinematics(kinematics)
+    else:
+        sim.set_kinematics(kinematics["left"], kinematics["right"])
+    d = sim.data
+    sim.set_body_state(body_velocity or {})
+    n = sim.steps_per_wingbeat
+    force = np.zeros(3)
+    moment = np.zeros(3)
+    weight_moment = np.zeros(3)
+    per_wing = {s: np.zeros(3) for s in SIDES}
+    g = np.array([0.0, 0.0, -sim.spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2])
+    body = sim.handler.body_id
+    for k in range(n):
+        t = k * sim.period / n
+        d.time = t
+        sim.place_wings(t)
+        wrenches = sim.aero_wrenches()
+        for side, wr in wrenches.items():
+            force += wr.force
+            moment += wr.moment
+            per_wing[side] += wr.force
+            wid = sim.handler.wing_id[side]
+            arm = d.xipos[wid] - d.xpos[body]
+            weight_moment += np.cross(arm, sim.model.body_mass[wid] * g)
+    return CycleMean(aero_force=force / n, aero_moment=moment / n,
+                     wing_weight_moment=weight_moment / n,
+                     per_wing_force={s: f / n for s, f in per_wing.items()})
+
+
+@dataclass(frozen=True)
+class TrimResult:
+    """Outcome of :func:`trim` (angles in rad; see :meth:`to_dict` for the JSON form)."""
+
+    converged: bool
+    iterations: int
+    kinematics: WingKinematics
+    residual: dict[str, float]
+    frequency_hz: float
+    message: str = ""
+    history: list[float] = field(default_factory=list)
+
+    @property
+    def max_residual(self) -> float:
+        return max(abs(v) for v in self.residual.values())
+
+    def to_dict(self) -> dict:
+        k = self.kinematics
+        return {
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "message": self.message,
+            "kinematics": {
+                "stroke_amplitude_deg": np.degrees(k.stroke_amplitude),
+                "mean_stroke_angle_deg": np.degrees(k.mean_stroke),
+                "alpha_down_deg": np.degrees(k.alpha_down),
+                "alpha_up_deg": np.degrees(k.alpha_up),
+                "rotation_fraction": k.rotation_fraction,
+                "rotation_timing": k.rotation_timing,
+                "frequency_hz": self.frequency_hz,
+            },
+            "residual": dict(self.residual),
+            "residual_history": list(self.history),
+        }
+
+
+def trim_residual(sim: Simulator, kinematics: WingKinematics) -> dict[str, float]:
+    """Non-dimensional trim residuals of the body-fixed cycle mean."""
+    mean = cycle_mean(sim, kinematics)
+    weight = sim.weight
+    return {
+        "vertical_force_over_weight": float(mean.aero_force[2] / weight - 1.0),
+        "horizontal_force_over_weight": float(mean.aero_force[0] / weight),
+        "pitch_moment_over_weight_chord": float(
+            mean.pitch_moment / (weight * sim.spec.wing.mean_chord_mm)),
+    }
+
+
+def trim(spec_or_sim: InsectSpec | Simulator, initial: WingKinematics | None = None,
+         tolerance: float = TRIM_TOLERANCE, raise_on_failure: bool = True) -> TrimResult:
+    """Solve the body-fixed hover trim for alpha_d, alpha_u and phi_bar.
+
+    Raises :class:`ConvergenceError` (with the residual) if the solver fails or the residual
+    stays above ``tolerance``, unless ``raise_on_failure`` is False.
+    """
+    sim = spec_or_sim if isinstance(spec_or_sim, Simulator) else Simulator(spec_or_sim)
+    base = initial or spec_kinematics(sim.spec)
+    history: list[float] = []
+
+    def kin(x: np.ndarray) -> WingKinematics:
+        return base.with_changes(alpha_down=x[0], alpha_up=x[1], mean_stroke=x[2])
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        res = np.array(list(trim_residual(sim, kin(x)).values()))
+        history.append(float(np.max(np.abs(res))))
+        return res
+
+    x0 = np.array([base.alpha_down, base.alpha_up, base.mean_stroke])
+    sol = optimize.root(fun, x0, method="hybr", options={"xtol": 1e-13})
+    final = kin(sol.x)
+    residual = trim_residual(sim, final)
+    worst = max(abs(v) for v in residual.values())
+    ok = bool(np.isfinite(worst) and worst < tolerance
+              and 0 < final.alpha_down < np.pi / 2 and 0 < final.alpha_up < np.pi / 2)
+    result = TrimResult(converged=ok, iterations=int(sol.nfev), kinematics=final,
+                        residual=residual, frequency_hz=sim.spec.kinematics.frequency_hz,
+                        message="converged" if ok else f"trim did not converge: {sol.message}",
+                        history=history)
+    if not ok and raise_on_failure:
+        raise ConvergenceError(
+            f"{sim.spec.name}: body-fixed trim did not converge after {sol.nfev} evaluations "
+            f"(alpha_d={np.degrees(final.alpha_down):.2f} deg, "
+            f"alpha_u={np.degrees(final.alpha_up):.2f} deg)", worst, result)
+    return result
+
+
+def resolve_stroke_amplitude(spec: InsectSpec, min_deg: float = 107.0,
+                             max_alpha_deg: float = 40.0, tol_deg: float = 1e-3) -> float:
+    """Smallest stroke amplitude >= ``min_deg`` whose body-fixed trim has
+    max(alpha_d, alpha_u) <= ``max_alpha_deg`` (the dronefly rule of SCIENCE.md section 6)."""
+
+    def excess(amplitude_deg: float) -> float:
+        s = spec.with_values({"kinematics.stroke_amplitude_deg": amplitude_deg})
+        result = trim(s, raise_on_failure=False)
+        if not result.converged:      # cannot lift the weight at all: far too small
+            return 90.0
+        k = result.kinematics
+        return float(np.degrees(max(k.alpha_down, k.alpha_up)) - max_alpha_deg)
+
+    if excess(min_deg) <= 0:
+        return min_deg
+    upper = min(180.0, min_deg + 10.0)
+    while excess(upper) > 0:
+        if upper >= 180.0:
+            raise SpecError(f"kinematics.stroke_amplitude_deg: no amplitude in [{min_deg:g}, "
+                            f"180] trims with alpha <= {max_alpha_deg:g} deg")
+        upper = min(180.0, upper + 10.0)
+    return float(optimize.brentq(excess, min_deg, upper, xtol=tol_deg))

@@ -1,0 +1,108 @@
+"""The command line: results, and every bad-input case as exit code 2 with one stderr line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mjhover.cli import main
+from mjhover.spec import resolve_insect
+
+
+def run(*args):
+    """The real console entry point in a subprocess (exit code, stdout, stderr)."""
+    proc = subprocess.run([sys.executable, "-m", "mjhover.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def assert_one_line_error(capsys, argv, code=2, *needles):
+    with pytest.raises(SystemExit) as exc:
+        sys.exit(main(argv))
+    assert exc.value.code == code
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0]
+
+
+def test_trim_json_in_a_subprocess():
+    code, out, err = run("trim", "hawkmoth", "--json")
+    assert code == 0, err
+    data = json.loads(out)
+    assert data["converged"] is True and data["iterations"] > 0
+    assert set(data["kinematics"]) >= {"stroke_amplitude_deg", "mean_stroke_angle_deg",
+                                       "alpha_down_deg", "alpha_up_deg", "frequency_hz"}
+    assert all(abs(v) < 1e-6 for v in data["residual"].values())
+    assert set(data["residual"]) == {"vertical_force_over_weight",
+                                     "horizontal_force_over_weight",
+                                     "pitch_moment_over_weight_chord"}
+
+
+def test_unknown_insect_in_a_subprocess():
+    code, out, err = run("trim", "bumblefly")
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "unknown insect 'bumblefly'" in err
+
+
+@pytest.fixture
+def bad_spec(tmp_path):
+    text = resolve_insect("hawkmoth").read_text()
+    path = tmp_path / "moth.toml"
+    path.write_text(text.replace("stroke_amplitude_deg = { value = 121.0",
+                                 "stroke_amplitude_deg = { value = 200.0"))
+    return path
+
+
+def test_bad_inputs(capsys, tmp_path, bad_spec):
+    malformed = tmp_path / "broken.toml"
+    malformed.write_text("[body\n")
+    cases = [
+        (["trim", "bumblefly"], "unknown insect"),
+        (["trim", str(tmp_path / "nope.toml")], "spec file not found"),
+        (["trim", str(malformed)], "malformed TOML"),
+        (["trim", str(bad_spec)], "kinematics.stroke_amplitude_deg"),
+        (["simulate", "hawkmoth", "--cycles", "-1"], "--cycles"),
+        (["simulate", "hawkmoth", "--cycles", "many"], "--cycles"),
+        (["simulate", "hawkmoth", "--cycles", "1", "--body", "wobbly"], "--body"),
+        (["simulate", "hawkmoth", "--cycles", "1", "--perturb", "u"], "--perturb"),
+        (["simulate", "hawkmoth", "--cycles", "1", "--perturb", "u=fast"], "--perturb"),
+        (["simulate", "hawkmoth", "--cycles", "1", "--perturb", "yaw=1"], "perturb"),
+        (["simulate", "hawkmoth", "--cycles", "1", "--out", "run.txt"], "--out"),
+        (["simulate", "hawkmoth"], "--cycles"),
+        (["fly", "hawkmoth"], "invalid choice"),
+    ]
+    for argv, needle in cases:
+        assert_one_line_error(capsys, argv, 2, needle)
+
+
+def test_solver_failure_exits_1_with_its_residual(capsys, tmp_path):
+    heavy = tmp_path / "heavy.toml"
+    heavy.write_text(resolve_insect("hawkmoth").read_text().replace(
+        "mass_mg = { value = 1648.0", "mass_mg = { value = 6000.0"))
+    assert main(["trim", str(heavy)]) == 1
+    captured = capsys.readouterr()
+    assert "NOT converged" in captured.out
+    assert "residual" in captured.err and len(captured.err.strip().splitlines()) == 1
+
+
+def test_divergence_exits_1_with_time_and_state(capsys):
+    assert main(["simulate", "hawkmoth", "--cycles", "20", "--perturb", "q=0.3",
+                 "--max-attitude-deg", "20"]) == 1
+    err = capsys.readouterr().err
+    assert "diverged at t =" in err and "theta=" in err and len(err.strip().splitlines()) == 1
+
+
+def test_simulate_writes_csv(capsys, tmp_path):
+    out = tmp_path / "flight.csv"
+    assert main(["simulate", "dronefly", "--cycles", "1", "--out", str(out),
+                 "--samples-per-wingbeat", "10"]) == 0
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[:5] == ["t_ms", "u_m_s", "w_m_s", "q_rad_s", "theta_rad"]
+    assert len(out.read_text().splitlines()) == 12
+    assert "mean aerodynamic vertical force" in capsys.readouterr().out

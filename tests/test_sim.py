@@ -1,0 +1,166 @@
+"""Simulator: wing drive, conservation, callback isolation, divergence reporting."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from mjhover.callbacks import REGISTRY, compile_xml
+from mjhover.errors import DivergenceError
+from mjhover.sim import Simulator
+from mjhover.simulate import simulate
+
+
+@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
+def test_wings_track_the_kinematics_with_a_free_body(specs, trims, name):
+    sim = Simulator(specs[name], "free")
+    sim.set_kinematics(trims[name].kinematics)
+    sim.reset({"u": 0.05, "q": 1e-3})
+    worst = 0.0
+    for _ in range(50 * sim.steps_per_wingbeat):
+        sim.step()
+        worst = max(worst, np.max(np.abs(sim.wing_angles() - sim.wing_reference(sim.data.time))))
+    assert worst < 1e-4
+    state = sim.body_state()
+    assert abs(state["x"]) + abs(state["z"]) > 1e-3   # the body did move meanwhile
+
+
+def test_the_drive_does_not_feel_the_body(specs, trims):
+    """Wing joint trajectories are identical whatever the body does: the drive is a kinematic
+    constraint and adds no state of its own to the body's linearisation."""
+    sim = Simulator(specs["hawkmoth"], "free")
+    sim.set_kinematics(trims["hawkmoth"].kinematics)
+    runs = []
+    for body in ({}, {"u": 0.5, "w": -0.3, "q": 0.01, "theta": 0.2, "p": 0.02, "phi": 0.1}):
+        sim.reset(body)
+        rows = []
+        for _ in range(sim.steps_per_wingbeat // 2):
+            sim.step()
+            rows.append(np.concatenate([sim.wing_angles(), sim.data.qvel[sim.handler.wing_dofs]]))
+        runs.append(np.array(rows))
+    assert np.max(np.abs(runs[0] - runs[1])) < 1e-12
+
+
+@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
+def test_prescribed_wings_conserve_momentum_without_air_and_gravity(specs, trims, name):
+    spec = specs[name].with_values({"simulation.gravity_m_s2": 0.0})
+    sim = Simulator(spec, "free", aerodynamics=False)
+    sim.set_kinematics(trims[name].kinematics)
+    sim.reset()
+    m, d = sim.model, sim.data
+    body = sim.handler.body_id
+
+    def momentum():
+        mujoco.mj_forward(m, d)
+        mujoco.mj_subtreeVel(m, d)
+        return d.subtree_linvel[body] * m.body_subtreemass[body], d.subtree_angmom[body].copy()
+
+    p0, l0 = momentum()
+    # momentum scale: what one wing alone carries over the stroke
+    wing_scale = spec.wing.mass_mg * np.radians(spec.kinematics.stroke_amplitude_deg) / 2 * (
+        2 * np.pi / sim.period) * 0.38 * spec.wing.length_mm
+    worst_p = worst_l = 0.0
+    for _ in range(2 * sim.steps_per_wingbeat):
+        sim.step()
+        p, ang = momentum()
+        worst_p = max(worst_p, np.max(np.abs(p - p0)))
+        worst_l = max(worst_l, np.max(np.abs(ang - l0)))
+    assert worst_p < 2e-3 * wing_scale
+    assert worst_l < 2e-3 * wing_scale * spec.wing.length_mm
+    assert np.linalg.norm(p0) > 0.1 * wing_scale   # the wings do carry momentum
+
+
+def _trajectory(sim, steps):
+    out = []
+    for _ in range(steps):
+        sim.step()
+        out.append(np.concatenate([sim.data.qpos, sim.data.qvel]))
+    return np.array(out)
+
+
+def test_two_insects_interleaved_match_each_alone_bitwise(specs, trims):
+    sims = {}
+    for name in ("dronefly", "hawkmoth"):
+        sims[name] = Simulator(specs[name], "free")
+        sims[name].set_kinematics(trims[name].kinematics)
+    steps = 60
+    alone = {}
+    for name, sim in sims.items():
+        sim.reset({"u": 0.02})
+        alone[name] = _trajectory(sim, steps)
+    for sim in sims.values():
+        sim.reset({"u": 0.02})
+    mixed = {name: [] for name in sims}
+    for _ in range(steps):
+        for name, sim in sims.items():
+            mixed[name].append(_trajectory(sim, 1)[0])
+    for name in sims:
+        assert np.array_equal(np.array(mixed[name]), alone[name])
+
+
+def test_registry_restores_and_falls_through():
+    calls = []
+
+    def user_passive(m, d):
+        calls.append("passive")
+
+    xml = "<mujoco><worldbody><body><joint/><geom size='1' mass='1'/></body></worldbody></mujoco>"
+    other = mujoco.MjModel.from_xml_string(xml)
+    mujoco.set_mjcb_passive(user_passive)
+    try:
+        with REGISTRY.installed():
+            assert mujoco.get_mjcb_passive() is not user_passive
+            mujoco.mj_step(other, mujoco.MjData(other))   # a model mjhover does not own
+            compiled = compile_xml(xml)                     # compiling is safe inside
+            assert compiled.nq == 1
+            with REGISTRY.installed():                      # nestable
+                pass
+            assert REGISTRY.is_installed
+        assert mujoco.get_mjcb_passive() is user_passive
+        assert calls == ["passive"]
+    finally:
+        mujoco.set_mjcb_passive(None)
+
+
+def test_a_handler_only_sees_its_own_model(specs, monkeypatch):
+    a = Simulator(specs["dronefly"])
+    b = Simulator(specs["hawkmoth"])
+    seen = []
+    original = type(a.handler).passive
+
+    def spy(self, m, d):
+        seen.append((self.model is m, m is a.model))
+        return original(self, m, d)
+
+    monkeypatch.setattr(type(a.handler), "passive", spy)
+    a.reset()
+    b.reset()
+    a.step(2)
+    assert seen and all(own for own, _ in seen)
+
+
+def test_divergence_stops_with_time_and_state(specs, trims):
+    sim = Simulator(specs["hawkmoth"])
+    with pytest.raises(DivergenceError) as err:
+        simulate(sim, 20, kinematics=trims["hawkmoth"].kinematics,
+                 perturb={"q": 0.3}, max_attitude_deg=20)
+    message = str(err.value)
+    assert "diverged at t =" in message and "theta" in message
+    assert err.value.time_ms > 0 and abs(err.value.state["theta"]) > np.radians(20)
+
+
+def test_simulate_records_and_saves(specs, trims, tmp_path):
+    sim = Simulator(specs["dronefly"], "free")
+    result = simulate(sim, 1, kinematics=trims["dronefly"].kinematics, perturb={"u": 0.01},
+                      samples_per_wingbeat=20)
+    cols = result.columns
+    assert len(cols["t_ms"]) == 21
+    assert cols["t_ms"][-1] == pytest.approx(sim.period)
+    assert cols["u_m_s"][0] == pytest.approx(0.01 * 2 * np.radians(
+        specs["dronefly"].kinematics.stroke_amplitude_deg) * 0.164 * 0.534 * 11.2)
+    for suffix in (".npz", ".csv"):
+        path = result.save(tmp_path / f"run{suffix}")
+        assert path.exists() and not list(tmp_path.glob(".*tmp"))
+    loaded = np.load(tmp_path / "run.npz")
+    assert np.array_equal(loaded["aero_fz_world_mN"], cols["aero_fz_world_mN"])
