@@ -103,6 +103,39 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_stability(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from mjhover.report import dumps, format_stability
+    from mjhover.spec import load_spec
+    from mjhover.stability import Options, analyse
+
+    spec = load_spec(args.insect)
+    options = Options(validate=args.validate, checks=not args.skip_checks,
+                      lateral=not args.no_lateral)
+    report = analyse(spec, options, keep_orbit=bool(args.plot))
+    orbit = report.pop("_orbit", None)
+    if args.json:
+        sys.stdout.write(dumps(report))
+    else:
+        print(format_stability(report))
+    if args.plot:
+        from mjhover import plots
+        from mjhover.orbit import state_scales
+
+        folder = Path(args.plot)
+        written = [plots.exponent_plane(report, folder / f"{spec.name}_exponents.png")]
+        run = orbit.period_run
+        written.append(plots.orbit_period(report, run.samples, run.names,
+                                          folder / f"{spec.name}_orbit.png",
+                                          state_scales(orbit.sim, run.names)))
+        if "validation" in report:
+            written.append(plots.validation_history(report, folder / f"{spec.name}_validation.png"))
+        for path in written:
+            print(f"wrote {path}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     import mujoco
 
@@ -148,6 +181,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-attitude-deg", type=_positive_float, default=90.0,
                    help="stop as diverged when |pitch| or |roll| exceeds this (default 90)")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("stability", help="hover limit cycle, Floquet and averaged-model "
+                       "stability beside Wu & Sun 2012")
+    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--validate", action="store_true",
+                   help="also fly the perturbed orbit and fit growth rates (slower)")
+    p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--skip-checks", action="store_true",
+                   help="skip the eps sweep and the timestep-halving rerun")
+    p.add_argument("--no-lateral", action="store_true",
+                   help="skip the 6-DoF orbit and the lateral exponents")
+    p.set_defaults(func=_cmd_stability)
 
     p = sub.add_parser("info", help="versions and the aerodynamics backend")
     p.set_defaults(func=_cmd_info)

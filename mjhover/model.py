@@ -49,8 +49,12 @@ def body_inertia(spec: InsectSpec) -> tuple[float, np.ndarray]:
     return m, np.array([2 * m * b * b / 5, m * (a * a + b * b) / 5, m * (a * a + b * b) / 5])
 
 
-def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free") -> mjcf.RootElement:
-    """The insect as an mjcf.RootElement (not yet compiled)."""
+def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
+               integrator: str = "RK4") -> mjcf.RootElement:
+    """The insect as an mjcf.RootElement (not yet compiled).
+
+    ``integrator`` other than RK4 is for numerical checks only (see mjhover.sim).
+    """
     if body_joints not in ("planar", "free"):
         raise ValueError(f"body_joints: {body_joints!r} is not one of planar, free")
     root = mjcf.RootElement(model=f"{spec.name}_{body_joints}")
@@ -60,7 +64,7 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free") -> mjcf.RootE
     period = period_ms(spec.kinematics.frequency_hz)
     root.option.timestep = period / spec.simulation.steps_per_wingbeat
     root.option.gravity = [0.0, 0.0, -spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2]
-    root.option.integrator = "RK4"
+    root.option.integrator = integrator
     root.option.flag.contact = "disable"
     root.size.nuserdata = USERDATA_SIZE
     length = spec.body.length_mm
@@ -115,9 +119,9 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free") -> mjcf.RootE
     return root
 
 
-def model_xml(spec: InsectSpec, body_joints: BodyJoints = "free") -> str:
+def model_xml(spec: InsectSpec, body_joints: BodyJoints = "free", integrator: str = "RK4") -> str:
     """MJCF text of the insect, loadable with ``mujoco.MjModel.from_xml_string``."""
-    return build_mjcf(spec, body_joints).to_xml_string(precision=12)
+    return build_mjcf(spec, body_joints, integrator).to_xml_string(precision=12)
 
 
 def asset_path(name: str, body_joints: BodyJoints, directory: Path | None = None) -> Path:

@@ -84,3 +84,96 @@ def table(rows: list[list[str]], header: list[str]) -> str:
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
     line = lambda r: "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True))  # noqa: E731
     return "\n".join([line(header), line(["-" * w for w in widths]), *map(line, rows)])
+
+
+def _c(z: complex) -> str:
+    z = complex(z)
+    if abs(z.imag) < 1e-12:
+        return f"{z.real:+.4f}"
+    return f"{z.real:+.4f} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.4f}i"
+
+
+def format_stability(report: dict) -> str:
+    """The human-readable stability table of :func:`mjhover.stability.analyse`."""
+    from mjhover.stability import display_order
+
+    name = report["insect"]
+    lines = [f"{name}: hover stability, longitudinal, exponents per wingbeat (t+ = t/T, "
+             f"T = {report['period_ms']:.3f} ms); quasi-steady aerodynamics (not CFD)", ""]
+    rows = []
+
+    def row(label: str, values) -> None:
+        v = display_order(np.asarray(values, dtype=complex))
+        rows.append([label, _c(v[0]).replace("+ ", "± ").replace("- ", "± "), _c(v[2]),
+                     _c(v[3])])
+
+    row("mjhover Floquet (QS)", report["floquet"]["exponents"])
+    row("mjhover averaged, Sun's derivatives (QS)", report["averaged"]["eigenvalues"])
+    row("mjhover averaged, mean A(t) on the orbit (QS)",
+        report["averaged_along_orbit"]["eigenvalues"])
+    ref = report.get("reference")
+    if ref:
+        row("Wu & Sun 2012 Floquet (CFD)", ref["floquet"])
+        row("Wu & Sun 2012 averaged (CFD)", ref["averaged"])
+    lines.append(table(rows, ["theory", "rho_1,2", "rho_3 (fast)", "rho_4 (slow)"]))
+    if ref:
+        r = report["ratios_to_reference"]["floquet"]
+        lines += ["", "mjhover Floquet / Wu & Sun Floquet: "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in r.items()),
+                  "  (quasi-steady derivatives give roughly half of CFD's M_u and twice its "
+                  "Z_w: expect a smaller hawkmoth growth rate and a faster slow mode; "
+                  "nothing is tuned to match)",
+                  f"  source: {ref['source']}"]
+    lines += ["", "Floquet modes (dimensional):"]
+    mode_rows = []
+    for m in report["floquet"]["modes"]:
+        if m["exponent"].imag < -1e-12:
+            continue
+        times = []
+        if "doubling_time_s" in m:
+            times.append(f"doubles in {m['doubling_time_s']:.3f} s")
+        if "half_life_s" in m:
+            times.append(f"halves in {m['half_life_s']:.3f} s")
+        if "period_s" in m:
+            times.append(f"period {m['period_s']:.3f} s")
+        shape = " ".join(f"{k}:{v['magnitude']:.2f}@{v['phase_deg']:.0f}"
+                         for k, v in m["shape"].items())
+        mode_rows.append([m["label"], _c(m["exponent"]), ", ".join(times), shape])
+    lines.append(table(mode_rows, ["mode", "rho", "time scales", "shape |.|@phase (deg)"]))
+    lat = report.get("lateral")
+    if lat:
+        lines += ["", "Lateral exponents (6-DoF model; not given by Wu & Sun): "
+                  + ", ".join(_c(x) for x in lat["exponents"])]
+    o = report["orbit"]
+    a = o["amplitudes"]
+    lines += ["", f"Orbit: residual {o['residual']:.2e} after {o['iterations']} Newton "
+              f"iterations; oscillation u {a['u_over_U']:.4f} U, w {a['w_over_U']:.4f} U, "
+              f"q {a['q_times_T']:.4f}/T, theta {a['theta_deg']:.3f} deg, "
+              f"x {a['x_mm']:.3f} mm, z {a['z_mm']:.3f} mm",
+              "  free-flight trim alpha_d/alpha_u/phi_bar = "
+              + "/".join(f"{v:.2f}" for v in o["trim"]["free_flight"].values())
+              + " deg; body-fixed " + "/".join(f"{v:.2f}" for v in
+                                                o["trim"]["fixed_body"].values()) + " deg"]
+    d = report["diagnostics"]
+    lines += ["", "Diagnostics:",
+              f"  orbit residual {d['orbit_residual']:.2e}",
+              "  symmetry multipliers (x, z) "
+              + ", ".join(_c(x) for x in d["symmetry_multipliers"]),
+              f"  monodromy: FD of period map vs product of one-step Jacobians, rel. diff "
+              f"{d['monodromy_methods_rel_diff']:.2e}"]
+    if "eps_sweep_max_rel_spread" in d:
+        lines += [f"  eps sweep {', '.join(d['eps_sweep'])}: max rel. spread "
+                  f"{d['eps_sweep_max_rel_spread']:.2e}",
+                  f"  timestep halved: max rel. change {d['timestep_halving_max_rel_change']:.2e}"]
+    val = report.get("validation")
+    if val:
+        lines += ["", "Nonlinear validation (fit of once-per-wingbeat samples):"]
+        vrows = []
+        for mode, v in val.items():
+            vrows.append([mode.replace("_", " "), f"{v['growth_rate_fit']:+.4f}",
+                          f"{v['frequency_fit']:.4f}", f"{v['rel_error_floquet']:.2%}",
+                          f"{v.get('rel_error_frequency', 0.0):.2%}",
+                          f"{v['rel_error_averaged']:.2%}", str(v["wingbeats"])])
+        lines.append(table(vrows, ["mode", "growth fit", "freq fit", "err vs Floquet",
+                                   "freq err", "err vs averaged", "wingbeats"]))
+    return "\n".join(lines)

@@ -10,11 +10,14 @@ from the reference attitude; in 6 DoF also ``v`` (to the right), roll rate ``p``
 **Wing drive.** The wing joints follow the prescribed kinematics whatever the body does.
 Inside ``mjcb_control`` the handler solves the equations of motion for the wing-joint torques
 that give the joints the acceleration ``a = a_ref(t) + kp (q_ref - q) + kd (qd_ref - qd)``
-(computed torque), and applies them through the wing motors. On the reference the feedback
-terms vanish, so the joints move exactly on the analytic kinematics; the feedback only
-removes integration round-off (critically damped, ``DRIVE_BANDWIDTH_STEPS`` steps). As the wing
+(computed torque), and applies them through the wing motors. The feedback (critically damped,
+time constant ``DRIVE_BANDWIDTH_STEPS`` steps) only removes RK4's truncation error on the fast
+flip, keeping the joints within about 1.5e-6 rad of the analytic kinematics. As the wing
 accelerations do not depend on the body state, the drive adds no dynamics of its own to the
-body's linearisation: it is an exact kinematic constraint, not a servo.
+body's linearisation: it is a kinematic constraint, not a servo. The wing motion it produces
+is a fixed periodic function of time; :meth:`Simulator.reset` starts the wings on that
+settled motion (one period of the drive from the analytic state, cached), so that a flight
+restarted at any wingbeat continues exactly as an uninterrupted one.
 
 **Integrator.** RK4. MuJoCo's Euler integrator is first order for this coupled system: with
 the wing flipping through about 125 deg in a quarter period it leaks a few per cent of the
@@ -52,7 +55,7 @@ from mjhover.spec import InsectSpec
 from mjhover.units import M_PER_S2_TO_MM_PER_MS2, period_ms
 
 LONGITUDINAL = ("u", "w", "q", "theta")
-DRIVE_BANDWIDTH_STEPS = 2.0   # drive error time constant, in timesteps
+DRIVE_BANDWIDTH_STEPS = 10.0   # drive error time constant, in timesteps
 LATERAL = ("v", "p", "r", "phi")
 FLIP = np.diag([1.0, -1.0, -1.0])   # MuJoCo axes (y left, z up) <-> Sun's (y right, z down)
 
@@ -175,16 +178,17 @@ class Simulator:
 
     ``body_joints`` is ``"planar"`` (x, z, pitch) or ``"free"`` (6 DoF); with
     ``aerodynamics=False`` the passive callback applies no air loads (for conservation
-    checks; :meth:`aero_wrenches` still evaluates them). Kinematic parameters
+    checks; :meth:`aero_wrenches` still evaluates them); ``integrator`` other than RK4 is for
+    numerical checks only. Kinematic parameters
     are set with :meth:`set_kinematics`; :meth:`reset` places the body and the wings at a
     wingbeat phase; :meth:`step` advances with the callbacks installed.
     """
 
     def __init__(self, spec: InsectSpec, body_joints: BodyJoints = "planar",
-                 aerodynamics: bool = True):
+                 aerodynamics: bool = True, integrator: str = "RK4"):
         self.spec = spec
         self.body_joints = body_joints
-        self.model = compile_xml(model_xml(spec, body_joints))
+        self.model = compile_xml(model_xml(spec, body_joints, integrator))
         self.data = mujoco.MjData(self.model)
         self.handler = WingHandler(self.model, spec, aerodynamics)
         REGISTRY.register(self.model, self.handler)
@@ -194,6 +198,7 @@ class Simulator:
         self.steps_per_wingbeat = spec.simulation.steps_per_wingbeat
         self.weight = self.model.body_subtreemass[self.handler.body_id] * (
             spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2)
+        self._settled: dict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = {}
         self.set_kinematics(spec_kinematics(spec))
 
     # -- kinematics ---------------------------------------------------------------------
@@ -209,13 +214,35 @@ class Simulator:
         return read_kinematics(self.data if data is None else data)
 
     def place_wings(self, t: float, data: mujoco.MjData | None = None) -> None:
-        """Put the wing joints on their reference (angles and rates) at time t (ms)."""
+        """Put the wing joints exactly on the analytic kinematics (angles and rates) at t (ms)."""
         d = self.data if data is None else data
         kin = read_kinematics(d)
         for side in SIDES:
             q, qd, _ = joint_angles(kin[side], t, self.period)
             d.qpos[self.handler.wing_qpos[side]] = q
             d.qvel[self.handler.wing_dof[side]] = qd
+
+    def settle_wings(self, t: float, data: mujoco.MjData | None = None) -> None:
+        """Put the wing joints on the drive's settled periodic motion at time t (ms).
+
+        The drive's motion does not depend on the body, so it is computed once per
+        (kinematics, phase) by flying one period from the analytic state at t - T.
+        """
+        d = self.data if data is None else data
+        wings = self.handler.wing_dofs
+        qpos_idx = np.concatenate([self.handler.wing_qpos[s] for s in SIDES])
+        phase = round((t / self.period) % 1.0, 12)
+        key = (d.userdata.tobytes(), phase)
+        if key not in self._settled:
+            scratch = mujoco.MjData(self.model)
+            scratch.userdata[:] = d.userdata
+            scratch.time = t - self.period
+            self.place_wings(scratch.time, scratch)
+            with REGISTRY.installed():
+                mujoco.mj_forward(self.model, scratch)
+            self.step(self.steps_per_wingbeat, scratch)
+            self._settled[key] = (scratch.qpos[qpos_idx].copy(), scratch.qvel[wings].copy())
+        d.qpos[qpos_idx], d.qvel[wings] = self._settled[key]
 
     # -- body state ---------------------------------------------------------------------
     def set_body_state(self, state: dict[str, float], data: mujoco.MjData | None = None) -> None:
@@ -254,17 +281,23 @@ class Simulator:
         return {"u": u, "w": w, "q": q, "theta": theta, "v": v, "p": p, "r": r, "phi": phi,
                 "x": d.qpos[0], "y": d.qpos[1], "z": d.qpos[2], "psi": psi}
 
+    def body_state_from(self, state: dict[str, float]) -> dict[str, float]:
+        """A full body-state dict (as :meth:`body_state` returns) from a partial one."""
+        d = mujoco.MjData(self.model)
+        self.set_body_state(state, d)
+        return self.body_state(d)
+
     def reset(self, body: dict[str, float] | None = None, time: float = 0.0,
               data: mujoco.MjData | None = None) -> None:
         """Body at the given state (default: reference attitude at rest), wings on the drive's
-        reference at ``time`` (ms), then ``mj_forward``."""
+        settled motion at ``time`` (ms), then ``mj_forward``."""
         d = self.data if data is None else data
         kin = d.userdata.copy()
         mujoco.mj_resetData(self.model, d)
         d.userdata[:] = kin
         d.time = time
         self.set_body_state(body or {}, d)
-        self.place_wings(time, d)
+        self.settle_wings(time, d)
         with REGISTRY.installed():
             mujoco.mj_forward(self.model, d)
 

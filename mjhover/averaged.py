@@ -1,0 +1,175 @@
+"""The classical averaged model of hover stability (SCIENCE.md section 3).
+
+(a) Sun's procedure: the body is held fixed at the hover reference with the body-fixed trim
+kinematics and given a small constant extra velocity u, w or pitch rate q, one at a time; the
+cycle-mean aerodynamic force and moment give central-difference derivatives in Sun's
+non-dimensional convention (x forward, z down, pitch nose-up; X+ = X / (0.5 rho U^2 S_t),
+M+ = M / (0.5 rho U^2 S_t c), u+ = u / U, q+ = q T, with S_t the area of both wings). The
+system matrix :func:`system_matrix` then gives eigenvalues per wingbeat.
+
+(b) The cycle average of the Floquet system matrix A(t) along the periodic orbit of the free
+body: the Jacobian of the non-dimensional vector field d(u+, w+, q+, theta)/dt+ at the orbit,
+averaged over one period.
+
+m+ uses the total mass; Iy is the pitch inertia of the whole insect (body and wings, the
+wings' part averaged over the stroke) about the centre of mass of the body without its wings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mjhover.aero import reference_velocity
+from mjhover.callbacks import REGISTRY
+from mjhover.kinematics import SIDES, WingKinematics
+from mjhover.orbit import POSITIONS, Orbit, state_scales
+from mjhover.sim import LONGITUDINAL, Simulator
+from mjhover.trim import cycle_mean
+from mjhover.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
+
+DERIVATIVE_NAMES = ("Xu", "Xw", "Xq", "Zu", "Zw", "Zq", "Mu", "Mw", "Mq")
+
+
+def system_matrix(derivatives: dict[str, float], m_plus: float, Iy_plus: float,
+                  g_plus: float) -> np.ndarray:
+    """Sun's averaged-model matrix for x = [u+, w+, q+, theta] (time in wingbeats).
+
+    ``derivatives`` holds Xu, Xw, Xq, Zu, Zw, Zq, Mu, Mw, Mq (non-dimensional, e.g. published
+    CFD values); its eigenvalues are exponents per wingbeat.
+    """
+    missing = [k for k in DERIVATIVE_NAMES if k not in derivatives]
+    if missing:
+        raise ValueError(f"derivatives: missing {', '.join(missing)}")
+    d = derivatives
+    return np.array([
+        [d["Xu"] / m_plus, d["Xw"] / m_plus, d["Xq"] / m_plus, -g_plus],
+        [d["Zu"] / m_plus, d["Zw"] / m_plus, d["Zq"] / m_plus, 0.0],
+        [d["Mu"] / Iy_plus, d["Mw"] / Iy_plus, d["Mq"] / Iy_plus, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ])
+
+
+@dataclass(frozen=True)
+class ReferenceScales:
+    """Sun's reference quantities (simulation units) and the non-dimensional parameters."""
+
+    U: float                 # mm/ms
+    T: float                 # ms
+    chord: float             # mm
+    force: float             # 0.5 rho U^2 S_t, mN
+    m_plus: float
+    Iy_plus: float
+    g_plus: float
+    Iy_body: float           # mg mm^2, body alone about its CoM
+    Iy_insect: float         # mg mm^2, body + stroke-averaged wings about the body CoM
+
+
+def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, float]:
+    """(body alone, body + stroke-averaged wings) pitch inertia about the body CoM."""
+    m, d = sim.model, mujoco.MjData(sim.model)
+    sim.set_kinematics(kinematics, data=d)
+    body = sim.handler.body_id
+    y_axis = np.array([0.0, 1.0, 0.0])
+
+    def inertia_about_centre(b: int) -> float:
+        rot = d.ximat[b].reshape(3, 3)
+        own = y_axis @ rot @ np.diag(m.body_inertia[b]) @ rot.T @ y_axis
+        arm = d.xipos[b] - d.xpos[body]
+        return own + m.body_mass[b] * (arm[0] ** 2 + arm[2] ** 2)
+
+    n = sim.steps_per_wingbeat
+    total = 0.0
+    for k in range(n):
+        sim.place_wings(k * sim.period / n, data=d)
+        mujoco.mj_kinematics(m, d)
+        total += sum(inertia_about_centre(sim.handler.wing_id[s]) for s in SIDES)
+    mujoco.mj_kinematics(m, d)
+    body_only = inertia_about_centre(body)
+    return body_only, body_only + total / n
+
+
+def reference_scales(sim: Simulator, kinematics: WingKinematics) -> ReferenceScales:
+    spec = sim.spec
+    U, T, c = reference_velocity(spec), sim.period, spec.wing.mean_chord_mm
+    rho = spec.aero.air_density_kg_m3 * KG_PER_M3_TO_MG_PER_MM3
+    s_t = 2 * spec.wing.length_mm * c
+    force = 0.5 * rho * U**2 * s_t
+    iy_body, iy_insect = pitch_inertia(sim, kinematics)
+    g = spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2
+    return ReferenceScales(
+        U=U, T=T, chord=c, force=force,
+        m_plus=spec.body.mass_mg / (0.5 * rho * U * s_t * T),
+        Iy_plus=iy_insect / (0.5 * rho * U**2 * s_t * c * T**2),
+        g_plus=g * T / U, Iy_body=iy_body, Iy_insect=iy_insect)
+
+
+def nondim_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                 velocity: dict[str, float]) -> np.ndarray:
+    """Cycle-mean (X+, Z+, M+) on the held body (Sun's axes: z down, pitch nose-up)."""
+    mean = cycle_mean(sim, kinematics, velocity)
+    pitch = -mean.aero_moment[1]
+    return np.array([mean.aero_force[0], -mean.aero_force[2], pitch / scales.chord]) / (
+        scales.force)
+
+
+def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                    delta: float = 1e-4) -> dict[str, float]:
+    """Central-difference derivatives of the cycle-mean loads w.r.t. u+, w+ and q+."""
+    if sim.body_joints != "planar":
+        raise ValueError("Sun's derivatives use the planar (longitudinal) model")
+    unit = {"u": scales.U, "w": scales.U, "q": 1 / scales.T}
+    out = {}
+    for var in ("u", "w", "q"):
+        plus = nondim_loads(sim, kinematics, scales, {var: delta * unit[var]})
+        minus = nondim_loads(sim, kinematics, scales, {var: -delta * unit[var]})
+        deriv = (plus - minus) / (2 * delta)
+        for load, value in zip("XZM", deriv, strict=True):
+            out[f"{load}{var}"] = float(value)
+    return {k: out[k] for k in DERIVATIVE_NAMES}
+
+
+def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
+                  t: float) -> np.ndarray:
+    """Non-dimensional d(u+, w+, q+, theta)/dt+ of the planar body at ``state`` and time t."""
+    sim.set_body_state(state, d)
+    sim.place_wings(t, data=d)
+    d.time = t
+    with REGISTRY.installed():
+        mujoco.mj_forward(sim.model, d)
+    th, q = d.qpos[2], d.qvel[2]
+    ax, az = d.qacc[0], d.qacc[1]
+    c, s = np.cos(th), np.sin(th)
+    s_now = sim.body_state(d)
+    rates = np.array([ax * c + az * s - q * s_now["w"], ax * s - az * c + q * s_now["u"],
+                      d.qacc[2], q])
+    return rates * sim.period / state_scales(sim, LONGITUDINAL)
+
+
+def along_orbit_matrix(orbit: Orbit, eps: float = 1e-6) -> np.ndarray:
+    """Cycle average of the Floquet system matrix A(t) along the orbit (per wingbeat)."""
+    sim = orbit.sim
+    if sim.body_joints != "planar":
+        raise ValueError("the averaged A(t) is computed on the planar model")
+    d = mujoco.MjData(sim.model)
+    sim.set_kinematics(orbit.kinematics, data=d)
+    names = orbit.period_run.names
+    scales = state_scales(sim, LONGITUDINAL)
+    n = sim.steps_per_wingbeat
+    total = np.zeros((4, 4))
+    for k in range(n):
+        base = dict(zip(names, orbit.period_run.samples[k], strict=True))
+        t = k * sim.period / n
+        for j, var in enumerate(LONGITUDINAL):
+            hi, lo = dict(base), dict(base)
+            hi[var] += eps * scales[j]
+            lo[var] -= eps * scales[j]
+            total[:, j] += (_vector_field(sim, d, hi, t) - _vector_field(sim, d, lo, t)) / (
+                2 * eps)
+    return total / n
+
+
+__all__ = ["POSITIONS", "along_orbit_matrix", "reference_scales", "sun_derivatives",
+           "system_matrix"]

@@ -1,0 +1,259 @@
+"""The hover limit cycle of the free body, by shooting (SCIENCE.md sections 3 and 7).
+
+Unknowns: the reduced body state at phase 0 (velocities and attitude; position dropped) and
+the trim variables (alpha_d, alpha_u, phi_bar). Conditions: periodicity of the reduced state,
+zero mean horizontal and vertical velocity over the cycle, and mean pitch equal to the
+reference body angle. Solved by Newton's method with a central finite-difference Jacobian,
+Broyden updates between Jacobians and a backtracking line search.
+
+States are handled non-dimensionally in Sun's units (velocities / U, rates * T, angles in
+rad, positions / (U T)), so one tolerance and one finite-difference step fit every component.
+The symmetric (longitudinal) orbit has zero lateral state in 6 DoF as well; the 6-DoF shooting
+keeps the lateral state at zero and checks it stays there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from mjhover.aero import reference_velocity
+from mjhover.errors import ConvergenceError
+from mjhover.kinematics import WingKinematics
+from mjhover.sim import LATERAL, LONGITUDINAL, Simulator
+from mjhover.trim import TrimResult, trim
+
+ORBIT_TOLERANCE = 1e-11
+REDUCED = {"planar": LONGITUDINAL, "free": LONGITUDINAL + LATERAL}
+POSITIONS = {"planar": ("x", "z"), "free": ("x", "y", "z", "psi")}
+VELOCITIES = ("u", "w", "v")
+RATES = ("q", "p", "r")
+LENGTHS = ("x", "y", "z")
+
+
+def state_scales(sim: Simulator, names: tuple[str, ...]) -> np.ndarray:
+    """Simulation-unit size of one non-dimensional unit of each named state."""
+    U, T = reference_velocity(sim.spec), sim.period
+    return np.array([U if n in VELOCITIES else 1 / T if n in RATES else U * T if n in LENGTHS
+                     else 1.0 for n in names])
+
+
+@dataclass
+class PeriodRun:
+    """One period flown from phase 0: end state (simulation units) and cycle statistics."""
+
+    start: dict[str, float]
+    end: dict[str, float]
+    mean_theta: float
+    samples: np.ndarray | None = None   # (N+1, len(names)) if recorded
+    names: tuple[str, ...] = ()
+
+
+def run_period(sim: Simulator, start: dict[str, float], kinematics: WingKinematics,
+               data: mujoco.MjData | None = None, record: bool = False) -> PeriodRun:
+    """Fly one period from ``start`` (body state, simulation units) at phase 0."""
+    d = sim.data if data is None else data
+    sim.set_kinematics(kinematics, data=d)
+    sim.reset(start, time=0.0, data=d)
+    n = sim.steps_per_wingbeat
+    names = REDUCED[sim.body_joints] + POSITIONS[sim.body_joints]
+    rows = []
+    theta_sum = 0.0
+    warnings0 = _warning_count(d)
+    for k in range(n + 1):
+        if k:
+            sim.step(data=d)
+        state = sim.body_state(d)
+        if k == n and _warning_count(d) > warnings0:
+            # MuJoCo resets a blown-up state and carries on: report it as not finite
+            state = dict.fromkeys(state, np.nan)
+        weight = 0.5 if k in (0, n) else 1.0
+        theta_sum += weight * state["theta"]
+        if record:
+            rows.append([state[name] for name in names])
+    return PeriodRun(start=sim.body_state_from(start), end=sim.body_state(d),
+                     mean_theta=theta_sum / n,
+                     samples=np.array(rows) if record else None, names=names)
+
+
+def _warning_count(d: mujoco.MjData) -> int:
+    w = mujoco.mjtWarning
+    return sum(int(d.warning[k].number) for k in (w.mjWARN_BADQACC, w.mjWARN_BADQPOS,
+                                                   w.mjWARN_BADQVEL, w.mjWARN_BADCTRL))
+
+
+MAX_STEP = np.array([0.2, 0.2, 0.2, 0.2, 0.15, 0.15, 0.15])   # Newton step bound per unknown
+
+
+@dataclass
+class Orbit:
+    """A converged hover limit cycle (see :func:`find_orbit`)."""
+
+    sim: Simulator
+    kinematics: WingKinematics
+    state: dict[str, float]            # reduced state at phase 0, simulation units
+    residual: float
+    iterations: int
+    history: list[float]
+    fixed_body_trim: TrimResult
+    period_run: PeriodRun = field(repr=False)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return REDUCED[self.sim.body_joints]
+
+    def nondim_state(self) -> np.ndarray:
+        return np.array([self.state[n] for n in self.names]) / state_scales(self.sim, self.names)
+
+    def amplitudes(self) -> dict[str, float]:
+        """Half peak-to-peak oscillation of each body state over the cycle (sim. units)."""
+        s = self.period_run.samples
+        return {n: float(0.5 * (s[:, i].max() - s[:, i].min()))
+                for i, n in enumerate(self.period_run.names)}
+
+    def to_dict(self) -> dict:
+        k, f = self.kinematics, self.fixed_body_trim.kinematics
+        amp = self.amplitudes()
+        U, T = reference_velocity(self.sim.spec), self.sim.period
+        return {
+            "converged": True,
+            "residual": self.residual,
+            "iterations": self.iterations,
+            "residual_history": self.history,
+            "body": self.sim.body_joints,
+            "state_at_phase_0": {n: self.state[n] / s for n, s in
+                                 zip(self.names, state_scales(self.sim, self.names),
+                                     strict=True)},
+            "amplitudes": {
+                "u_over_U": amp["u"] / U, "w_over_U": amp["w"] / U, "q_times_T": amp["q"] * T,
+                "theta_deg": np.degrees(amp["theta"]), "x_mm": amp["x"], "z_mm": amp["z"],
+                "x_over_chord": amp["x"] / self.sim.spec.wing.mean_chord_mm,
+                "z_over_chord": amp["z"] / self.sim.spec.wing.mean_chord_mm,
+            },
+            "trim": {
+                "free_flight": {"alpha_down_deg": np.degrees(k.alpha_down),
+                                "alpha_up_deg": np.degrees(k.alpha_up),
+                                "mean_stroke_angle_deg": np.degrees(k.mean_stroke)},
+                "fixed_body": {"alpha_down_deg": np.degrees(f.alpha_down),
+                               "alpha_up_deg": np.degrees(f.alpha_up),
+                               "mean_stroke_angle_deg": np.degrees(f.mean_stroke)},
+            },
+        }
+
+
+TRIM_NAMES = ("alpha_down", "alpha_up", "mean_stroke")
+
+
+def _residual(sim: Simulator, z: np.ndarray, base: WingKinematics,
+              lateral: bool) -> np.ndarray:
+    names = LONGITUDINAL
+    scales = state_scales(sim, names)
+    start = dict(zip(names, z[:4] * scales, strict=True))
+    kin = base.with_changes(**dict(zip(TRIM_NAMES, z[4:], strict=True)))
+    run = run_period(sim, start, kin)
+    end = np.array([run.end[n] for n in names]) / scales
+    U, T = reference_velocity(sim.spec), sim.period
+    drift = [run.end["x"] / (U * T), run.end["z"] / (U * T)]
+    res = np.concatenate([end - z[:4], drift, [run.mean_theta]])
+    if lateral:   # 6 DoF: the symmetric orbit must not leave the sagittal plane
+        lat = np.array([run.end[n] for n in LATERAL]) / state_scales(sim, LATERAL)
+        if np.max(np.abs(lat)) > 1e-9:
+            raise ConvergenceError("the symmetric orbit left the sagittal plane",
+                                   float(np.max(np.abs(lat))))
+    return res
+
+
+def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
+               tolerance: float = ORBIT_TOLERANCE, max_iterations: int = 40,
+               fd_step: float = 1e-6) -> Orbit:
+    """Shoot for the hover limit cycle; raise :class:`ConvergenceError` if there is none."""
+    fixed_body = fixed_body or trim(Simulator(sim.spec))
+    base = fixed_body.kinematics
+    lateral = sim.body_joints == "free"
+    z = np.array([0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up, base.mean_stroke])
+
+    def F(x: np.ndarray) -> np.ndarray:
+        return _residual(sim, x, base, lateral)
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        cols = []
+        for j in range(x.size):
+            e = np.zeros_like(x)
+            e[j] = fd_step
+            cols.append((F(x + e) - F(x - e)) / (2 * fd_step))
+        return np.array(cols).T
+
+    r = F(z)
+    history = [float(np.max(np.abs(r)))]
+    J = jacobian(z)
+    fresh = True
+    iterations = 0
+    while history[-1] >= tolerance:
+        if iterations >= max_iterations:
+            break
+        iterations += 1
+        try:
+            dz = -np.linalg.solve(J, r)
+        except np.linalg.LinAlgError:
+            dz = -np.linalg.lstsq(J, r, rcond=None)[0]
+        dz *= min(1.0, float(np.min(MAX_STEP / np.maximum(np.abs(dz), 1e-300))))
+        step, accepted = 1.0, False
+        norm = np.linalg.norm(r)
+        while step > 1 / 64:
+            z_new = z + step * dz
+            r_new = F(z_new)
+            if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) < (1 - 1e-4 * step) * norm:
+                accepted = True
+                break
+            step /= 2
+        if not accepted:
+            if fresh:
+                break          # a fresh Jacobian gives no descent: no orbit nearby
+            J, fresh = jacobian(z), True
+            continue
+        # Broyden update of the Jacobian with the accepted step
+        s, y = z_new - z, r_new - r
+        J = J + np.outer(y - J @ s, s) / (s @ s)
+        z, r, fresh = z_new, r_new, False
+        history.append(float(np.max(np.abs(r))))
+    if history[-1] >= tolerance:
+        raise ConvergenceError(
+            f"{sim.spec.name}: no hover limit cycle found ({sim.body_joints} body) after "
+            f"{iterations} Newton iterations; fixed-body trim alpha_d="
+            f"{np.degrees(base.alpha_down):.2f}, alpha_u={np.degrees(base.alpha_up):.2f} deg",
+            history[-1])
+    kin = base.with_changes(**dict(zip(TRIM_NAMES, z[4:], strict=True)))
+    state = dict(zip(LONGITUDINAL, z[:4] * state_scales(sim, LONGITUDINAL), strict=True))
+    if lateral:
+        state.update(dict.fromkeys(LATERAL, 0.0))
+    run = run_period(sim, state, kin, record=True)
+    return Orbit(sim=sim, kinematics=kin, state=state, residual=history[-1],
+                 iterations=iterations, history=history, fixed_body_trim=fixed_body,
+                 period_run=run)
+
+
+class PeriodMap:
+    """The orbit's period map in non-dimensional coordinates ``names`` (reduced + positions).
+
+    ``__call__(x)`` flies one period from the non-dimensional state x at phase 0 with the
+    orbit's kinematics and returns the non-dimensional state at the end; ``batch`` maps rows.
+    """
+
+    def __init__(self, orbit: Orbit, names: tuple[str, ...] | None = None,
+                 sim: Simulator | None = None):
+        self.sim = sim or orbit.sim
+        self.kinematics = orbit.kinematics
+        self.names = names or (REDUCED[self.sim.body_joints] + POSITIONS[self.sim.body_joints])
+        self.scales = state_scales(self.sim, self.names)
+        self.x0 = np.array([orbit.state.get(n, 0.0) for n in self.names]) / self.scales
+        self._data = mujoco.MjData(self.sim.model)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        start = dict(zip(self.names, np.asarray(x) * self.scales, strict=True))
+        run = run_period(self.sim, start, self.kinematics, data=self._data)
+        return np.array([run.end[n] for n in self.names]) / self.scales
+
+    def batch(self, xs: np.ndarray) -> np.ndarray:
+        return np.array([self(x) for x in xs])

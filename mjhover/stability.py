@@ -1,0 +1,235 @@
+"""Hover stability of an insect: Floquet, the averaged models, and their checks.
+
+:func:`analyse` runs the whole chain on the planar (longitudinal) model: body-fixed trim ->
+periodic orbit -> monodromy by finite differences of the period map -> Floquet exponents and
+modes; the monodromy again as the product of one-step Jacobians; an eps sweep and a
+timestep-halved rerun; Sun's averaged model and the cycle average of A(t); optionally the
+6-DoF orbit for the lateral exponents and the nonlinear validation. Exponents are per wingbeat
+(t+ = t/T) unless a key says ``per_s``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mjhover.averaged import along_orbit_matrix, reference_scales, sun_derivatives, system_matrix
+from mjhover.floquet import exponents, mode_labels, mode_shape, monodromy, sort_order
+from mjhover.jacobians import product_monodromy
+from mjhover.orbit import REDUCED, Orbit, PeriodMap, find_orbit
+from mjhover.reference import reference_for
+from mjhover.sim import LATERAL, LONGITUDINAL, Simulator
+from mjhover.spec import InsectSpec
+from mjhover.trim import trim
+from mjhover.validation import fit_mode, fly_perturbed
+
+EPS = 1e-6
+EPS_SWEEP = (1e-4, 1e-5, 1e-6, 1e-7)
+
+
+@dataclass(frozen=True)
+class Options:
+    validate: bool = False
+    checks: bool = True        # eps sweep and timestep halving
+    lateral: bool = True       # 6-DoF orbit and lateral exponents
+    eps: float = EPS
+
+
+def sorted_values(values: np.ndarray) -> np.ndarray:
+    values = np.asarray(values, dtype=complex)
+    return values[sort_order(values)]
+
+
+def display_order(values: np.ndarray) -> np.ndarray:
+    """Complex pairs first (positive imaginary part), then real values ascending (fast first),
+    the order of Wu & Sun's Table 1."""
+    v = np.asarray(values, dtype=complex)
+    pairs = sorted([x for x in v if x.imag > 1e-12], key=lambda x: -x.real)
+    real = sorted([x for x in v if abs(x.imag) <= 1e-12], key=lambda x: x.real)
+    return np.array([p for x in pairs for p in (x, np.conj(x))] + real)
+
+
+def _rel_change(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest |a_j - b_j| / |a_j| over matched (identically sorted) exponents."""
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b)) / np.abs(np.asarray(a))))
+
+
+def mode_table(rho: np.ndarray, vectors: np.ndarray, names: tuple[str, ...],
+               period_s: float) -> list[dict]:
+    """Labels, exponents per wingbeat and per second, dimensional times and mode shapes."""
+    labels = mode_labels(rho)
+    rows = []
+    for r, label, vec in zip(rho, labels, vectors.T, strict=True):
+        per_s = r / period_s
+        row = {"label": label, "exponent": r, "exponent_per_s": per_s,
+               "shape": mode_shape(vec, names)}
+        if per_s.real > 0:
+            row["doubling_time_s"] = float(np.log(2) / per_s.real)
+        elif per_s.real < 0:
+            row["half_life_s"] = float(np.log(2) / -per_s.real)
+        if abs(per_s.imag) > 0:
+            row["period_s"] = float(2 * np.pi / abs(per_s.imag))
+        rows.append(row)
+    return rows
+
+
+def _floquet_of(orbit: Orbit, eps: float) -> tuple[np.ndarray, object]:
+    pm = PeriodMap(orbit)
+    M = monodromy(pm, pm.x0, eps, batch_map=pm.batch)
+    n = len(REDUCED[orbit.sim.body_joints])
+    return M, exponents(M[:n, :n])
+
+
+def analyse(spec: InsectSpec, options: Options | None = None, keep_orbit: bool = False) -> dict:
+    """The stability report of one insect, as a JSON-ready dict (see the README).
+
+    With ``keep_orbit`` the planar :class:`~mjhover.orbit.Orbit` is returned under the key
+    ``"_orbit"`` too (for plots; not JSON).
+    """
+    options = options or Options()
+    sim = Simulator(spec, "planar")
+    period_s = sim.period * 1e-3
+    fixed = trim(sim)
+    orbit = find_orbit(sim, fixed)
+    M, fl = _floquet_of(orbit, options.eps)
+    n = len(LONGITUDINAL)
+    symmetry = sorted_values(np.linalg.eigvals(M[n:, n:]))
+    product = product_monodromy(orbit)
+
+    report: dict = {
+        "insect": spec.name,
+        "period_ms": sim.period,
+        "steps_per_wingbeat": sim.steps_per_wingbeat,
+        "state_order": list(LONGITUDINAL),
+        "trim": fixed.to_dict(),
+        "orbit": orbit.to_dict(),
+        "floquet": {
+            "exponents": fl.exponents,
+            "multipliers": fl.multipliers,
+            "exponents_per_s": fl.exponents / period_s,
+            "modes": mode_table(fl.exponents, fl.vectors, LONGITUDINAL, period_s),
+            "monodromy": M[:n, :n],
+        },
+    }
+    scales = reference_scales(sim, fixed.kinematics)
+    derivatives = sun_derivatives(sim, fixed.kinematics, scales)
+    A = system_matrix(derivatives, scales.m_plus, scales.Iy_plus, scales.g_plus)
+    eig, vec = np.linalg.eig(A)
+    order = sort_order(eig)
+    report["averaged"] = {
+        "eigenvalues": eig[order],
+        "derivatives": derivatives,
+        "m_plus": scales.m_plus, "Iy_plus": scales.Iy_plus, "g_plus": scales.g_plus,
+        "Iy_body_mg_mm2": scales.Iy_body, "Iy_insect_mg_mm2": scales.Iy_insect,
+        "reference_velocity_m_s": scales.U,
+        "matrix": A,
+        "modes": mode_table(eig[order], vec[:, order], LONGITUDINAL, period_s),
+    }
+    A_orbit = along_orbit_matrix(orbit)
+    report["averaged_along_orbit"] = {"eigenvalues": sorted_values(np.linalg.eigvals(A_orbit)),
+                                      "matrix": A_orbit}
+    diagnostics = {
+        "orbit_residual": orbit.residual,
+        "symmetry_multipliers": symmetry,
+        "symmetry_coupling": float(np.max(np.abs(M[:n, n:]))),
+        "monodromy_methods_rel_diff": float(np.linalg.norm(product - M) / np.linalg.norm(M)),
+    }
+    if options.checks:
+        sweep = {}
+        for eps in EPS_SWEEP:
+            sweep[f"{eps:g}"] = (fl if eps == options.eps else _floquet_of(orbit, eps)[1]
+                                 ).exponents
+        diagnostics["eps_sweep"] = sweep
+        diagnostics["eps_sweep_max_rel_spread"] = max(
+            _rel_change(fl.exponents, v) for v in sweep.values())
+        fine_spec = spec.with_values(
+            {"simulation.steps_per_wingbeat": 2 * spec.simulation.steps_per_wingbeat})
+        fine = Simulator(fine_spec, "planar")
+        fine_orbit = find_orbit(fine, trim(fine))
+        fine_rho = _floquet_of(fine_orbit, options.eps)[1].exponents
+        diagnostics["timestep_halved_exponents"] = fine_rho
+        diagnostics["timestep_halving_max_rel_change"] = _rel_change(fl.exponents, fine_rho)
+    report["diagnostics"] = diagnostics
+    if options.lateral:
+        report["lateral"] = _lateral(spec, fixed, fl.exponents, options.eps, period_s)
+    ref = reference_for(spec.name)
+    if ref is not None:
+        report["reference"] = ref
+        report["ratios_to_reference"] = _ratios(fl.exponents, eig[order], ref)
+    if options.validate:
+        report["validation"] = _validate(orbit, fl, eig[order])
+    if keep_orbit:
+        report["_orbit"] = orbit
+    return report
+
+
+def _lateral(spec: InsectSpec, fixed, longitudinal: np.ndarray, eps: float,
+             period_s: float) -> dict:
+    sim = Simulator(spec, "free")
+    orbit = find_orbit(sim, fixed)
+    M, _ = _floquet_of(orbit, eps)
+    names = REDUCED["free"]
+    lon = [names.index(x) for x in LONGITUDINAL]
+    lat = [names.index(x) for x in LATERAL]
+    lat_result = exponents(M[np.ix_(lat, lat)])
+    lon_rho = exponents(M[np.ix_(lon, lon)]).exponents
+    k = len(names)
+    return {
+        "exponents": lat_result.exponents,
+        "multipliers": lat_result.multipliers,
+        "modes": mode_table(lat_result.exponents, lat_result.vectors, LATERAL, period_s),
+        "state_order": list(LATERAL),
+        "orbit_residual": orbit.residual,
+        "symmetry_multipliers": sorted_values(np.linalg.eigvals(M[k:, k:])),
+        "longitudinal_lateral_coupling": float(max(np.max(np.abs(M[np.ix_(lon, lat)])),
+                                                   np.max(np.abs(M[np.ix_(lat, lon)])))),
+        "longitudinal_rel_diff_vs_planar": _rel_change(longitudinal, lon_rho),
+    }
+
+
+def _ratios(floquet: np.ndarray, averaged: np.ndarray, ref: dict) -> dict:
+    out = {}
+    for theory, ours in (("floquet", floquet), ("averaged", averaged)):
+        mine, theirs = display_order(ours), display_order(np.array(ref[theory]))
+        out[theory] = {
+            "re_rho_1_2": float(mine[0].real / theirs[0].real),
+            "im_rho_1_2": float(mine[0].imag / theirs[0].imag),
+            "rho_3_fast": float(mine[2].real / theirs[2].real),
+            "rho_4_slow": float(mine[3].real / theirs[3].real),
+        }
+    return out
+
+
+def _validate(orbit: Orbit, fl, averaged: np.ndarray) -> dict:
+    out = {}
+    done = set()
+    averaged_display = display_order(averaged)
+    labels = mode_labels(fl.exponents)
+    for j, rho in enumerate(fl.exponents):
+        if rho.imag < -1e-12 or labels[j] in done:
+            continue
+        done.add(labels[j])
+        samples = fly_perturbed(orbit, fl.vectors[:, j])
+        fit = fit_mode(samples, complex(rho))
+        if abs(rho.imag) > 1e-12:
+            avg = averaged_display[0]
+        else:
+            real_fl = sorted(x.real for x in fl.exponents if abs(x.imag) <= 1e-12)
+            avg = averaged_display[2 + real_fl.index(rho.real)]
+        entry = {
+            "floquet_exponent": rho,
+            "averaged_exponent": avg,
+            "growth_rate_fit": fit.growth_rate,
+            "frequency_fit": fit.frequency,
+            "wingbeats": fit.wingbeats,
+            "rel_error_floquet": abs(fit.growth_rate - rho.real) / abs(rho.real),
+            "rel_error_averaged": abs(fit.growth_rate - avg.real) / abs(avg.real),
+            "samples": samples,
+            "fitted": fit.fitted,
+        }
+        if abs(rho.imag) > 1e-12:
+            entry["rel_error_frequency"] = abs(fit.frequency - rho.imag) / abs(rho.imag)
+            entry["rel_error_frequency_averaged"] = abs(fit.frequency - avg.imag) / abs(avg.imag)
+        out[labels[j].replace(" ", "_")] = entry
+    return out
