@@ -80,8 +80,9 @@ class CallbackRegistry:
         with self._lock:
             if self._depth == 0:
                 self._previous = (mujoco.get_mjcb_passive(), mujoco.get_mjcb_control())
-                mujoco.set_mjcb_passive(self._passive)
-                mujoco.set_mjcb_control(self._control)
+                passive, control = self._dispatchers()
+                mujoco.set_mjcb_passive(passive)
+                mujoco.set_mjcb_control(control)
             self._depth += 1
         try:
             yield
@@ -90,6 +91,17 @@ class CallbackRegistry:
                 self._depth -= 1
                 if self._depth == 0:
                     self._restore()
+
+    def _dispatchers(self) -> tuple[object, object]:
+        """The C functions themselves when every handler is compiled and nothing is chained
+        (full speed, no GIL: threaded rollouts work); otherwise the Python dispatchers."""
+        from mjhover import native
+
+        lib = native.library()
+        all_native = all(getattr(h, "native", False) for h in self._handlers.values())
+        if lib is not None and all_native and self._previous == (None, None):
+            return lib.passive_callback, lib.control_callback
+        return self._passive, self._control
 
     def _restore(self) -> None:
         passive, control = self._previous or (None, None)

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from mjhover import native
 from mjhover.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_wrench
 from mjhover.callbacks import REGISTRY, compile_xml
 from mjhover.kinematics import (
@@ -91,7 +92,8 @@ class WingWrench:
 class WingHandler:
     """Aerodynamics (mjcb_passive) and wing drive (mjcb_control) of one insect model."""
 
-    def __init__(self, model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True):
+    def __init__(self, model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True,
+                 backend: str = "auto"):
         self.model = model
         self.aerodynamics = aerodynamics
         self.period = period_ms(spec.kinematics.frequency_hz)
@@ -111,10 +113,28 @@ class WingHandler:
         all_wing = np.concatenate([self.wing_dof[s] for s in SIDES])
         self.body_dofs = np.setdiff1d(np.arange(model.nv), all_wing)
         self.wing_dofs = all_wing
+        if backend not in ("auto", "c", "numpy"):
+            raise ValueError(f"backend: {backend!r} is not one of auto, c, numpy")
+        self.native = backend != "numpy" and native.register(self)
+        if backend == "c" and not self.native:
+            raise RuntimeError(f"compiled backend unavailable: {native.unavailable_reason()}")
+        if backend == "auto" and not self.native:
+            native.warn_numpy_fallback()
+
+    @property
+    def backend(self) -> str:
+        return "c" if self.native else "numpy"
 
     # -- aerodynamics -------------------------------------------------------------------
     def wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
         """Per-wing aerodynamic wrench for the current state (needs positions and cvel)."""
+        if self.native:
+            out = native.wrenches(m, d)
+            return {s: WingWrench(force=out[i, 0], moment=out[i, 1]) for i, s in enumerate(SIDES)}
+        return self.numpy_wing_wrenches(m, d)
+
+    def numpy_wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
+        """The numpy reference of :meth:`wing_wrenches` (whatever the backend)."""
         kin = read_kinematics(d)
         body_rot = d.xmat[self.body_id].reshape(3, 3)
         centre = d.xpos[self.body_id]
@@ -136,6 +156,9 @@ class WingHandler:
         return out
 
     def passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        if self.native:
+            native.passive(m, d)
+            return
         if not self.aerodynamics:
             return
         for wrench in self.wing_wrenches(m, d).values():
@@ -157,6 +180,13 @@ class WingHandler:
         return np.concatenate(acc)
 
     def control(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        if self.native:
+            native.control(m, d)
+            return
+        self.numpy_control(m, d)
+
+    def numpy_control(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """The numpy reference of the wing drive (whatever the backend)."""
         a_w = self.drive_accelerations(m, d)
         M = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, d, M)
@@ -179,23 +209,25 @@ class Simulator:
     ``body_joints`` is ``"planar"`` (x, z, pitch) or ``"free"`` (6 DoF); with
     ``aerodynamics=False`` the passive callback applies no air loads (for conservation
     checks; :meth:`aero_wrenches` still evaluates them); ``integrator`` other than RK4 is for
-    numerical checks only. Kinematic parameters
+    numerical checks only; ``backend`` is ``"auto"`` (compiled if built, else numpy),
+    ``"c"`` or ``"numpy"``. Kinematic parameters
     are set with :meth:`set_kinematics`; :meth:`reset` places the body and the wings at a
     wingbeat phase; :meth:`step` advances with the callbacks installed.
     """
 
     def __init__(self, spec: InsectSpec, body_joints: BodyJoints = "planar",
-                 aerodynamics: bool = True, integrator: str = "RK4"):
+                 aerodynamics: bool = True, integrator: str = "RK4", backend: str = "auto"):
         self.spec = spec
         self.body_joints = body_joints
         self.model = compile_xml(model_xml(spec, body_joints, integrator))
         self.data = mujoco.MjData(self.model)
-        self.handler = WingHandler(self.model, spec, aerodynamics)
+        self.handler = WingHandler(self.model, spec, aerodynamics, backend)
         REGISTRY.register(self.model, self.handler)
-        weakref.finalize(self, REGISTRY.unregister, id(self.model))
+        weakref.finalize(self, _forget, id(self.model), self.model._address)
         self.period = self.handler.period
         self.timestep = float(self.model.opt.timestep)
         self.steps_per_wingbeat = spec.simulation.steps_per_wingbeat
+        self.backend = self.handler.backend
         self.weight = self.model.body_subtreemass[self.handler.body_id] * (
             spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2)
         self._settled: dict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = {}
@@ -330,6 +362,11 @@ class Simulator:
     def wing_reference(self, t: float, data: mujoco.MjData | None = None) -> np.ndarray:
         kin = self.kinematics(data)
         return np.concatenate([joint_angles(kin[s], t, self.period)[0] for s in SIDES])
+
+
+def _forget(model_id: int, model_address: int) -> None:
+    REGISTRY.unregister(model_id)
+    native.unregister(model_address)
 
 
 def euler_to_matrix(phi: float, theta: float, psi: float) -> np.ndarray:

@@ -124,8 +124,10 @@ def test_registry_restores_and_falls_through():
 
 
 def test_a_handler_only_sees_its_own_model(specs, monkeypatch):
-    a = Simulator(specs["dronefly"])
-    b = Simulator(specs["hawkmoth"])
+    """Python dispatch (numpy backend); the compiled dispatch is covered by the interleaving
+    test and the backend equivalence tests."""
+    a = Simulator(specs["dronefly"], backend="numpy")
+    b = Simulator(specs["hawkmoth"], backend="numpy")
     seen = []
     original = type(a.handler).passive
 

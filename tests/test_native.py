@@ -1,0 +1,88 @@
+"""The compiled backend against the numpy reference, and the numpy fallback."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mjhover import native
+from mjhover.sim import Simulator
+
+pytestmark = pytest.mark.skipif(native.library() is None,
+                                reason=f"compiled backend not built: {native.unavailable_reason()}")
+
+finite = st.floats(min_value=-1.0, max_value=1.0, allow_nan=False)
+
+
+@pytest.fixture(scope="module")
+def pairs(specs):
+    out = {}
+    for name in ("dronefly", "hawkmoth"):
+        out[name] = (Simulator(specs[name], "free", backend="numpy"),
+                     Simulator(specs[name], "free", backend="c"))
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(name=st.sampled_from(["dronefly", "hawkmoth"]), phase=st.floats(0, 1),
+       body=st.lists(finite, min_size=8, max_size=8),
+       wings=st.lists(finite, min_size=12, max_size=12),
+       params=st.lists(st.floats(0.1, 1.4), min_size=4, max_size=4))
+def test_forces_agree_on_random_states(pairs, trims, name, phase, body, wings, params):
+    ref, fast = pairs[name]
+    kin = trims[name].kinematics.with_changes(alpha_down=params[0], alpha_up=params[1],
+                                              mean_stroke=params[2] - 0.75,
+                                              stroke_amplitude=1.2 + params[3])
+    d = mujoco.MjData(ref.model)
+    ref.set_kinematics(kin, kin.with_changes(alpha_down=params[1]), data=d)
+    U = 3.0
+    keys = ("u", "w", "q", "theta", "v", "p", "r", "phi")
+    scale = {"u": U, "w": U, "v": U, "q": 0.05, "p": 0.05, "r": 0.05, "theta": 0.8, "phi": 0.8}
+    ref.set_body_state({k: b * scale[k] for k, b in zip(keys, body, strict=True)}, d)
+    ref.place_wings(phase * ref.period, data=d)
+    wing_idx = np.concatenate([ref.handler.wing_qpos[s] for s in ("left", "right")])
+    d.qpos[wing_idx] += 0.3 * np.array(wings[:6])
+    d.qvel[ref.handler.wing_dofs] += 0.2 * np.array(wings[6:])
+    d.time = phase * ref.period
+    mujoco.mj_kinematics(ref.model, d)
+    mujoco.mj_comPos(ref.model, d)
+    mujoco.mj_comVel(ref.model, d)
+    slow = ref.handler.numpy_wing_wrenches(ref.model, d)
+    quick = fast.handler.wing_wrenches(fast.model, d)   # same layout: fast.model twin
+    for side in ("left", "right"):
+        for a, b in ((slow[side].force, quick[side].force),
+                     (slow[side].moment, quick[side].moment)):
+            assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(a)))
+
+
+@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
+def test_full_period_trajectories_agree(pairs, trims, name):
+    ref, fast = pairs[name]
+    for sim in (ref, fast):
+        sim.set_kinematics(trims[name].kinematics)
+        sim.reset({"u": 0.2, "q": 0.003, "theta": 0.05, "p": 0.01, "v": 0.05})
+        sim.step(sim.steps_per_wingbeat)
+    for a, b in ((ref.data.qpos, fast.data.qpos), (ref.data.qvel, fast.data.qvel),
+                 (ref.data.ctrl, fast.data.ctrl)):
+        assert np.allclose(a, b, rtol=1e-10, atol=1e-10 * np.max(np.abs(a)))
+
+
+def test_numpy_fallback_warns_once_and_runs(tmp_path):
+    code = ("import warnings, mjhover.native as n;"
+            "n._load = lambda: (_ for _ in ()).throw(OSError('no compiler at install'));"
+            "from mjhover.spec import load_spec; from mjhover.sim import Simulator;"
+            "s = load_spec('dronefly');"
+            "a = Simulator(s); b = Simulator(s); print(a.backend, b.backend)")
+    proc = subprocess.run([sys.executable, "-W", "always", "-c", code], capture_output=True,
+                          text=True, timeout=120, env={**os.environ, "MJHOVER_BACKEND": ""})
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["numpy", "numpy"]
+    warnings = [line for line in proc.stderr.splitlines() if "using the numpy backend" in line]
+    assert len(warnings) == 1 and "no compiler at install" in warnings[0]
