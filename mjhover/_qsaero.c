@@ -219,14 +219,17 @@ static void wing_motion(const double* k, double t, double T, int side, double be
 
 /* ---- aerodynamics (aero.py) ---------------------------------------------------------- */
 
-static void force_coefficients(const Entry* e, double alpha, double* cl, double* cd) {
+/* C_L, C_D at alpha = atan2(|v_n|, |v_c|); cos and sin of alpha come in directly as
+ * |v_c| / |v| and |v_n| / |v| (the Berman & Wang forms need no angle at all). */
+static void force_coefficients(const Entry* e, double abs_vc, double abs_vn, double speed,
+                               double* cl, double* cd) {
   if (e->coeff == 0) {    /* Dickinson et al. 1999, alpha in degrees */
-    double a = alpha * 180.0 / M_PI;
+    double a = atan2(abs_vn, abs_vc) * 180.0 / M_PI;
     *cl = 0.225 + 1.58 * sin((2.13 * a - 7.20) * M_PI / 180.0);
     *cd = 1.92 - 1.55 * cos((2.04 * a - 9.82) * M_PI / 180.0);
   } else {                /* Berman & Wang 2007 */
-    double c = cos(alpha), s = sin(alpha);
-    *cl = e->ct * sin(2 * alpha);
+    double c = speed > 0 ? abs_vc / speed : 1.0, s = speed > 0 ? abs_vn / speed : 0.0;
+    *cl = e->ct * 2 * s * c;
     *cd = e->cd0 * c * c + e->cd90 * s * s;
   }
 }
@@ -241,11 +244,10 @@ static void quasi_steady_wrench(const Entry* e, int side, const double R[9],
   for (int i = 0; i < e->nstrip; i++) {
     double y = e->span_y[side][i], c = e->chord[i];
     double v_c = v[0] - w[2] * y, v_n = v[2] + w[0] * y;
-    double speed = hypot(v_c, v_n);
+    double speed = sqrt(v_c * v_c + v_n * v_n);
     double safe = speed > 0 ? speed : 1.0;
-    double alpha = atan2(fabs(v_n), fabs(v_c));
     double cl, cd;
-    force_coefficients(e, alpha, &cl, &cd);
+    force_coefficients(e, fabs(v_c), fabs(v_n), speed, &cl, &cd);
     double sign = tanh(v_c / (safe * e->eps_lift)) * tanh(v_n / (safe * e->eps_lift));
     double q_area = 0.5 * e->rho * c * e->width * speed;
     double fx = q_area * (cl * sign * v_n - cd * v_c);
@@ -375,4 +377,48 @@ void mjh_control(const mjModel* m, mjData* d) {
     for (int j = 0; j < 6; j++) tau += M[nv * wi + e->wing_dofs[j]] * a_w[j];
     d->ctrl[e->wing_act[i / 3][i % 3]] = tau;
   }
+}
+
+/* ---- body-fixed cycle mean (trim.cycle_mean) ------------------------------------------ */
+
+/* The body state (qpos, qvel of the body joints) is taken from d as set by the caller; the
+ * wings are placed on the analytic kinematics at n uniform phases. out[15]: aero force (3),
+ * aero moment about the body CoM (3), wing-weight moment (3), left and right wing force (6),
+ * all cycle means in world axes. d's wing state and time are overwritten. */
+int mjh_cycle_mean(const mjModel* m, mjData* d, int n, double out[15]) {
+  const Entry* e = lookup(m);
+  if (!e || n < 1) return -1;
+  for (int i = 0; i < 15; i++) out[i] = 0;
+  for (int k = 0; k < n; k++) {
+    double t = k * e->period / n;
+    d->time = t;
+    for (int side = 0; side < 2; side++) {
+      double q[3], qd[3], qdd[3];
+      joint_angles(d->userdata + NPARAM * side, t, e->period, q, qd, qdd);
+      for (int j = 0; j < 3; j++) {
+        d->qpos[e->wing_qpos[side][j]] = q[j];
+        d->qvel[e->wing_dof[side][j]] = qd[j];
+      }
+    }
+    mj_kinematics(m, d);
+    mj_comPos(m, d);
+    mj_comVel(m, d);
+    double w[12];
+    wing_wrenches(e, m, d, w);
+    for (int side = 0; side < 2; side++) {
+      int wid = e->wing_id[side];
+      double arm[3], weight[3], mom[3];
+      for (int j = 0; j < 3; j++) {
+        out[j] += w[6 * side + j];
+        out[3 + j] += w[6 * side + 3 + j];
+        out[9 + 3 * side + j] += w[6 * side + j];
+        arm[j] = d->xipos[3 * wid + j] - d->xpos[3 * e->body_id + j];
+        weight[j] = m->body_mass[wid] * m->opt.gravity[j];
+      }
+      cross3(arm, weight, mom);
+      for (int j = 0; j < 3; j++) out[6 + j] += mom[j];
+    }
+  }
+  for (int i = 0; i < 15; i++) out[i] /= n;
+  return 0;
 }

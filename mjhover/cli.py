@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -140,10 +141,15 @@ def _cmd_info(args: argparse.Namespace) -> int:
     import mujoco
 
     import mjhover
+    from mjhover import native
     from mjhover.spec import BUILTIN_INSECTS
 
     print(f"mjhover {mjhover.__version__}, MuJoCo {mujoco.__version__}")
-    print("aerodynamics backend: numpy (Python mjcb_passive callback)")
+    if native.library() is not None:
+        print("aerodynamics backend: c (compiled mjcb_passive/mjcb_control, mjhover/_qsaero.c)")
+    else:
+        print(f"aerodynamics backend: numpy (Python callbacks; compiled backend unavailable: "
+              f"{native.unavailable_reason()})")
     print(f"built-in insects: {', '.join(BUILTIN_INSECTS)}")
     return 0
 
@@ -203,7 +209,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"mjhover: warning: {message}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    warnings.formatwarning = _one_line_warning
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from mjhover.callbacks import REGISTRY
-from mjhover.orbit import Orbit, PeriodMap
+from mjhover.orbit import STATE, Orbit, PeriodMap, threads
 
 
 def _perturbed(m, qpos: np.ndarray, qvel: np.ndarray, j: int, h: float, nb: int,
@@ -72,12 +73,63 @@ def product_monodromy(orbit: Orbit, h: float = 1e-7) -> np.ndarray:
     sim.set_kinematics(orbit.kinematics, data=d)
     sim.reset(orbit.state, time=0.0, data=d)
     qpos0, qvel0 = d.qpos.copy(), d.qvel.copy()
+    if sim.handler.native:
+        jacobians = _batched_step_jacobians(sim, d, h)
+    else:
+        jacobians = []
+        for _ in range(sim.steps_per_wingbeat):
+            jacobians.append(step_jacobian(sim, d, h))
+            sim.step(data=d)
     product = np.eye(2 * nb)
-    for _ in range(sim.steps_per_wingbeat):
-        product = step_jacobian(sim, d, h) @ product
-        sim.step(data=d)
+    for jac in jacobians:
+        product = jac @ product
     G = _reduced_jacobian(orbit, qpos0, qvel0)
     return G @ product @ np.linalg.inv(G)
+
+
+def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]:
+    """Every one-step Jacobian of a period in two threaded rollouts: the nominal period,
+    then one step from each perturbed state along it."""
+    m = sim.model
+    body = sim.handler.body_dofs
+    nb = len(body)
+    n = sim.steps_per_wingbeat
+    spec = STATE
+    x0 = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, x0, spec)
+    control = d.userdata.copy()[None, None, :]
+    workers = [mujoco.MjData(m) for _ in range(threads())]
+    with REGISTRY.installed():
+        nominal, _ = rollout.rollout(m, workers, x0[None], control, nstep=n,
+                                     control_spec=mujoco.mjtState.mjSTATE_USERDATA)
+    path = np.vstack([x0[None], nominal[0, :-1]])        # state at the start of each step
+    scratch = mujoco.MjData(m)
+    probes = np.zeros((n, 2 * nb, 2, path.shape[1]))
+    for k in range(n):
+        mujoco.mj_setState(m, scratch, path[k], spec)
+        qpos, qvel = scratch.qpos.copy(), scratch.qvel.copy()
+        for j in range(2 * nb):
+            for i, sign in enumerate((1.0, -1.0)):
+                scratch.qpos[:], scratch.qvel[:] = _perturbed(m, qpos, qvel, j, sign * h, nb,
+                                                              body)
+                mujoco.mj_getState(m, scratch, probes[k, j, i], spec)
+    with REGISTRY.installed():
+        after, _ = rollout.rollout(m, workers, probes.reshape(-1, path.shape[1]), control,
+                                   nstep=1, control_spec=mujoco.mjtState.mjSTATE_USERDATA)
+    after = after.reshape(n, 2 * nb, 2, -1)
+    out = []
+    for k in range(n):
+        mujoco.mj_setState(m, scratch, after[k, 0, 0], spec)
+        ref = scratch.qpos.copy()
+        cols = []
+        for j in range(2 * nb):
+            pair = []
+            for i in range(2):
+                mujoco.mj_setState(m, scratch, after[k, j, i], spec)
+                pair.append(_body_vector(m, ref, scratch.qpos, scratch.qvel, body))
+            cols.append((pair[0] - pair[1]) / (2 * h))
+        out.append(np.array(cols).T)
+    return out
 
 
 def _reduced_jacobian(orbit: Orbit, qpos0: np.ndarray, qvel0: np.ndarray,

@@ -49,6 +49,8 @@ def _load() -> ctypes.CDLL:
     lib.mjh_wrenches.argtypes = [ptr, ptr, ctypes.POINTER(ctypes.c_double)]
     lib.mjh_wrenches.restype = ctypes.c_int
     lib.mjh_registered.restype = ctypes.c_int
+    lib.mjh_cycle_mean.argtypes = [ptr, ptr, ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
+    lib.mjh_cycle_mean.restype = ctypes.c_int
     callback = ctypes.CFUNCTYPE(None, ptr, ptr)
     lib.passive_callback = callback(("mjh_passive", lib))
     lib.control_callback = callback(("mjh_control", lib))
@@ -81,8 +83,8 @@ def warn_numpy_fallback() -> None:
     _state["warned"] = True
     if os.environ.get(BACKEND_ENV, "").strip().lower() == "numpy":
         return   # asked for explicitly
-    warnings.warn(f"mjhover: compiled aerodynamics unavailable ({_state['error']}); "
-                  "using the numpy backend (about 10x slower)", RuntimeWarning, stacklevel=3)
+    warnings.warn(f"compiled aerodynamics unavailable ({_state['error']}); "
+                  "using the numpy backend (30 to 60 times slower)", RuntimeWarning, stacklevel=3)
 
 
 def register(handler) -> bool:
@@ -135,6 +137,17 @@ def wrenches(model, data) -> np.ndarray:
     if status != 0:
         raise RuntimeError("model is not registered with the compiled backend")
     return out.reshape(2, 2, 3)
+
+
+def cycle_mean(model, data, n: int) -> np.ndarray:
+    """Body-fixed cycle means over n phases (see trim.cycle_mean), 15 values."""
+    out = np.zeros(15)
+    status = library().mjh_cycle_mean(ctypes.c_void_p(model._address),
+                                      ctypes.c_void_p(data._address), n,
+                                      out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+    if status != 0:
+        raise RuntimeError("model is not registered with the compiled backend")
+    return out
 
 
 def passive(model, data) -> None:

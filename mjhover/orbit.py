@@ -14,12 +14,15 @@ keeps the lateral state at zero and checks it stays there.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from mjhover.aero import reference_velocity
+from mjhover.callbacks import REGISTRY
 from mjhover.errors import ConvergenceError
 from mjhover.kinematics import WingKinematics
 from mjhover.sim import LATERAL, LONGITUDINAL, Simulator
@@ -76,6 +79,65 @@ def run_period(sim: Simulator, start: dict[str, float], kinematics: WingKinemati
     return PeriodRun(start=sim.body_state_from(start), end=sim.body_state(d),
                      mean_theta=theta_sum / n,
                      samples=np.array(rows) if record else None, names=names)
+
+
+STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def threads() -> int:
+    """Threads for batched rollouts: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:   # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def run_periods(sim: Simulator, starts: list[dict[str, float]],
+                kinematics: list[WingKinematics]) -> list[PeriodRun]:
+    """:func:`run_period` for many starts at once: one threaded ``mujoco.rollout`` call.
+
+    The kinematic parameters travel as the rollout's per-step "control" (``d.userdata``), so
+    each start may fly its own kinematics. Falls back to serial runs on the numpy backend
+    (Python callbacks cannot run in rollout threads).
+    """
+    if not sim.handler.native:
+        return [run_period(sim, st, k) for st, k in zip(starts, kinematics, strict=True)]
+    m = sim.model
+    scratch = mujoco.MjData(m)
+    x0 = np.zeros((len(starts), mujoco.mj_stateSize(m, STATE)))
+    controls = np.zeros((len(starts), 1, m.nuserdata))
+    for i, (start, kin) in enumerate(zip(starts, kinematics, strict=True)):
+        sim.set_kinematics(kin, data=scratch)
+        sim.reset(start, time=0.0, data=scratch)
+        mujoco.mj_getState(m, scratch, x0[i], STATE)
+        controls[i, 0] = scratch.userdata
+    workers = getattr(sim, "_rollout_data", None)
+    if workers is None or len(workers) != min(threads(), len(starts)):
+        workers = [mujoco.MjData(m) for _ in range(min(threads(), len(starts)))]
+        sim._rollout_data = workers
+    n = sim.steps_per_wingbeat
+    with REGISTRY.installed():
+        states, _ = rollout.rollout(m, workers, x0, controls, nstep=n,
+                                    control_spec=mujoco.mjtState.mjSTATE_USERDATA)
+    runs = []
+    for i, start in enumerate(starts):
+        qpos = np.vstack([x0[i, 1:1 + m.nq], states[i, :, 1:1 + m.nq]])
+        theta = _pitch_series(sim, qpos)
+        mean_theta = (0.5 * (theta[0] + theta[-1]) + theta[1:-1].sum()) / n
+        mujoco.mj_setState(m, scratch, states[i, -1], STATE)
+        end = sim.body_state(scratch)
+        if not np.all(np.isfinite(states[i, -1])):
+            end = dict.fromkeys(end, np.nan)
+        runs.append(PeriodRun(start=sim.body_state_from(start), end=end, mean_theta=mean_theta))
+    return runs
+
+
+def _pitch_series(sim: Simulator, qpos: np.ndarray) -> np.ndarray:
+    """Sun's nose-up pitch angle for rows of qpos."""
+    if sim.body_joints == "planar":
+        return qpos[:, 2]
+    w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
+    return np.arcsin(np.clip(2 * (x * z - w * y), -1.0, 1.0))
 
 
 def _warning_count(d: mujoco.MjData) -> int:
@@ -146,13 +208,22 @@ class Orbit:
 TRIM_NAMES = ("alpha_down", "alpha_up", "mean_stroke")
 
 
-def _residual(sim: Simulator, z: np.ndarray, base: WingKinematics,
-              lateral: bool) -> np.ndarray:
+def _start(sim: Simulator, z: np.ndarray, base: WingKinematics):
+    start = dict(zip(LONGITUDINAL, z[:4] * state_scales(sim, LONGITUDINAL), strict=True))
+    return start, base.with_changes(**dict(zip(TRIM_NAMES, z[4:], strict=True)))
+
+
+def _residuals(sim: Simulator, zs: list[np.ndarray], base: WingKinematics,
+               lateral: bool) -> list[np.ndarray]:
+    """Shooting residuals of several unknown vectors, flown as one batch."""
+    pairs = [_start(sim, z, base) for z in zs]
+    runs = run_periods(sim, [p[0] for p in pairs], [p[1] for p in pairs])
+    return [_residual_of(sim, z, run, lateral) for z, run in zip(zs, runs, strict=True)]
+
+
+def _residual_of(sim: Simulator, z: np.ndarray, run: PeriodRun, lateral: bool) -> np.ndarray:
     names = LONGITUDINAL
     scales = state_scales(sim, names)
-    start = dict(zip(names, z[:4] * scales, strict=True))
-    kin = base.with_changes(**dict(zip(TRIM_NAMES, z[4:], strict=True)))
-    run = run_period(sim, start, kin)
     end = np.array([run.end[n] for n in names]) / scales
     U, T = reference_velocity(sim.spec), sim.period
     drift = [run.end["x"] / (U * T), run.end["z"] / (U * T)]
@@ -169,21 +240,19 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
                tolerance: float = ORBIT_TOLERANCE, max_iterations: int = 40,
                fd_step: float = 1e-6) -> Orbit:
     """Shoot for the hover limit cycle; raise :class:`ConvergenceError` if there is none."""
-    fixed_body = fixed_body or trim(Simulator(sim.spec))
+    fixed_body = fixed_body or trim(sim)
     base = fixed_body.kinematics
     lateral = sim.body_joints == "free"
     z = np.array([0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up, base.mean_stroke])
 
     def F(x: np.ndarray) -> np.ndarray:
-        return _residual(sim, x, base, lateral)
+        return _residuals(sim, [x], base, lateral)[0]
 
     def jacobian(x: np.ndarray) -> np.ndarray:
-        cols = []
-        for j in range(x.size):
-            e = np.zeros_like(x)
-            e[j] = fd_step
-            cols.append((F(x + e) - F(x - e)) / (2 * fd_step))
-        return np.array(cols).T
+        steps = fd_step * np.eye(x.size)
+        res = _residuals(sim, [*(x + steps), *(x - steps)], base, lateral)
+        return np.array([(res[j] - res[j + x.size]) / (2 * fd_step)
+                         for j in range(x.size)]).T
 
     r = F(z)
     history = [float(np.max(np.abs(r)))]
@@ -256,4 +325,7 @@ class PeriodMap:
         return np.array([run.end[n] for n in self.names]) / self.scales
 
     def batch(self, xs: np.ndarray) -> np.ndarray:
-        return np.array([self(x) for x in xs])
+        """The period map of many states in one threaded rollout."""
+        starts = [dict(zip(self.names, np.asarray(x) * self.scales, strict=True)) for x in xs]
+        runs = run_periods(self.sim, starts, [self.kinematics] * len(starts))
+        return np.array([[run.end[n] for n in self.names] for run in runs]) / self.scales

@@ -34,6 +34,7 @@ class Options:
     checks: bool = True        # eps sweep and timestep halving
     lateral: bool = True       # 6-DoF orbit and lateral exponents
     eps: float = EPS
+    backend: str = "auto"      # aerodynamics backend: auto, c or numpy
 
 
 def sorted_values(values: np.ndarray) -> np.ndarray:
@@ -88,7 +89,7 @@ def analyse(spec: InsectSpec, options: Options | None = None, keep_orbit: bool =
     ``"_orbit"`` too (for plots; not JSON).
     """
     options = options or Options()
-    sim = Simulator(spec, "planar")
+    sim = Simulator(spec, "planar", backend=options.backend)
     period_s = sim.period * 1e-3
     fixed = trim(sim)
     orbit = find_orbit(sim, fixed)
@@ -145,14 +146,14 @@ def analyse(spec: InsectSpec, options: Options | None = None, keep_orbit: bool =
             _rel_change(fl.exponents, v) for v in sweep.values())
         fine_spec = spec.with_values(
             {"simulation.steps_per_wingbeat": 2 * spec.simulation.steps_per_wingbeat})
-        fine = Simulator(fine_spec, "planar")
+        fine = Simulator(fine_spec, "planar", backend=options.backend)
         fine_orbit = find_orbit(fine, trim(fine))
         fine_rho = _floquet_of(fine_orbit, options.eps)[1].exponents
         diagnostics["timestep_halved_exponents"] = fine_rho
         diagnostics["timestep_halving_max_rel_change"] = _rel_change(fl.exponents, fine_rho)
     report["diagnostics"] = diagnostics
     if options.lateral:
-        report["lateral"] = _lateral(spec, fixed, fl.exponents, options.eps, period_s)
+        report["lateral"] = _lateral(spec, fixed, fl.exponents, options, period_s)
     ref = reference_for(spec.name)
     if ref is not None:
         report["reference"] = ref
@@ -164,11 +165,11 @@ def analyse(spec: InsectSpec, options: Options | None = None, keep_orbit: bool =
     return report
 
 
-def _lateral(spec: InsectSpec, fixed, longitudinal: np.ndarray, eps: float,
+def _lateral(spec: InsectSpec, fixed, longitudinal: np.ndarray, options: Options,
              period_s: float) -> dict:
-    sim = Simulator(spec, "free")
+    sim = Simulator(spec, "free", backend=options.backend)
     orbit = find_orbit(sim, fixed)
-    M, _ = _floquet_of(orbit, eps)
+    M, _ = _floquet_of(orbit, options.eps)
     names = REDUCED["free"]
     lon = [names.index(x) for x in LONGITUDINAL]
     lat = [names.index(x) for x in LATERAL]

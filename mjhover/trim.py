@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
+from mjhover import native
 from mjhover.errors import ConvergenceError, SpecError
 from mjhover.kinematics import SIDES, WingKinematics
 from mjhover.sim import Simulator, spec_kinematics
 from mjhover.spec import InsectSpec
-from mjhover.units import M_PER_S2_TO_MM_PER_MS2
 
 TRIM_TOLERANCE = 1e-10
 
@@ -57,11 +57,22 @@ def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinema
     d = sim.data
     sim.set_body_state(body_velocity or {})
     n = sim.steps_per_wingbeat
+    if sim.handler.native:
+        out = native.cycle_mean(sim.model, d, n)
+        return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],
+                         wing_weight_moment=out[6:9],
+                         per_wing_force={"left": out[9:12], "right": out[12:15]})
+    return _numpy_cycle_mean(sim, n)
+
+
+def _numpy_cycle_mean(sim: Simulator, n: int) -> CycleMean:
+    """The numpy reference of the compiled cycle mean (same phases, same sums)."""
+    d = sim.data
     force = np.zeros(3)
     moment = np.zeros(3)
     weight_moment = np.zeros(3)
     per_wing = {s: np.zeros(3) for s in SIDES}
-    g = np.array([0.0, 0.0, -sim.spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2])
+    g = sim.model.opt.gravity
     body = sim.handler.body_id
     for k in range(n):
         t = k * sim.period / n

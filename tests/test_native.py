@@ -86,3 +86,18 @@ def test_numpy_fallback_warns_once_and_runs(tmp_path):
     assert proc.stdout.split() == ["numpy", "numpy"]
     warnings = [line for line in proc.stderr.splitlines() if "using the numpy backend" in line]
     assert len(warnings) == 1 and "no compiler at install" in warnings[0]
+
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
+def test_stability_results_do_not_depend_on_the_backend(specs, name):
+    from mjhover.stability import Options, analyse
+
+    results = {}
+    for backend in ("numpy", "c"):
+        report = analyse(specs[name], Options(checks=False, lateral=False, backend=backend))
+        results[backend] = (report["floquet"]["exponents"], report["averaged"]["eigenvalues"],
+                            report["averaged_along_orbit"]["eigenvalues"])
+    for slow, fast in zip(results["numpy"], results["c"], strict=True):
+        assert np.max(np.abs(np.asarray(slow) - np.asarray(fast))) < 1e-8

@@ -1,0 +1,153 @@
+"""mjhover benchmarks: every figure measured in one run, on this machine.
+
+    python benchmarks/bench.py [--json] [--repeats N]
+
+Prints the step cost of a bare ``mj_step`` of the insect model (no callbacks), the same step
+with the numpy and the compiled aerodynamics, their ratio; the wall time of the stability
+analysis (trim, orbit, Floquet and both averaged models, no validation) per built-in insect;
+the environment's simulated wingbeats per second; and Gymnasium's Hopper-v5 steps per second
+as an outside anchor when gymnasium's MuJoCo environments are importable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco
+
+from mjhover import native
+from mjhover.callbacks import REGISTRY
+from mjhover.sim import Simulator
+from mjhover.spec import BUILTIN_INSECTS, load_spec
+from mjhover.stability import Options, analyse
+from mjhover.trim import trim
+
+
+def best_of(fn, repeats: int) -> float:
+    """Median of ``repeats`` timings of fn() (seconds)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def step_costs(name: str, steps: int, repeats: int) -> dict[str, float]:
+    """Microseconds per RK4 step of the free-body model: bare, numpy and compiled aero."""
+    spec = load_spec(name)
+    out: dict[str, float | None] = {}
+    kin = trim(Simulator(spec)).kinematics
+    gc.collect()
+    for backend in ("numpy", "c"):
+        if backend == "c" and native.library() is None:
+            out["c_aero_step_us"] = None
+            continue
+        sim = Simulator(spec, "free", backend=backend)
+        sim.set_kinematics(kin)
+        n = steps if backend == "c" else max(20, steps // 10)
+
+        def run(sim=sim, n=n):
+            sim.reset()
+            with REGISTRY.installed():
+                for _ in range(n):
+                    mujoco.mj_step(sim.model, sim.data)
+
+        out[f"{backend}_aero_step_us"] = best_of(run, repeats * (4 if backend == "c" else 1)
+                                                 ) / n * 1e6
+        if backend == "c":
+            def run_bare(sim=sim, n=n):
+                sim.reset()
+                for _ in range(n):     # no callback installed: MuJoCo alone, same model
+                    mujoco.mj_step(sim.model, sim.data)
+
+            out["bare_step_us"] = best_of(run_bare, 4 * repeats) / n * 1e6
+        del sim, run
+        gc.collect()   # a numpy handler left registered would force Python dispatch
+    if out["c_aero_step_us"] is not None:
+        out["c_over_bare"] = out["c_aero_step_us"] / out["bare_step_us"]
+        out["numpy_over_c"] = out["numpy_aero_step_us"] / out["c_aero_step_us"]
+    return out
+
+
+def stability_seconds(name: str, repeats: int) -> float:
+    spec = load_spec(name)
+    options = Options(validate=False, checks=False, lateral=False)
+    analyse(spec, options)   # warm-up: imports, thread pools
+    return best_of(lambda: analyse(spec, options), repeats)
+
+
+def env_wingbeats_per_s(name: str, wingbeats: int) -> float | None:
+    try:
+        import gymnasium as gym
+        import mjhover.envs  # noqa: F401  (registers the ids)
+    except ImportError:
+        return None
+    env = gym.make(f"mjhover/{name.capitalize()}Hover-v0")
+    env.reset(seed=0)
+    action = env.action_space.sample() * 0
+    t0 = time.perf_counter()
+    done = 0
+    for _ in range(wingbeats):
+        _, _, terminated, truncated, _ = env.step(action)
+        done += 1
+        if terminated or truncated:
+            env.reset()
+    elapsed = time.perf_counter() - t0
+    per_step = env.unwrapped.wingbeats_per_step
+    env.close()
+    return done * per_step / elapsed
+
+
+def hopper_steps_per_s(steps: int) -> float | None:
+    try:
+        import gymnasium as gym
+
+        env = gym.make("Hopper-v5")
+    except Exception:   # gymnasium's MuJoCo envs not importable here
+        return None
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args(argv)
+    result = {
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "cpus": os.cpu_count(), "python": sys.version.split()[0],
+                    "mujoco": mujoco.__version__},
+        "backend": native.backend_name(),
+    }
+    result.update(step_costs("hawkmoth", 200, args.repeats))
+    result["stability_s"] = {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS}
+    result["env_wingbeats_per_s"] = {n: env_wingbeats_per_s(n, 200) for n in BUILTIN_INSECTS}
+    result["hopper_v5_steps_per_s"] = hopper_steps_per_s(5000)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for key, value in result.items():
+            print(f"{key:>24}: {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
