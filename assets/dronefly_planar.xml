@@ -3,7 +3,7 @@
   <option timestep="0.030487804878" gravity="0 0 -0.00981" integrator="RK4">
     <flag contact="disable"/>
   </option>
-  <size nuserdata="12"/>
+  <size nuserdata="25"/>
   <visual>
     <quality shadowsize="0"/>
     <map znear="0.01" zfar="1000"/>

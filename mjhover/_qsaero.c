@@ -9,8 +9,10 @@
  * the stack, the only shared state is the read-only table, so the callbacks are re-entrant and
  * thread-safe (multi-threaded mujoco.rollout, mujoco.batch). Registration takes a lock.
  *
- * Kinematic parameters are read from d->userdata: per wing (left, right) stroke amplitude,
- * mean stroke, alpha_down, alpha_up (rad), rotation fraction, rotation timing.
+ * Kinematic parameters are read from d->userdata (layout of kinematics.py): the old and the
+ * new parameters, per wing (left, right) stroke amplitude, mean stroke, alpha_down, alpha_up
+ * (rad), rotation fraction, rotation timing; then the switch time. The joint angles blend from
+ * old to new over one period after the switch.
  */
 #include <math.h>
 #include <pthread.h>
@@ -21,6 +23,9 @@
 #define MAXSTRIP 200
 #define MAXENTRY 256
 #define NPARAM 6
+#define UD_OLD 0
+#define UD_NEW (2 * NPARAM)
+#define UD_SWITCH (4 * NPARAM)
 #define TWO_PI 6.283185307179586
 
 typedef struct {
@@ -167,6 +172,27 @@ static void joint_angles(const double* k, double t, double T, double q[3], doubl
   qdd[0] = phi[2]; qdd[1] = 0; qdd[2] = eta[2];
 }
 
+/* joint_state of kinematics.py: angles, rates, accelerations of one wing from userdata */
+static void joint_state(const double* ud, int side, double t, double T, double q[3],
+                        double qd[3], double qdd[3]) {
+  double ts = ud[UD_SWITCH];
+  const double* knew = ud + UD_NEW + NPARAM * side;
+  if (t >= ts + T) { joint_angles(knew, t, T, q, qd, qdd); return; }
+  const double* kold = ud + UD_OLD + NPARAM * side;
+  if (t < ts) { joint_angles(kold, t, T, q, qd, qdd); return; }
+  double tau = (t - ts) / T, c = cos(TWO_PI * tau), s = sin(TWO_PI * tau);
+  double b = tau - s / TWO_PI, bd = (1 - c) / T, bdd = TWO_PI * s / (T * T);
+  double qo[3], qdo[3], qddo[3], qn[3], qdn[3], qddn[3];
+  joint_angles(kold, t, T, qo, qdo, qddo);
+  joint_angles(knew, t, T, qn, qdn, qddn);
+  for (int j = 0; j < 3; j++) {
+    double dq = qn[j] - qo[j], dqd = qdn[j] - qdo[j];
+    q[j] = qo[j] + b * dq;
+    qd[j] = qdo[j] + b * dqd + bd * dq;
+    qdd[j] = qddo[j] + b * (qddn[j] - qddo[j]) + 2 * bd * dqd + bdd * dq;
+  }
+}
+
 static void axis_rotation(const double a[3], double angle, double R[9]) {
   double x = a[0], y = a[1], z = a[2], c = cos(angle), s = sin(angle), C = 1 - c;
   R[0] = c + x * x * C;     R[1] = x * y * C - z * s; R[2] = x * z * C + y * s;
@@ -195,10 +221,10 @@ static void cross3(const double a[3], const double b[3], double out[3]) {
 }
 
 /* wing orientation, angular velocity and acceleration relative to the body */
-static void wing_motion(const double* k, double t, double T, int side, double beta,
+static void wing_motion(const double* ud, double t, double T, int side, double beta,
                         double R[9], double omega[3], double omega_dot[3]) {
   double q[3], qd[3], qdd[3];
-  joint_angles(k, t, T, q, qd, qdd);
+  joint_state(ud, side, t, T, q, qd, qdd);
   static const double yaxis[3] = {0, 1, 0};
   axis_rotation(yaxis, beta, R);
   omega[0] = omega[1] = omega[2] = 0;
@@ -298,7 +324,7 @@ static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, dou
     quasi_steady_wrench(e, side, R, vel + 3, vel, force, torque);
     if (e->added_mass) {
       double Rr[9], wr[3], wdr[3], fam[3], tam[3], fb[3], tb[3];
-      wing_motion(d->userdata + NPARAM * side, d->time, e->period, side, e->beta, Rr, wr, wdr);
+      wing_motion(d->userdata, d->time, e->period, side, e->beta, Rr, wr, wdr);
       added_mass_wrench(e, side, Rr, wr, wdr, fam, tam);
       matvec3(body_rot, fam, fb);
       matvec3(body_rot, tam, tb);
@@ -345,7 +371,7 @@ void mjh_control(const mjModel* m, mjData* d) {
   double a_w[6];
   for (int side = 0; side < 2; side++) {
     double q[3], qd[3], qdd[3];
-    joint_angles(d->userdata + NPARAM * side, d->time, e->period, q, qd, qdd);
+    joint_state(d->userdata, side, d->time, e->period, q, qd, qdd);
     for (int j = 0; j < 3; j++) {
       double qj = d->qpos[e->wing_qpos[side][j]], vj = d->qvel[e->wing_dof[side][j]];
       a_w[3 * side + j] = qdd[j] + kp * (q[j] - qj) + kd * (qd[j] - vj);
@@ -394,7 +420,7 @@ int mjh_cycle_mean(const mjModel* m, mjData* d, int n, double out[15]) {
     d->time = t;
     for (int side = 0; side < 2; side++) {
       double q[3], qd[3], qdd[3];
-      joint_angles(d->userdata + NPARAM * side, t, e->period, q, qd, qdd);
+      joint_state(d->userdata, side, t, e->period, q, qd, qdd);
       for (int j = 0; j < 3; j++) {
         d->qpos[e->wing_qpos[side][j]] = q[j];
         d->qvel[e->wing_dof[side][j]] = qd[j];

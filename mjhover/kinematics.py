@@ -58,6 +58,44 @@ class WingKinematics:
 
 N_PARAMS = len(fields(WingKinematics))
 
+# Layout of the kinematic state in MjData.userdata: the parameters in force before a switch
+# (left, right), those after it (left, right), and the switch time. Between t_switch and
+# t_switch + T the joint angles blend from the old to the new kinematics with the smooth ramp
+# b = tau - sin(2 pi tau) / (2 pi), tau = (t - t_switch) / T, whose rate and acceleration
+# vanish at both ends: a parameter change never makes a wing angle, rate or acceleration jump.
+OLD, NEW, SWITCH = 0, 2 * N_PARAMS, 4 * N_PARAMS
+USERDATA_SIZE = 4 * N_PARAMS + 1
+NO_SWITCH = -1e300
+
+
+def side_offset(side: str) -> int:
+    return 0 if side == "left" else N_PARAMS
+
+
+def blend_weight(t: float, t_switch: float, period: float) -> tuple[float, float, float]:
+    """The ramp b(t) from 0 to 1 over one period after ``t_switch``, and its derivatives."""
+    tau = (t - t_switch) / period
+    c, s = math.cos(TWO_PI * tau), math.sin(TWO_PI * tau)
+    return tau - s / TWO_PI, (1 - c) / period, TWO_PI * s / period**2
+
+
+def joint_state(userdata: np.ndarray, side: str, t: float, period: float):
+    """(angles, rates, accelerations) of one wing's joints at t from the userdata layout."""
+    off = side_offset(side)
+    t_switch = float(userdata[SWITCH])
+    new = WingKinematics.from_array(userdata[NEW + off:NEW + off + N_PARAMS])
+    if t >= t_switch + period:
+        return joint_angles(new, t, period)
+    old = WingKinematics.from_array(userdata[OLD + off:OLD + off + N_PARAMS])
+    if t < t_switch:
+        return joint_angles(old, t, period)
+    b, bd, bdd = blend_weight(t, t_switch, period)
+    qo, qdo, qddo = joint_angles(old, t, period)
+    qn, qdn, qddn = joint_angles(new, t, period)
+    dq, dqd = qn - qo, qdn - qdo
+    return (qo + b * dq, qdo + b * dqd + bd * dq,
+            qddo + b * (qddn - qddo) + 2 * bd * dqd + bdd * dq)
+
 
 def stroke_angle(k: WingKinematics, t: float, period: float) -> tuple[float, float, float]:
     """Stroke angle phi and its first two time derivatives at time t (ms)."""
@@ -129,7 +167,12 @@ def wing_motion(k: WingKinematics, t: float, period: float, side: str,
     Returns ``(R, omega, omega_dot)`` with R mapping wing-frame vectors to body axes and the
     rates in body axes (rad/ms, rad/ms^2).
     """
-    q, qd, qdd = joint_angles(k, float(t), period)
+    return joint_motion(*joint_angles(k, float(t), period), side, stroke_plane_angle)
+
+
+def joint_motion(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, side: str,
+                 stroke_plane_angle: float = 0.0):
+    """:func:`wing_motion` from given joint angles, rates and accelerations."""
     axes = JOINT_AXES[side]
     R = stroke_plane_rotation(stroke_plane_angle)
     omega = np.zeros(3)

@@ -20,14 +20,13 @@ from typing import Literal
 import numpy as np
 from dm_control import mjcf
 
-from mjhover.kinematics import JOINT_AXES, N_PARAMS, SIDES, SPAN_SIGN
+from mjhover.kinematics import JOINT_AXES, SIDES, SPAN_SIGN, USERDATA_SIZE
 from mjhover.planform import WING_THICKNESS_OVER_R, planform, wing_inertia
 from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec
 from mjhover.units import M_PER_S2_TO_MM_PER_MS2, period_ms
 
 BodyJoints = Literal["planar", "free"]
 WING_JOINTS = ("stroke", "deviation", "pitch")
-USERDATA_SIZE = 2 * N_PARAMS   # kinematic parameters of both wings, see mjhover.sim
 
 
 def _quat_about_y(angle: float) -> np.ndarray:

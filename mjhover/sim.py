@@ -25,8 +25,9 @@ momentum exchanged during each flip at 500 steps per wingbeat (measured; see
 ``tests/test_sim.py``), while RK4 keeps the momentum of the isolated system to about 1e-6.
 RK4 evaluates the callbacks four times per step at the stage times.
 
-**Kinematic parameters** of both wings live in ``d.userdata`` (see :data:`USERDATA_SIZE`),
-so the callbacks are pure functions of ``(m, d)`` and each MjData can fly its own
+**Kinematic parameters** of both wings live in ``d.userdata`` (layout in
+:mod:`mjhover.kinematics`: old and new parameters and a switch time, for phase-continuous
+changes), so the callbacks are pure functions of ``(m, d)`` and each MjData can fly its own
 kinematics.
 """
 
@@ -43,12 +44,16 @@ from mjhover.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_
 from mjhover.callbacks import REGISTRY, compile_xml
 from mjhover.kinematics import (
     N_PARAMS,
+    NEW,
+    NO_SWITCH,
+    OLD,
     SIDES,
     SPAN_SIGN,
+    SWITCH,
     WingKinematics,
     cross,
-    joint_angles,
-    wing_motion,
+    joint_motion,
+    joint_state,
 )
 from mjhover.model import WING_JOINTS, BodyJoints, model_xml
 from mjhover.planform import planform
@@ -75,9 +80,9 @@ def spec_kinematics(spec: InsectSpec) -> WingKinematics:
 
 
 def read_kinematics(d: mujoco.MjData) -> dict[str, WingKinematics]:
-    """The kinematic parameters stored in ``d.userdata``."""
+    """The kinematic parameters in force after the last switch (``d.userdata``)."""
     ud = d.userdata
-    return {side: WingKinematics.from_array(ud[i * N_PARAMS:(i + 1) * N_PARAMS])
+    return {side: WingKinematics.from_array(ud[NEW + i * N_PARAMS:NEW + (i + 1) * N_PARAMS])
             for i, side in enumerate(SIDES)}
 
 
@@ -135,7 +140,6 @@ class WingHandler:
 
     def numpy_wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
         """The numpy reference of :meth:`wing_wrenches` (whatever the backend)."""
-        kin = read_kinematics(d)
         body_rot = d.xmat[self.body_id].reshape(3, 3)
         centre = d.xpos[self.body_id]
         out = {}
@@ -146,8 +150,9 @@ class WingHandler:
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, wid, vel, 0)
             force, torque = quasi_steady_wrench(self.aero[side], rot, vel[3:], vel[:3])
             if self.aero[side].added_mass:
-                r_rel, w_rel, wd_rel = wing_motion(kin[side], d.time, self.period, side,
-                                                   self.stroke_plane_angle)
+                r_rel, w_rel, wd_rel = joint_motion(
+                    *joint_state(d.userdata, side, d.time, self.period), side,
+                    self.stroke_plane_angle)
                 f_am, t_am = added_mass_wrench(self.aero[side], r_rel, w_rel, wd_rel)
                 force = force + body_rot @ f_am
                 torque = torque + body_rot @ t_am
@@ -170,10 +175,9 @@ class WingHandler:
         """Wing-joint accelerations of the drive: reference plus critically damped feedback."""
         omega = 1.0 / (DRIVE_BANDWIDTH_STEPS * m.opt.timestep)
         kp, kd = omega * omega, 2.0 * omega
-        kin = read_kinematics(d)
         acc = []
         for side in SIDES:
-            q_ref, qd_ref, qdd_ref = joint_angles(kin[side], d.time, self.period)
+            q_ref, qd_ref, qdd_ref = joint_state(d.userdata, side, d.time, self.period)
             q = d.qpos[self.wing_qpos[side]]
             qd = d.qvel[self.wing_dof[side]]
             acc.append(qdd_ref + kp * (q_ref - q) + kd * (qd_ref - qd))
@@ -236,11 +240,26 @@ class Simulator:
     # -- kinematics ---------------------------------------------------------------------
     def set_kinematics(self, left: WingKinematics, right: WingKinematics | None = None,
                        data: mujoco.MjData | None = None) -> None:
-        """Store the wing kinematic parameters (right defaults to the mirror of left)."""
+        """Store the wing kinematic parameters (right defaults to the mirror of left), in
+        force at all times (no switch)."""
         d = self.data if data is None else data
         right = left if right is None else right
-        d.userdata[:N_PARAMS] = left.to_array()
-        d.userdata[N_PARAMS:] = right.to_array()
+        for block in (OLD, NEW):
+            d.userdata[block:block + N_PARAMS] = left.to_array()
+            d.userdata[block + N_PARAMS:block + 2 * N_PARAMS] = right.to_array()
+        d.userdata[SWITCH] = NO_SWITCH
+
+    def schedule_kinematics(self, left: WingKinematics, right: WingKinematics | None = None,
+                            t_switch: float | None = None,
+                            data: mujoco.MjData | None = None) -> None:
+        """Switch to new parameters phase-continuously: the wings blend from the parameters in
+        force now to these over one period starting at ``t_switch`` (default: now)."""
+        d = self.data if data is None else data
+        right = left if right is None else right
+        d.userdata[OLD:OLD + 2 * N_PARAMS] = d.userdata[NEW:NEW + 2 * N_PARAMS]
+        d.userdata[NEW:NEW + N_PARAMS] = left.to_array()
+        d.userdata[NEW + N_PARAMS:NEW + 2 * N_PARAMS] = right.to_array()
+        d.userdata[SWITCH] = d.time if t_switch is None else t_switch
 
     def kinematics(self, data: mujoco.MjData | None = None) -> dict[str, WingKinematics]:
         return read_kinematics(self.data if data is None else data)
@@ -248,9 +267,8 @@ class Simulator:
     def place_wings(self, t: float, data: mujoco.MjData | None = None) -> None:
         """Put the wing joints exactly on the analytic kinematics (angles and rates) at t (ms)."""
         d = self.data if data is None else data
-        kin = read_kinematics(d)
         for side in SIDES:
-            q, qd, _ = joint_angles(kin[side], t, self.period)
+            q, qd, _ = joint_state(d.userdata, side, t, self.period)
             d.qpos[self.handler.wing_qpos[side]] = q
             d.qvel[self.handler.wing_dof[side]] = qd
 
@@ -360,8 +378,8 @@ class Simulator:
         return np.concatenate([d.qpos[self.handler.wing_qpos[s]] for s in SIDES])
 
     def wing_reference(self, t: float, data: mujoco.MjData | None = None) -> np.ndarray:
-        kin = self.kinematics(data)
-        return np.concatenate([joint_angles(kin[s], t, self.period)[0] for s in SIDES])
+        d = self.data if data is None else data
+        return np.concatenate([joint_state(d.userdata, s, t, self.period)[0] for s in SIDES])
 
 
 def _forget(model_id: int, model_address: int) -> None:

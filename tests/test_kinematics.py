@@ -70,3 +70,31 @@ def test_left_and_right_wings_are_mirror_images():
         assert np.allclose(mirror @ Rl[:, 2], Rr[:, 2])
         assert np.allclose(-(mirror @ wl), wr)   # angular velocity is an axial vector
     assert np.allclose(joint_angles(K, 3.0, T)[0], joint_angles(K, 3.0 + T, T)[0])
+
+
+def test_a_scheduled_change_is_phase_continuous():
+    """Blending old to new over a period: angles, rates and accelerations never jump, and the
+    new kinematics hold exactly once the blend is over."""
+    from mjhover.kinematics import USERDATA_SIZE, joint_state
+
+    new = K.with_changes(stroke_amplitude=K.stroke_amplitude + 0.2, mean_stroke=0.1,
+                         alpha_down=K.alpha_down + 0.15, alpha_up=K.alpha_up - 0.1)
+    ud = np.zeros(USERDATA_SIZE)
+    ud[0:6] = ud[6:12] = K.to_array()
+    ud[12:18] = ud[18:24] = new.to_array()
+    t_switch = 2 * T
+    ud[24] = t_switch
+    h = 1e-6
+    for t in np.linspace(t_switch - 0.01, t_switch + T + 0.01, 301):
+        q, qd, qdd = joint_state(ud, "left", t, T)
+        qm, qdm, _ = joint_state(ud, "left", t - h, T)
+        qp, qdp, _ = joint_state(ud, "left", t + h, T)
+        assert np.allclose(qd, (qp - qm) / (2 * h), atol=1e-5)
+        assert np.allclose(qdd, (qdp - qdm) / (2 * h), atol=1e-4)
+    for edge in (t_switch, t_switch + T):
+        before = joint_state(ud, "left", edge - 1e-9, T)
+        after = joint_state(ud, "left", edge + 1e-9, T)
+        for a, b in zip(before, after, strict=True):
+            assert np.allclose(a, b, atol=1e-6)
+    later = t_switch + 1.5 * T
+    assert np.array_equal(joint_state(ud, "left", later, T)[0], joint_angles(new, later, T)[0])

@@ -34,7 +34,7 @@ def test_xml_loads_in_plain_mujoco_with_the_spec_masses(name, joints):
     rot = d.ximat[body].reshape(3, 3)
     inertia_world = rot @ np.diag(m.body_inertia[body]) @ rot.T
     assert inertia_world[1, 1] == pytest.approx(m.body_mass[body] * (a * a + b * b) / 5)
-    assert m.nu == 6 and m.nuserdata == 12
+    assert m.nu == 6 and m.nuserdata == 25
     assert m.nv == (12 if joints == "free" else 9)
     for side in ("left", "right"):
         for j in ("stroke", "deviation", "pitch"):

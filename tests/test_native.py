@@ -42,6 +42,9 @@ def test_forces_agree_on_random_states(pairs, trims, name, phase, body, wings, p
                                               stroke_amplitude=1.2 + params[3])
     d = mujoco.MjData(ref.model)
     ref.set_kinematics(kin, kin.with_changes(alpha_down=params[1]), data=d)
+    # a phase-continuous switch in progress: old and new kinematics blend
+    ref.schedule_kinematics(kin.with_changes(alpha_up=params[0]), kin,
+                            t_switch=(phase - 0.4) * ref.period, data=d)
     U = 3.0
     keys = ("u", "w", "q", "theta", "v", "p", "r", "phi")
     scale = {"u": U, "w": U, "v": U, "q": 0.05, "p": 0.05, "r": 0.05, "theta": 0.8, "phi": 0.8}
