@@ -86,7 +86,7 @@ def test_a_scheduled_change_is_phase_continuous():
     ud[24] = t_switch
     h = 1e-6
     for t in np.linspace(t_switch - 0.01, t_switch + T + 0.01, 301):
-        q, qd, qdd = joint_state(ud, "left", t, T)
+        _, qd, qdd = joint_state(ud, "left", t, T)
         qm, qdm, _ = joint_state(ud, "left", t - h, T)
         qp, qdp, _ = joint_state(ud, "left", t + h, T)
         assert np.allclose(qd, (qp - qm) / (2 * h), atol=1e-5)
