@@ -137,6 +137,18 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_render(args: argparse.Namespace) -> int:
+    from mjhover.render import render_flight
+    from mjhover.spec import load_spec
+
+    if not args.out.endswith((".mp4", ".gif")):
+        raise SpecError(f"--out: {args.out!r} must end in .mp4 or .gif")
+    path = render_flight(load_spec(args.insect), args.cycles, args.out, perturb=args.perturb,
+                         frames_per_wingbeat=args.frames_per_wingbeat, fps=args.fps)
+    print(f"wrote {path}")
+    return 0
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     import mujoco
 
@@ -200,6 +212,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-lateral", action="store_true",
                    help="skip the 6-DoF orbit and the lateral exponents")
     p.set_defaults(func=_cmd_stability)
+
+    p = sub.add_parser("render", help="video of the hover limit cycle (tracking camera)")
+    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("--cycles", type=_positive_float, required=True, help="wingbeats to film")
+    p.add_argument("--out", required=True, help="FILE.mp4 or FILE.gif")
+    p.add_argument("--perturb", type=parse_assignments, default={},
+                   help="initial perturbation, e.g. q=0.05 (Sun's non-dimensional units)")
+    p.add_argument("--frames-per-wingbeat", type=_positive_int, default=10)
+    p.add_argument("--fps", type=_positive_int, default=25)
+    p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("info", help="versions and the aerodynamics backend")
     p.set_defaults(func=_cmd_info)

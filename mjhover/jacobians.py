@@ -139,7 +139,7 @@ def _reduced_jacobian(orbit: Orbit, qpos0: np.ndarray, qvel0: np.ndarray,
     m = sim.model
     body = sim.handler.body_dofs
     nb = len(body)
-    pm = PeriodMap(orbit)
+    pm = PeriodMap.of(orbit)
     d = mujoco.MjData(m)
     cols = []
     for j in range(2 * nb):

@@ -68,6 +68,15 @@ USERDATA_SIZE = 4 * N_PARAMS + 1
 NO_SWITCH = -1e300
 
 
+def pack_userdata(old: tuple[WingKinematics, WingKinematics],
+                  new: tuple[WingKinematics, WingKinematics] | None = None,
+                  t_switch: float = NO_SWITCH) -> np.ndarray:
+    """A userdata row: (left, right) kinematics before and after a switch at ``t_switch``."""
+    new = old if new is None else new
+    return np.concatenate([old[0].to_array(), old[1].to_array(), new[0].to_array(),
+                           new[1].to_array(), [t_switch]])
+
+
 def side_offset(side: str) -> int:
     return 0 if side == "left" else N_PARAMS
 

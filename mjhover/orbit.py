@@ -54,11 +54,20 @@ class PeriodRun:
     names: tuple[str, ...] = ()
 
 
-def run_period(sim: Simulator, start: dict[str, float], kinematics: WingKinematics,
+def _apply_kinematics(sim: Simulator, kinematics: WingKinematics | np.ndarray,
+                      d: mujoco.MjData) -> None:
+    if isinstance(kinematics, WingKinematics):
+        sim.set_kinematics(kinematics, data=d)
+    else:
+        d.userdata[:] = kinematics
+
+
+def run_period(sim: Simulator, start: dict[str, float],
+               kinematics: WingKinematics | np.ndarray,
                data: mujoco.MjData | None = None, record: bool = False) -> PeriodRun:
     """Fly one period from ``start`` (body state, simulation units) at phase 0."""
     d = sim.data if data is None else data
-    sim.set_kinematics(kinematics, data=d)
+    _apply_kinematics(sim, kinematics, d)
     sim.reset(start, time=0.0, data=d)
     n = sim.steps_per_wingbeat
     names = REDUCED[sim.body_joints] + POSITIONS[sim.body_joints]
@@ -93,12 +102,13 @@ def threads() -> int:
 
 
 def run_periods(sim: Simulator, starts: list[dict[str, float]],
-                kinematics: list[WingKinematics]) -> list[PeriodRun]:
+                kinematics: list[WingKinematics | np.ndarray]) -> list[PeriodRun]:
     """:func:`run_period` for many starts at once: one threaded ``mujoco.rollout`` call.
 
     The kinematic parameters travel as the rollout's per-step "control" (``d.userdata``), so
-    each start may fly its own kinematics. Falls back to serial runs on the numpy backend
-    (Python callbacks cannot run in rollout threads).
+    each start may fly its own kinematics: a WingKinematics (both wings, no switch) or a whole
+    userdata row (see mjhover.kinematics, e.g. a switch at t = 0). Falls back to serial runs
+    on the numpy backend (Python callbacks cannot run in rollout threads).
     """
     if not sim.handler.native:
         return [run_period(sim, st, k) for st, k in zip(starts, kinematics, strict=True)]
@@ -107,7 +117,7 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
     x0 = np.zeros((len(starts), mujoco.mj_stateSize(m, STATE)))
     controls = np.zeros((len(starts), 1, m.nuserdata))
     for i, (start, kin) in enumerate(zip(starts, kinematics, strict=True)):
-        sim.set_kinematics(kin, data=scratch)
+        _apply_kinematics(sim, kin, scratch)
         sim.reset(start, time=0.0, data=scratch)
         mujoco.mj_getState(m, scratch, x0[i], STATE)
         controls[i, 0] = scratch.userdata
@@ -304,20 +314,25 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
 
 
 class PeriodMap:
-    """The orbit's period map in non-dimensional coordinates ``names`` (reduced + positions).
+    """A period map in non-dimensional coordinates ``names`` (reduced + positions).
 
     ``__call__(x)`` flies one period from the non-dimensional state x at phase 0 with the
-    orbit's kinematics and returns the non-dimensional state at the end; ``batch`` maps rows.
+    given kinematics and returns the non-dimensional state at the end; ``batch`` maps rows.
+    ``x0`` is the reference state (the orbit's). Build it from an orbit with :meth:`of`.
     """
 
-    def __init__(self, orbit: Orbit, names: tuple[str, ...] | None = None,
-                 sim: Simulator | None = None):
-        self.sim = sim or orbit.sim
-        self.kinematics = orbit.kinematics
-        self.names = names or (REDUCED[self.sim.body_joints] + POSITIONS[self.sim.body_joints])
-        self.scales = state_scales(self.sim, self.names)
-        self.x0 = np.array([orbit.state.get(n, 0.0) for n in self.names]) / self.scales
-        self._data = mujoco.MjData(self.sim.model)
+    def __init__(self, sim: Simulator, kinematics: WingKinematics | np.ndarray,
+                 state: dict[str, float], names: tuple[str, ...] | None = None):
+        self.sim = sim
+        self.kinematics = kinematics
+        self.names = names or (REDUCED[sim.body_joints] + POSITIONS[sim.body_joints])
+        self.scales = state_scales(sim, self.names)
+        self.x0 = np.array([state.get(n, 0.0) for n in self.names]) / self.scales
+        self._data = mujoco.MjData(sim.model)
+
+    @classmethod
+    def of(cls, orbit: Orbit, names: tuple[str, ...] | None = None) -> PeriodMap:
+        return cls(orbit.sim, orbit.kinematics, orbit.state, names)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         start = dict(zip(self.names, np.asarray(x) * self.scales, strict=True))

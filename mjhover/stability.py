@@ -76,7 +76,7 @@ def mode_table(rho: np.ndarray, vectors: np.ndarray, names: tuple[str, ...],
 
 
 def _floquet_of(orbit: Orbit, eps: float) -> tuple[np.ndarray, object]:
-    pm = PeriodMap(orbit)
+    pm = PeriodMap.of(orbit)
     M = monodromy(pm, pm.x0, eps, batch_map=pm.batch)
     n = len(REDUCED[orbit.sim.body_joints])
     return M, exponents(M[:n, :n])

@@ -163,6 +163,6 @@ def test_simulate_records_and_saves(specs, trims, tmp_path):
         specs["dronefly"].kinematics.stroke_amplitude_deg) * 0.164 * 0.534 * 11.2)
     for suffix in (".npz", ".csv"):
         path = result.save(tmp_path / f"run{suffix}")
-        assert path.exists() and not list(tmp_path.glob(".*tmp"))
+        assert path.exists() and not list(tmp_path.glob(".*.tmp*"))
     loaded = np.load(tmp_path / "run.npz")
     assert np.array_equal(loaded["aero_fz_world_mN"], cols["aero_fz_world_mN"])

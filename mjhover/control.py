@@ -1,0 +1,80 @@
+"""A stabilising baseline from the stability analysis: discrete LQR on the wingbeat map.
+
+Around the hover limit cycle, sampled once per wingbeat at phase 0, the insect is the discrete
+system ``x+ = A x + B_old u_prev + B_new u``: A is the monodromy matrix (positions included,
+so the controller also holds the hover point), and the input matrices are central finite
+differences of the period map with respect to the action, which the environment applies
+phase-continuously by blending from the previous action (``u_prev``) to the new one over the
+wingbeat. With the augmented state ``z = [x, u_prev]`` the gain comes from scipy's discrete
+Riccati solver. States and inputs are non-dimensional (Sun's units; the env's normalised
+actions).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import linalg
+
+from mjhover.envs.hover import HoverEnv, action_to_kinematics
+from mjhover.floquet import monodromy
+from mjhover.kinematics import pack_userdata
+from mjhover.orbit import PeriodMap, run_periods
+
+
+class PeriodicLQR:
+    """LQR policy for a :class:`~mjhover.envs.hover.HoverEnv` stepping one wingbeat at a time.
+
+    ``policy = PeriodicLQR(env)``; then ``action = policy(env)`` before every ``env.step``.
+    ``state_weight`` and ``action_weight`` scale the identity LQR weights; ``eps`` is the
+    finite-difference step (non-dimensional state, normalised action).
+    """
+
+    def __init__(self, env: HoverEnv, state_weight: float = 1.0, action_weight: float = 1.0,
+                 eps: float = 1e-4):
+        env = getattr(env, "unwrapped", env)
+        if env.wingbeats_per_step != 1:
+            raise ValueError("PeriodicLQR needs wingbeats_per_step == 1")
+        self.sim = env.sim
+        hover = env.hover
+        self.period_map = PeriodMap(self.sim, hover.kinematics, hover.state)
+        pm = self.period_map
+        self.A = monodromy(pm, pm.x0, eps, batch_map=pm.batch)
+        n_u = env.action_space.shape[0]
+        h = hover.kinematics
+        rows, starts = [], []
+        for j in range(n_u):
+            for sign in (1.0, -1.0):
+                du = np.zeros(n_u)
+                du[j] = sign * eps
+                moved = action_to_kinematics(h, du, env.action_scale)
+                rows.append(pack_userdata(moved, (h, h), 0.0))      # u_prev = du
+                rows.append(pack_userdata((h, h), moved, 0.0))      # u = du
+        starts = [dict(hover.state)] * len(rows)
+        runs = run_periods(self.sim, starts, rows)
+        ends = np.array([[r.end[n] for n in pm.names] for r in runs]) / pm.scales
+        ends = ends.reshape(n_u, 2, 2, -1)   # action, sign, (old, new), state
+        self.B_old = ((ends[:, 0, 0] - ends[:, 1, 0]) / (2 * eps)).T
+        self.B_new = ((ends[:, 0, 1] - ends[:, 1, 1]) / (2 * eps)).T
+        n_x = self.A.shape[0]
+        A_aug = np.block([[self.A, self.B_old], [np.zeros((n_u, n_x + n_u))]])
+        B_aug = np.vstack([self.B_new, np.eye(n_u)])
+        Q = np.diag(np.concatenate([state_weight * np.ones(n_x), 1e-3 * np.ones(n_u)]))
+        R = action_weight * np.eye(n_u)
+        P = linalg.solve_discrete_are(A_aug, B_aug, Q, R)
+        self.K = np.linalg.solve(R + B_aug.T @ P @ B_aug, B_aug.T @ P @ A_aug)
+        self.closed_loop_multipliers = np.linalg.eigvals(A_aug - B_aug @ self.K)
+        self.hover_state = hover.state
+        self.u_prev = np.zeros(n_u)
+
+    def reset(self) -> None:
+        self.u_prev = np.zeros_like(self.u_prev)
+
+    def __call__(self, env: HoverEnv) -> np.ndarray:
+        """The action for the current state (call at the start of every wingbeat)."""
+        env = getattr(env, "unwrapped", env)
+        state = env.sim.body_state()
+        pm = self.period_map
+        x = np.array([state[n] for n in pm.names]) / pm.scales - pm.x0
+        u = np.clip(-self.K @ np.concatenate([x, self.u_prev]), -1.0, 1.0)
+        self.u_prev = u
+        return u.astype(np.float32)

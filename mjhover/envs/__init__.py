@@ -1,0 +1,24 @@
+"""Gymnasium environments for hover control (registered on ``import mjhover``).
+
+Ids: ``mjhover/DroneflyHover-v0`` and ``mjhover/HawkmothHover-v0`` (6 DoF), and
+``mjhover/DroneflyHoverPlanar-v0`` and ``mjhover/HawkmothHoverPlanar-v0`` (sagittal plane).
+``gymnasium.make("mjhover:mjhover/HawkmothHover-v0")`` works without importing mjhover first.
+See :class:`mjhover.envs.hover.HoverEnv` for the documentation.
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+IDS = {
+    "mjhover/DroneflyHover-v0": {"insect": "dronefly", "body": "free"},
+    "mjhover/HawkmothHover-v0": {"insect": "hawkmoth", "body": "free"},
+    "mjhover/DroneflyHoverPlanar-v0": {"insect": "dronefly", "body": "planar"},
+    "mjhover/HawkmothHoverPlanar-v0": {"insect": "hawkmoth", "body": "planar"},
+}
+MAX_EPISODE_WINGBEATS = 500
+
+for env_id, kwargs in IDS.items():
+    if env_id not in registry:
+        register(id=env_id, entry_point="mjhover.envs.hover:HoverEnv", kwargs=kwargs,
+                 max_episode_steps=MAX_EPISODE_WINGBEATS)

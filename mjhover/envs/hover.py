@@ -1,0 +1,276 @@
+"""The hover environment: Gymnasium's MujocoEnv on mjhover's physics."""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+from gymnasium import spaces, utils
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+from mjhover.aero import reference_velocity
+from mjhover.callbacks import REGISTRY
+from mjhover.errors import SpecError
+from mjhover.kinematics import WingKinematics
+from mjhover.model import asset_path
+from mjhover.orbit import REDUCED, find_orbit, state_scales
+from mjhover.sim import Simulator
+from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec, resolve_insect
+
+ACTIONS = {
+    "planar": ("stroke_amplitude", "mean_stroke", "alpha_symmetric", "alpha_differential"),
+    "free": ("stroke_amplitude", "mean_stroke", "alpha_symmetric", "alpha_differential",
+             "stroke_amplitude_asymmetric", "mean_stroke_asymmetric", "alpha_asymmetric"),
+}
+
+
+@dataclass(frozen=True)
+class Hover:
+    """The hover limit cycle an environment is built around (simulation units)."""
+
+    kinematics: WingKinematics
+    state: dict[str, float]
+    residual: float
+
+
+_HOVER_CACHE: dict[tuple[str, str, str], Hover] = {}
+
+
+def hover_cycle(spec: InsectSpec, body: str) -> Hover:
+    """The free-flight hover orbit of a spec (computed once per process)."""
+    key = (spec.name, str(spec.path), body)
+    if key not in _HOVER_CACHE:
+        orbit = find_orbit(Simulator(spec, body))
+        _HOVER_CACHE[key] = Hover(kinematics=orbit.kinematics, state=dict(orbit.state),
+                                  residual=orbit.residual)
+    return _HOVER_CACHE[key]
+
+
+def action_to_kinematics(hover: WingKinematics, action: np.ndarray,
+                         scale: float) -> tuple[WingKinematics, WingKinematics]:
+    """(left, right) kinematics for a normalised action (see the HoverEnv table)."""
+    a = np.zeros(7)
+    a[:len(action)] = np.clip(action, -1.0, 1.0)
+    common = {
+        "stroke_amplitude": hover.stroke_amplitude + scale * a[0],
+        "mean_stroke": hover.mean_stroke + scale * a[1],
+        "alpha_down": hover.alpha_down + scale * (a[2] + a[3]),
+        "alpha_up": hover.alpha_up + scale * (a[2] - a[3]),
+    }
+    sides = []
+    for sign in (1.0, -1.0):   # left, right
+        sides.append(hover.with_changes(
+            stroke_amplitude=common["stroke_amplitude"] + sign * 0.5 * scale * a[4],
+            mean_stroke=common["mean_stroke"] + sign * 0.5 * scale * a[5],
+            alpha_down=common["alpha_down"] + sign * 0.5 * scale * a[6],
+            alpha_up=common["alpha_up"] + sign * 0.5 * scale * a[6]))
+    return sides[0], sides[1]
+
+
+def display_available() -> bool:
+    """Whether an on-screen window can open (human rendering); False on a headless machine."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class HoverEnv(MujocoEnv, utils.EzPickle):
+    """Hold a flapping insect at a hover point.
+
+    A dronefly or a hawkmoth (or any spec file) flies on mjhover's physics: a MuJoCo
+    multibody model with prescribed, actuated wings and quasi-steady aerodynamics. The action
+    changes the wing kinematics around the hover limit cycle; each step is one wingbeat by
+    default. Hover is unstable (an oscillatory mode grows within tens of wingbeats), so doing
+    nothing loses the insect.
+
+    ## Action Space
+    ``Box(-1, 1, (n,))``, scaled by ``action_scale_deg`` around the hover kinematics and
+    applied phase-continuously (the wings blend to the new kinematics over the next wingbeat):
+
+    | index | meaning | effect |
+    |---|---|---|
+    | 0 | stroke amplitude | +-scale on Phi, both wings |
+    | 1 | mean stroke angle | +-scale on phi_bar, both wings (pitch) |
+    | 2 | symmetric angle of attack | +-scale on alpha_d and alpha_u |
+    | 3 | differential angle of attack | +scale on alpha_d, -scale on alpha_u |
+    | 4 | stroke amplitude asymmetry (6 DoF) | left +scale/2, right -scale/2 (roll) |
+    | 5 | mean stroke asymmetry (6 DoF) | left +scale/2, right -scale/2 (yaw) |
+    | 6 | angle of attack asymmetry (6 DoF) | left +scale/2, right -scale/2 |
+
+    ## Observation Space
+    ``Box(-inf, inf)``, non-dimensional: position error from the hover target in body lengths
+    (x, y, z; planar: x, z), body-axis velocity in U = 2 Phi n r2 (u, v, w; planar: u, w),
+    attitude in rad (roll, pitch from the reference, yaw; planar: pitch), angular rates times
+    the wingbeat period (p, q, r; planar: q), and the wingbeat phase as (sin, cos).
+    14 values in 6 DoF, 8 planar.
+
+    ## Rewards
+    ``alive_reward - position_weight |pos|^2 - attitude_weight |att|^2 - ctrl_weight |a|^2``
+    per step (positions in body lengths, angles in rad); ``info`` carries each term as
+    ``reward_alive``, ``reward_position``, ``reward_attitude``, ``reward_ctrl``.
+
+    ## Episode End
+    Terminates when |pitch| or |roll| exceeds ``max_attitude_deg`` (default 90) or the
+    position error exceeds ``max_position_error_body_lengths`` (default 3). Truncation is left
+    to TimeLimit (500 steps for the registered ids).
+
+    ## Starting State
+    The hover limit cycle at phase 0 plus uniform noise of ``reset_noise_scale`` (in the
+    non-dimensional units of the state) on every velocity, rate and angle. Seeds reproduce it.
+
+    ## Arguments
+    | argument | default | meaning |
+    |---|---|---|
+    | ``insect`` | ``"hawkmoth"`` | built-in name or spec file path |
+    | ``body`` | ``"free"`` | ``"free"`` (6 DoF) or ``"planar"`` |
+    | ``wingbeats_per_step`` | 1 | control period, whole wingbeats |
+    | ``action_scale_deg`` | 5.0 | angle change of a unit action |
+    | ``reset_noise_scale`` | 0.005 | start noise, non-dimensional |
+    | ``alive_reward`` | 1.0 | reward per step alive |
+    | ``position_weight`` | 1.0 | weight of the squared position error |
+    | ``attitude_weight`` | 1.0 | weight of the squared attitude error |
+    | ``ctrl_weight`` | 0.01 | weight of the squared action |
+    | ``max_attitude_deg`` | 90.0 | termination attitude |
+    | ``max_position_error_body_lengths`` | 3.0 | termination distance |
+    | ``render_mode``, ``width``, ``height`` | | as MujocoEnv |
+    | ``camera_name`` | ``"track"`` | the model's camera following the insect |
+
+    Rendering works headless with ``MUJOCO_GL=egl`` (set by ``import mjhover`` unless the user
+    chose another backend); ``human`` is offered only where a display exists (on a headless
+    machine GLFW would abort the process). Each environment owns its model, and the callback
+    registry dispatches on it, so environments in one process never see each other's forces.
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "depth_array"]
+                                + (["human"] if display_available() else [])}
+
+    def __init__(self, insect: str = "hawkmoth", body: str = "free", wingbeats_per_step: int = 1,
+                 action_scale_deg: float = 5.0, reset_noise_scale: float = 0.005,
+                 alive_reward: float = 1.0, position_weight: float = 1.0,
+                 attitude_weight: float = 1.0, ctrl_weight: float = 0.01,
+                 max_attitude_deg: float = 90.0, max_position_error_body_lengths: float = 3.0,
+                 render_mode: str | None = None, width: int = 480, height: int = 480,
+                 camera_name: str | None = "track", **kwargs: Any):
+        utils.EzPickle.__init__(self, insect, body, wingbeats_per_step, action_scale_deg,
+                                reset_noise_scale, alive_reward, position_weight,
+                                attitude_weight, ctrl_weight, max_attitude_deg,
+                                max_position_error_body_lengths, render_mode, width, height,
+                                camera_name, **kwargs)
+        if body not in ACTIONS:
+            raise SpecError(f"body: {body!r} is not one of free, planar")
+        if int(wingbeats_per_step) != wingbeats_per_step or wingbeats_per_step < 1:
+            raise SpecError(f"wingbeats_per_step: must be a whole number >= 1, "
+                            f"got {wingbeats_per_step}")
+        self.spec = load_spec(insect)
+        self.body = body
+        self.sim = Simulator(self.spec, body)
+        self.hover = hover_cycle(self.spec, body)
+        self.wingbeats_per_step = int(wingbeats_per_step)
+        self.action_scale = np.radians(action_scale_deg)
+        self.reset_noise_scale = reset_noise_scale
+        self.weights = {"alive": alive_reward, "position": position_weight,
+                        "attitude": attitude_weight, "ctrl": ctrl_weight}
+        self.max_attitude = np.radians(max_attitude_deg)
+        self.max_position_error = max_position_error_body_lengths
+        self.body_length = self.spec.body.length_mm
+        self.U = reference_velocity(self.spec)
+        self.period = self.sim.period
+        self.state_names = REDUCED[body]
+        n_frames = self.wingbeats_per_step * self.sim.steps_per_wingbeat
+        dt_s = self.sim.timestep * n_frames * 1e-3
+        self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / dt_s))}
+        n_obs = 14 if body == "free" else 8
+        model_path = (asset_path(self.spec.name, body)
+                      if insect in BUILTIN_INSECTS else resolve_insect(insect))
+        MujocoEnv.__init__(
+            self, str(model_path), n_frames,
+            observation_space=spaces.Box(-np.inf, np.inf, (n_obs,), np.float64),
+            render_mode=render_mode, width=width, height=height, camera_name=camera_name,
+            default_camera_config={"trackbodyid": 1, "distance": 4 * self.body_length,
+                                   "elevation": -10.0, "azimuth": 90.0}, **kwargs)
+
+    # -- MujocoEnv hooks ----------------------------------------------------------------
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        model = self.sim.model
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        return model, self.sim.data
+
+    def _set_action_space(self) -> spaces.Box:
+        n = len(ACTIONS[self.body])
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
+        return self.action_space
+
+    @property
+    def dt(self) -> float:
+        """Seconds per step (the model runs in milliseconds)."""
+        return self.model.opt.timestep * self.frame_skip * 1e-3
+
+    def reset_model(self) -> np.ndarray:
+        noise = self.reset_noise_scale
+        scales = state_scales(self.sim, self.state_names)
+        start = dict(self.hover.state)
+        for name, scale in zip(self.state_names, scales, strict=True):
+            start[name] = start.get(name, 0.0) + scale * self.np_random.uniform(-noise, noise)
+        self.sim.set_kinematics(self.hover.kinematics)
+        self.sim.reset(start, time=0.0)
+        self._last_action = np.zeros(self.action_space.shape)
+        return self._get_obs()
+
+    def step(self, action: np.ndarray):
+        action = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        left, right = action_to_kinematics(self.hover.kinematics, action, self.action_scale)
+        self.sim.schedule_kinematics(left, right, t_switch=self.data.time)
+        with REGISTRY.installed():
+            mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        self._last_action = action
+        obs = self._get_obs()
+        state = self.sim.body_state()
+        pos_err = self._position_error(state)
+        att = self._attitude(state)
+        terms = {
+            "reward_alive": self.weights["alive"],
+            "reward_position": -self.weights["position"] * float(pos_err @ pos_err),
+            "reward_attitude": -self.weights["attitude"] * float(att @ att),
+            "reward_ctrl": -self.weights["ctrl"] * float(action @ action),
+        }
+        finite = bool(np.all(np.isfinite(obs)))
+        terminated = bool(not finite or np.max(np.abs(att[:2] if self.body == "free" else att))
+                          > self.max_attitude or np.linalg.norm(pos_err) > self.max_position_error)
+        info = {**terms, "position_error_body_lengths": float(np.linalg.norm(pos_err)),
+                "attitude_error_deg": float(np.degrees(np.max(np.abs(att)))),
+                "wingbeats": self.data.time / self.period}
+        if self.render_mode == "human":
+            self.render()
+        return obs, sum(terms.values()), terminated, False, info
+
+    # -- observation --------------------------------------------------------------------
+    def _position_error(self, state: dict[str, float]) -> np.ndarray:
+        keys = ("x", "y", "z") if self.body == "free" else ("x", "z")
+        return np.array([state[k] - self.hover.state.get(k, 0.0) for k in keys]) / (
+            self.body_length)
+
+    def _attitude(self, state: dict[str, float]) -> np.ndarray:
+        if self.body == "free":
+            return np.array([state["phi"], state["theta"], state["psi"]])
+        return np.array([state["theta"]])
+
+    def _get_obs(self) -> np.ndarray:
+        state = self.sim.body_state()
+        T, U = self.period, self.U
+        if self.body == "free":
+            vel = np.array([state["u"], state["v"], state["w"]]) / U
+            rates = np.array([state["p"], state["q"], state["r"]]) * T
+        else:
+            vel = np.array([state["u"], state["w"]]) / U
+            rates = np.array([state["q"]]) * T
+        phase = 2 * np.pi * (self.data.time / T)
+        return np.concatenate([self._position_error(state), vel, self._attitude(state), rates,
+                               [np.sin(phase), np.cos(phase)]])
+
+    def _get_reset_info(self) -> dict[str, float]:
+        return {"wingbeats": 0.0}

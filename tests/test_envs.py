@@ -1,0 +1,155 @@
+"""Gymnasium and dm_control environments and the periodic LQR baseline."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import mjhover
+from mjhover.cli import main
+from mjhover.control import PeriodicLQR
+
+IDS = list(mjhover.envs.IDS)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_check_env_passes_with_rendering(env_id):
+    env = gym.make(env_id, render_mode="rgb_array")
+    check_env(env.unwrapped, skip_render_check=False)
+    env.close()
+
+
+def test_make_without_prior_import():
+    code = ("import gymnasium as gym; env = gym.make('mjhover:mjhover/HawkmothHover-v0'); "
+            "obs, _ = env.reset(seed=0); print(obs.shape)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "MUJOCO_GL": "egl"})
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().endswith("(14,)")
+
+
+def rollout(env, steps=6, seed=3):
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, *_ = env.step(env.action_space.sample())
+        out.append(obs)
+    return np.array(out)
+
+
+def test_same_seed_same_trajectory_and_isolation():
+    hawk = gym.make("mjhover/HawkmothHover-v0")
+    drone = gym.make("mjhover/DroneflyHover-v0")
+    alone = {"hawk": rollout(hawk), "drone": rollout(drone)}
+    assert np.array_equal(rollout(hawk), alone["hawk"])          # same seed, same episode
+    assert not np.array_equal(rollout(hawk, seed=4), alone["hawk"])
+    # interleaved in one process, each gives what it gives alone
+    for env in (hawk, drone):
+        env.reset(seed=3)
+        env.action_space.seed(3)
+    mixed = {"hawk": [], "drone": []}
+    for _ in range(6):
+        for name, env in (("hawk", hawk), ("drone", drone)):
+            obs, *_ = env.step(env.action_space.sample())
+            mixed[name].append(obs)
+    for name in mixed:
+        assert np.array_equal(np.array(mixed[name]), alone[name][1:])
+
+
+@pytest.mark.parametrize("vector", [gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv])
+def test_vector_envs_with_four_copies(vector):
+    envs = vector([lambda: gym.make("mjhover/DroneflyHoverPlanar-v0") for _ in range(4)])
+    obs, _ = envs.reset(seed=0)
+    assert obs.shape == (4, 8)
+    for _ in range(3):
+        obs, reward, *_ = envs.step(envs.action_space.sample())
+    assert obs.shape == (4, 8) and reward.shape == (4,) and np.all(np.isfinite(obs))
+    assert len(set(map(tuple, np.round(obs, 12)))) == 4   # seeds 0..3: distinct episodes
+    envs.close()
+
+
+def test_rendered_frame_shows_the_insect(tmp_path):
+    import imageio
+
+    env = gym.make("mjhover/HawkmothHover-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    path = tmp_path / "frame.png"
+    imageio.imwrite(path, frame)
+    assert path.stat().st_size > 1000
+    sky = np.median(frame.reshape(-1, 3), axis=0)
+    differs = np.abs(frame.astype(int) - sky).sum(axis=2) > 60
+    assert 0.01 < differs.mean() < 0.8            # the insect covers part of the view
+    body_brown = (frame[..., 0] > frame[..., 2] + 30).sum()
+    assert body_brown > 100                        # the body's colour is there
+    depth = gym.make("mjhover/HawkmothHover-v0", render_mode="depth_array")
+    depth.reset(seed=0)
+    d = depth.render()
+    assert d.shape == frame.shape[:2] and np.all(np.isfinite(d)) and d.std() > 0
+
+
+@pytest.mark.parametrize("insect", ["dronefly", "hawkmoth"])
+def test_periodic_lqr_holds_hover_that_open_loop_loses(insect):
+    env = gym.make(f"mjhover/{insect.capitalize()}Hover-v0", reset_noise_scale=0.02,
+                   max_episode_steps=None)
+
+    def fly(policy, wingbeats):
+        env.reset(seed=1)
+        worst_pos = worst_att = 0.0
+        for k in range(wingbeats):
+            action = policy(env) if policy else np.zeros(env.action_space.shape)
+            _, _, terminated, _, info = env.step(action)
+            worst_pos = max(worst_pos, info["position_error_body_lengths"])
+            worst_att = max(worst_att, info["attitude_error_deg"])
+            if terminated:
+                return k + 1, worst_pos, worst_att
+        return wingbeats, worst_pos, worst_att
+
+    flown, pos, att = fly(None, 100)
+    assert pos > 1.0 or att > 10.0          # open loop leaves hover within 100 wingbeats
+    policy = PeriodicLQR(env)
+    assert np.max(np.abs(policy.closed_loop_multipliers)) < 1
+    flown, pos, att = fly(policy, 200)
+    assert flown == 200 and pos < 1.0 and att < 10.0
+
+
+def test_dm_control_env_matches_the_gymnasium_env():
+    import dm_env
+
+    import mjhover.dmc as dmc
+
+    env = dmc.load("hawkmoth", "hover", task_kwargs={"reset_noise_scale": 0.0})
+    assert isinstance(env, dm_env.Environment)
+    ts = env.reset()
+    assert set(ts.observation) == {"position_error", "body_state", "phase"}
+    g = gym.make("mjhover/HawkmothHover-v0", reset_noise_scale=0.0)
+    g.reset(seed=0)
+    action = np.linspace(-0.5, 0.5, 7)
+    for _ in range(4):
+        ts = env.step(action)
+        g.step(action)
+    assert np.array_equal(env.physics.data.qpos, g.unwrapped.data.qpos)
+    assert 0.0 <= ts.reward <= 1.0
+
+
+def test_render_command_writes_a_gif(tmp_path, capsys):
+    out = tmp_path / "hover.gif"
+    assert main(["render", "dronefly", "--cycles", "1", "--out", str(out),
+                 "--frames-per-wingbeat", "4"]) == 0
+    assert out.stat().st_size > 1000
+
+
+def test_train_ppo_smoke():
+    pytest.importorskip("stable_baselines3")
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "envs"))
+    import train_ppo
+
+    train_ppo.main(["--env", "mjhover/DroneflyHoverPlanar-v0", "--timesteps", "64",
+                    "--n-steps", "32"])
