@@ -40,6 +40,7 @@ typedef struct {
 
 static Entry table[MAXENTRY];
 static volatile int used[MAXENTRY];
+static volatile int nslots = 0;   /* one past the highest slot ever used */
 static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
 
 /* joint axes (stroke, deviation, pitch) per wing, as in kinematics.JOINT_AXES */
@@ -49,7 +50,8 @@ static const double AXES[2][3][3] = {
 };
 
 static const Entry* lookup(const mjModel* m) {
-  for (int i = 0; i < MAXENTRY; i++) {
+  int n = nslots;
+  for (int i = 0; i < n; i++) {
     if (used[i] && table[i].m == m) return &table[i];
   }
   return NULL;
@@ -107,6 +109,7 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
     table[slot] = e;
     __sync_synchronize();
     used[slot] = 1;
+    if (slot >= nslots) nslots = slot + 1;
   }
   pthread_mutex_unlock(&lock);
   return slot;
@@ -220,11 +223,10 @@ static void cross3(const double a[3], const double b[3], double out[3]) {
   out[0] = o0; out[1] = o1; out[2] = o2;
 }
 
-/* wing orientation, angular velocity and acceleration relative to the body */
-static void wing_motion(const double* ud, double t, double T, int side, double beta,
-                        double R[9], double omega[3], double omega_dot[3]) {
-  double q[3], qd[3], qdd[3];
-  joint_state(ud, side, t, T, q, qd, qdd);
+/* wing orientation, angular velocity and acceleration relative to the body, from the
+ * joint angles, rates and accelerations (kinematics.joint_motion) */
+static void joint_motion(const double q[3], const double qd[3], const double qdd[3], int side,
+                         double beta, double R[9], double omega[3], double omega_dot[3]) {
   static const double yaxis[3] = {0, 1, 0};
   axis_rotation(yaxis, beta, R);
   omega[0] = omega[1] = omega[2] = 0;
@@ -244,6 +246,11 @@ static void wing_motion(const double* ud, double t, double T, int side, double b
 }
 
 /* ---- aerodynamics (aero.py) ---------------------------------------------------------- */
+
+/* tanh, skipping the call where the double result is exactly +-1 anyway (|x| > 19.0615) */
+static double tanh1(double x) {
+  return fabs(x) > 19.1 ? copysign(1.0, x) : tanh(x);
+}
 
 /* C_L, C_D at alpha = atan2(|v_n|, |v_c|); cos and sin of alpha come in directly as
  * |v_c| / |v| and |v_n| / |v| (the Berman & Wang forms need no angle at all). */
@@ -274,14 +281,14 @@ static void quasi_steady_wrench(const Entry* e, int side, const double R[9],
     double safe = speed > 0 ? speed : 1.0;
     double cl, cd;
     force_coefficients(e, fabs(v_c), fabs(v_n), speed, &cl, &cd);
-    double sign = tanh(v_c / (safe * e->eps_lift)) * tanh(v_n / (safe * e->eps_lift));
+    double sign = tanh1(v_c / (safe * e->eps_lift)) * tanh1(v_n / (safe * e->eps_lift));
     double q_area = 0.5 * e->rho * c * e->width * speed;
     double fx = q_area * (cl * sign * v_n - cd * v_c);
     double fz = q_area * (-cl * sign * v_c - cd * v_n);
     if (e->rotational) {
       double alpha_dot = -w[1];
       fz = fz + e->c_rot * e->rho * speed * alpha_dot * c * c * e->width *
-                tanh(v_c / e->eps_rot);
+                tanh1(v_c / e->eps_rot);
     }
     fx_sum += fx; fz_sum += fz;
     t0 += y * fz; t1 += -e->x_cp[i] * fz; t2 += -y * fx;
@@ -313,9 +320,26 @@ static void added_mass_wrench(const Entry* e, int side, const double R[9],
 }
 
 /* per-wing force (world) and moment about the body CoM (world), out[12] */
+static int symmetric(const double* ud) {
+  return memcmp(ud + UD_OLD, ud + UD_OLD + NPARAM, NPARAM * sizeof(double)) == 0 &&
+         memcmp(ud + UD_NEW, ud + UD_NEW + NPARAM, NPARAM * sizeof(double)) == 0;
+}
+
 static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, double out[12]) {
   const double* body_rot = d->xmat + 9 * e->body_id;
   const double* centre = d->xpos + 3 * e->body_id;
+  /* joint angles are the same for both wings in symmetric flapping (mirrored axes) */
+  double qs[2][3], qds[2][3], qdds[2][3];
+  int sym = symmetric(d->userdata);
+  for (int side = 0; side < 2; side++) {
+    if (side == 1 && sym) {
+      memcpy(qs[1], qs[0], sizeof(qs[0]));
+      memcpy(qds[1], qds[0], sizeof(qds[0]));
+      memcpy(qdds[1], qdds[0], sizeof(qdds[0]));
+    } else {
+      joint_state(d->userdata, side, d->time, e->period, qs[side], qds[side], qdds[side]);
+    }
+  }
   for (int side = 0; side < 2; side++) {
     int wid = e->wing_id[side];
     const double* R = d->xmat + 9 * wid;
@@ -324,7 +348,7 @@ static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, dou
     quasi_steady_wrench(e, side, R, vel + 3, vel, force, torque);
     if (e->added_mass) {
       double Rr[9], wr[3], wdr[3], fam[3], tam[3], fb[3], tb[3];
-      wing_motion(d->userdata, d->time, e->period, side, e->beta, Rr, wr, wdr);
+      joint_motion(qs[side], qds[side], qdds[side], side, e->beta, Rr, wr, wdr);
       added_mass_wrench(e, side, Rr, wr, wdr, fam, tam);
       matvec3(body_rot, fam, fb);
       matvec3(body_rot, tam, tb);
