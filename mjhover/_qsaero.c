@@ -123,12 +123,6 @@ void mjh_unregister(const mjModel* m) {
   pthread_mutex_unlock(&lock);
 }
 
-int mjh_registered(void) {
-  int n = 0;
-  for (int i = 0; i < MAXENTRY; i++) n += used[i] ? 1 : 0;
-  return n;
-}
-
 /* ---- kinematics (kinematics.py) ------------------------------------------------------ */
 
 static void stroke_angle(const double* k, double t, double T, double out[3]) {

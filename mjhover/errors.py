@@ -6,8 +6,6 @@ stderr and an exit code (2 for bad input, 1 for a solver or simulation that fail
 
 from __future__ import annotations
 
-import numpy as np
-
 
 class MjhoverError(Exception):
     """Base class of all errors that mjhover reports to a user."""
@@ -43,11 +41,3 @@ class DivergenceError(MjhoverError, RuntimeError):
         super().__init__(f"simulation diverged at t = {time_ms:.4f} ms: {reason} [{shown}]")
         self.time_ms = time_ms
         self.state = state
-
-
-def require_finite(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise SpecError if it is NaN or infinite."""
-    value = float(value)
-    if not np.isfinite(value):
-        raise SpecError(f"{name}: must be a finite number, got {value}")
-    return value

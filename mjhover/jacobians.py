@@ -98,7 +98,7 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
     x0 = np.zeros(mujoco.mj_stateSize(m, spec))
     mujoco.mj_getState(m, d, x0, spec)
     control = d.userdata.copy()[None, None, :]
-    workers = [mujoco.MjData(m) for _ in range(threads())]
+    workers = sim.rollout_workers(threads())
     with REGISTRY.installed():
         nominal, _ = rollout.rollout(m, workers, x0[None], control, nstep=n,
                                      control_spec=mujoco.mjtState.mjSTATE_USERDATA)

@@ -140,12 +140,6 @@ def joint_angles(k: WingKinematics, t: float, period: float):
     return tuple(np.array([p, 0.0, e]) for p, e in zip(phi, eta, strict=True))
 
 
-def joint_angle_history(k: WingKinematics, times: np.ndarray, period: float):
-    """:func:`joint_angles` over an array of times: three arrays shaped (len(times), 3)."""
-    rows = [joint_angles(k, float(t), period) for t in np.asarray(times, dtype=float)]
-    return tuple(np.array([r[i] for r in rows]) for i in range(3))
-
-
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of two 3-vectors (numpy's np.cross is slow on small arrays)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],

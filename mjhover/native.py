@@ -48,7 +48,6 @@ def _load() -> ctypes.CDLL:
     lib.mjh_unregister.restype = None
     lib.mjh_wrenches.argtypes = [ptr, ptr, ctypes.POINTER(ctypes.c_double)]
     lib.mjh_wrenches.restype = ctypes.c_int
-    lib.mjh_registered.restype = ctypes.c_int
     lib.mjh_cycle_mean.argtypes = [ptr, ptr, ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
     lib.mjh_cycle_mean.restype = ctypes.c_int
     callback = ctypes.CFUNCTYPE(None, ptr, ptr)

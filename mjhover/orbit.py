@@ -121,10 +121,7 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
         sim.reset(start, time=0.0, data=scratch)
         mujoco.mj_getState(m, scratch, x0[i], STATE)
         controls[i, 0] = scratch.userdata
-    workers = getattr(sim, "_rollout_data", None)
-    if workers is None or len(workers) != min(threads(), len(starts)):
-        workers = [mujoco.MjData(m) for _ in range(min(threads(), len(starts)))]
-        sim._rollout_data = workers
+    workers = sim.rollout_workers(min(threads(), len(starts)))
     n = sim.steps_per_wingbeat
     with REGISTRY.installed():
         states, _ = rollout.rollout(m, workers, x0, controls, nstep=n,

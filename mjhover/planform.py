@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from mjhover.spec import InsectSpec
 
@@ -68,12 +68,6 @@ def planform(spec: InsectSpec) -> Planform:
     return Planform(radius_mm=radius, width_mm=width * w.length_mm, chord_mm=chord,
                     length_mm=w.length_mm, pitch_axis_chord=w.pitch_axis_chord,
                     beta_p=p, beta_q=q)
-
-
-def chord_at(spec: InsectSpec, r_over_R: np.ndarray) -> np.ndarray:
-    """Continuous chord distribution c(r) in mm (for plots and checks)."""
-    p, q = beta_shape(spec.r1_over_R, spec.wing.r2_over_R)
-    return spec.wing.mean_chord_mm * stats.beta.pdf(r_over_R, p, q)
 
 
 @dataclass(frozen=True)

@@ -235,6 +235,7 @@ class Simulator:
         self.weight = self.model.body_subtreemass[self.handler.body_id] * (
             spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2)
         self._settled: dict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = {}
+        self._workers: list[mujoco.MjData] = []
         self.set_kinematics(spec_kinematics(spec))
 
     # -- kinematics ---------------------------------------------------------------------
@@ -357,6 +358,12 @@ class Simulator:
         with REGISTRY.installed():
             for _ in range(n):
                 mujoco.mj_step(self.model, d)
+
+    def rollout_workers(self, n: int) -> list[mujoco.MjData]:
+        """``n`` scratch MjData for threaded ``mujoco.rollout`` calls (kept between calls)."""
+        while len(self._workers) < n:
+            self._workers.append(mujoco.MjData(self.model))
+        return self._workers[:n]
 
     # -- forces -------------------------------------------------------------------------
     def aero_wrenches(self, data: mujoco.MjData | None = None) -> dict[str, WingWrench]:

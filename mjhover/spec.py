@@ -343,24 +343,10 @@ def load_spec(name_or_path: str | Path) -> InsectSpec:
     return spec_from_dict(data, origin=str(path))
 
 
-def field_docs() -> dict[str, tuple[str, str]]:
-    """Every spec key with its allowed range and description (for docs and errors)."""
-    out = {}
-    for section, cls in SECTIONS.items():
-        for f in fields(cls):
-            meta = f.metadata
-            rng = (", ".join(meta["choices"]) if meta["choices"] else
-                   "true/false" if meta["kind"] is bool else
-                   "text" if meta["kind"] is str else _range_text(meta))
-            out[f"{section}.{f.name}"] = (rng, meta["doc"])
-    return out
-
-
 __all__ = [
     "BUILTIN_INSECTS",
     "InsectSpec",
     "Source",
-    "field_docs",
     "load_spec",
     "resolve_insect",
     "spec_from_dict",

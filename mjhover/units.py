@@ -7,8 +7,6 @@ edges (spec -> model, results -> reports).
 
 from __future__ import annotations
 
-import numpy as np
-
 KG_PER_M3_TO_MG_PER_MM3 = 1e-3   # 1 kg/m^3 = 1e6 mg / 1e9 mm^3
 M_PER_S2_TO_MM_PER_MS2 = 1e-3    # 1 m/s^2 = 1e3 mm / 1e6 ms^2
 HZ_TO_PER_MS = 1e-3
@@ -17,11 +15,3 @@ HZ_TO_PER_MS = 1e-3
 def period_ms(frequency_hz: float) -> float:
     """Wingbeat period T in ms."""
     return 1.0 / (frequency_hz * HZ_TO_PER_MS)
-
-
-def deg(value_rad: float | np.ndarray) -> float | np.ndarray:
-    return np.degrees(value_rad)
-
-
-def rad(value_deg: float | np.ndarray) -> float | np.ndarray:
-    return np.radians(value_deg)
