@@ -98,10 +98,26 @@ class CallbackRegistry:
         from mjhover import native
 
         lib = native.library()
-        all_native = all(getattr(h, "native", False) for h in self._handlers.values())
-        if lib is not None and all_native and self._previous == (None, None):
+        if lib is not None and self._all_native() and self._previous == (None, None):
             return lib.passive_callback, lib.control_callback
         return self._passive, self._control
+
+    def _all_native(self) -> bool:
+        return all(getattr(h, "native", False) for h in self._handlers.values())
+
+    def dispatches_natively(self) -> bool:
+        """Whether stepping inside :meth:`installed` runs no Python (threads are safe: an
+        exception in a Python callback under a threaded rollout would kill the process)."""
+        from mjhover import native
+
+        lib = native.library()
+        if lib is None:
+            return False
+        with self._lock:
+            if self._depth > 0:
+                return mujoco.get_mjcb_passive() is lib.passive_callback
+            current = (mujoco.get_mjcb_passive(), mujoco.get_mjcb_control())
+            return self._all_native() and current == (None, None)
 
     def _restore(self) -> None:
         passive, control = self._previous or (None, None)

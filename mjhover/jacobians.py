@@ -73,7 +73,7 @@ def product_monodromy(orbit: Orbit, h: float = 1e-7) -> np.ndarray:
     sim.set_kinematics(orbit.kinematics, data=d)
     sim.reset(orbit.state, time=0.0, data=d)
     qpos0, qvel0 = d.qpos.copy(), d.qvel.copy()
-    if sim.handler.native:
+    if REGISTRY.dispatches_natively():
         jacobians = _batched_step_jacobians(sim, d, h)
     else:
         jacobians = []

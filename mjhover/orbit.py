@@ -108,9 +108,10 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
     The kinematic parameters travel as the rollout's per-step "control" (``d.userdata``), so
     each start may fly its own kinematics: a WingKinematics (both wings, no switch) or a whole
     userdata row (see mjhover.kinematics, e.g. a switch at t = 0). Falls back to serial runs
-    on the numpy backend (Python callbacks cannot run in rollout threads).
+    whenever a step would run Python callbacks (numpy backend, or a user's callback chained),
+    which must not run in rollout threads.
     """
-    if not sim.handler.native:
+    if not REGISTRY.dispatches_natively():
         return [run_period(sim, st, k) for st, k in zip(starts, kinematics, strict=True)]
     m = sim.model
     scratch = mujoco.MjData(m)

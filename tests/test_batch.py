@@ -59,3 +59,20 @@ def test_mujoco_batch_runs_the_compiled_callbacks(specs, trims):
         sim.step(20)
         assert np.array_equal(np.asarray(qpos)[0], sim.data.qpos)
         assert np.array_equal(np.asarray(qpos)[2], sim.data.qpos)
+
+
+def test_rollouts_fall_back_to_serial_when_python_would_run(specs, trims):
+    """A numpy handler alive in the process forces Python dispatch: no threads then."""
+    from mjhover.callbacks import REGISTRY
+    from mjhover.orbit import run_period, run_periods
+
+    fast = Simulator(specs["dronefly"], backend="c")
+    assert REGISTRY.dispatches_natively()
+    slow = Simulator(specs["dronefly"], backend="numpy")
+    assert not REGISTRY.dispatches_natively()
+    kin = trims["dronefly"].kinematics
+    runs = run_periods(fast, [{"u": 0.01}, {"q": 1e-4}], [kin, kin])
+    assert runs[0].end == run_period(fast, {"u": 0.01}, kin).end
+    del slow
+    gc.collect()
+    assert REGISTRY.dispatches_natively()
