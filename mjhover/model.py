@@ -14,6 +14,7 @@ same name. The body has planar sagittal joints (``x``, ``z`` slides and a ``pitc
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 from typing import Literal
 
@@ -124,7 +125,8 @@ def model_xml(spec: InsectSpec, body_joints: BodyJoints = "free", integrator: st
 
 
 def asset_path(name: str, body_joints: BodyJoints, directory: Path | None = None) -> Path:
-    directory = directory or Path(__file__).resolve().parent.parent / "assets"
+    """Path of a built-in insect's MJCF file: the package data (``assets/`` in a checkout)."""
+    directory = directory or Path(str(resources.files("mjhover.assets")))
     suffix = "" if body_joints == "free" else f"_{body_joints}"
     return directory / f"{name}{suffix}.xml"
 
