@@ -159,3 +159,14 @@ def test_stability_cli_json(capsys):
     assert main(["stability", "dronefly", "--json", "--skip-checks", "--no-lateral"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["insect"] == "dronefly" and "reference" in data
+
+
+def test_stability_cli_writes_plots(tmp_path, capsys):
+    out = tmp_path / "plots"
+    assert main(["stability", "hawkmoth", "--skip-checks", "--no-lateral", "--validate",
+                 "--plot", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Wu & Sun 2012 Floquet (CFD)" in text and "mjhover Floquet (QS)" in text
+    for name in ("exponents", "orbit", "validation"):
+        path = out / f"hawkmoth_{name}.png"
+        assert path.stat().st_size > 10_000
