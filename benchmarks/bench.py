@@ -89,6 +89,7 @@ def stability_seconds(name: str, repeats: int) -> float:
 def env_wingbeats_per_s(name: str, wingbeats: int) -> float | None:
     try:
         import gymnasium as gym
+
         import mjhover.envs  # noqa: F401  (registers the ids)
     except ImportError:
         return None
