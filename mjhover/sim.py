@@ -20,9 +20,9 @@ settled motion (one period of the drive from the analytic state, cached), so tha
 restarted at any wingbeat continues exactly as an uninterrupted one.
 
 **Integrator.** RK4. MuJoCo's Euler integrator is first order for this coupled system: with
-the wing flipping through about 125 deg in a quarter period it leaks a few per cent of the
-momentum exchanged during each flip at 500 steps per wingbeat (measured; see
-``tests/test_sim.py``), while RK4 keeps the momentum of the isolated system to about 1e-6.
+the wing flipping through about 125 deg in a quarter period it lost about 11 % of the wing
+momentum exchanged during each flip at 500 steps per wingbeat (measured with air and gravity
+off), while RK4 at 200 steps keeps it to about 0.06 % (``tests/test_sim.py`` bounds it).
 RK4 evaluates the callbacks four times per step at the stage times.
 
 **Kinematic parameters** of both wings live in ``d.userdata`` (layout in
