@@ -107,7 +107,8 @@ def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroMod
     )
 
 
-def strip_forces(model: AeroModel, v_origin: np.ndarray, omega: np.ndarray):
+def strip_forces(model: AeroModel, v_origin: np.ndarray,
+                 omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Translational + rotational force of each strip, wing frame.
 
     ``v_origin`` and ``omega``: velocity of the wing root and angular velocity of the wing

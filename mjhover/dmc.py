@@ -124,7 +124,7 @@ class Hover(base.Task):
         return float(rewards.tolerance(err, bounds=(0, 0.1), margin=1.0)
                      * rewards.tolerance(attitude, bounds=(0, np.radians(5)), margin=1.0))
 
-    def get_termination(self, physics: Physics):
+    def get_termination(self, physics: Physics) -> float | None:
         state = physics.body_state()
         if max(abs(state["theta"]), abs(state.get("phi", 0.0))) > np.pi / 2:
             return 0.0

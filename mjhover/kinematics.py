@@ -57,6 +57,8 @@ class WingKinematics:
 
 
 N_PARAMS = len(fields(WingKinematics))
+JointState = tuple[np.ndarray, np.ndarray, np.ndarray]   # angles, rates, accelerations (3,)
+WingMotion = tuple[np.ndarray, np.ndarray, np.ndarray]   # R (3, 3), omega (3,), omega_dot (3,)
 
 # Layout of the kinematic state in MjData.userdata: the parameters in force before a switch
 # (left, right), those after it (left, right), and the switch time. Between t_switch and
@@ -88,7 +90,7 @@ def blend_weight(t: float, t_switch: float, period: float) -> tuple[float, float
     return tau - s / TWO_PI, (1 - c) / period, TWO_PI * s / period**2
 
 
-def joint_state(userdata: np.ndarray, side: str, t: float, period: float):
+def joint_state(userdata: np.ndarray, side: str, t: float, period: float) -> JointState:
     """(angles, rates, accelerations) of one wing's joints at t from the userdata layout."""
     off = side_offset(side)
     t_switch = float(userdata[SWITCH])
@@ -133,7 +135,7 @@ def pitch_angle(k: WingKinematics, t: float, period: float) -> tuple[float, floa
             change * TWO_PI * math.sin(TWO_PI * s) / tau**2)
 
 
-def joint_angles(k: WingKinematics, t: float, period: float):
+def joint_angles(k: WingKinematics, t: float, period: float) -> JointState:
     """(stroke, deviation, pitch) angles, rates and accelerations at time t, each (3,)."""
     phi = stroke_angle(k, t, period)
     eta = pitch_angle(k, t, period)
@@ -164,7 +166,7 @@ def stroke_plane_rotation(stroke_plane_angle: float) -> np.ndarray:
 
 
 def wing_motion(k: WingKinematics, t: float, period: float, side: str,
-                stroke_plane_angle: float = 0.0):
+                stroke_plane_angle: float = 0.0) -> WingMotion:
     """Wing orientation, angular velocity and angular acceleration relative to the body.
 
     Returns ``(R, omega, omega_dot)`` with R mapping wing-frame vectors to body axes and the
@@ -174,7 +176,7 @@ def wing_motion(k: WingKinematics, t: float, period: float, side: str,
 
 
 def joint_motion(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, side: str,
-                 stroke_plane_angle: float = 0.0):
+                 stroke_plane_angle: float = 0.0) -> WingMotion:
     """:func:`wing_motion` from given joint angles, rates and accelerations."""
     axes = JOINT_AXES[side]
     R = stroke_plane_rotation(stroke_plane_angle)

@@ -221,7 +221,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         self._last_action = np.zeros(self.action_space.shape)
         return self._get_obs()
 
-    def step(self, action: np.ndarray):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         action = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
         left, right = action_to_kinematics(self.hover.kinematics, action, self.action_scale)
         self.sim.schedule_kinematics(left, right, t_switch=self.data.time)
