@@ -95,7 +95,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise SpecError(f"--out: {args.out!r} must end in .npz or .csv")
     result = simulate(sim, args.cycles, perturb=args.perturb,
                       samples_per_wingbeat=args.samples_per_wingbeat,
-                      max_attitude_deg=args.max_attitude_deg,
+                      max_attitude_deg=args.max_attitude_deg, start=args.start,
                       progress=None if args.cycles >= 5 else False)
     print(result.summary(sim))
     if args.out:
@@ -186,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "alpha <= 40 deg (the dronefly rule)")
     p.set_defaults(func=_cmd_trim)
 
-    p = sub.add_parser("simulate", help="headless free flight from the body-fixed trim")
+    p = sub.add_parser("simulate", help="headless free flight from the hover limit cycle")
     p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
     p.add_argument("--cycles", type=_positive_float, required=True, help="wingbeats to fly")
     p.add_argument("--perturb", type=parse_assignments, default={},
@@ -195,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--body", choices=("planar", "free"), default="planar",
                    help="planar sagittal joints or a 6-DoF free body (default planar)")
     p.add_argument("--out", help="write the recording to FILE.npz or FILE.csv")
+    p.add_argument("--start", choices=("orbit", "trim"), default="orbit",
+                   help="start on the hover limit cycle (default) or at rest with the "
+                        "body-fixed trim")
     p.add_argument("--samples-per-wingbeat", type=_positive_int, default=50)
     p.add_argument("--max-attitude-deg", type=_positive_float, default=90.0,
                    help="stop as diverged when |pitch| or |roll| exceeds this (default 90)")

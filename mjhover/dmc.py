@@ -25,9 +25,9 @@ from dm_env import specs
 
 from mjhover import native
 from mjhover.callbacks import REGISTRY
-from mjhover.envs.hover import ACTIONS, action_to_kinematics, hover_cycle
+from mjhover.envs.hover import ACTIONS, action_to_kinematics
 from mjhover.model import model_xml
-from mjhover.orbit import state_scales
+from mjhover.orbit import hover_cycle, state_scales
 from mjhover.sim import Simulator, WingHandler
 from mjhover.spec import load_spec
 

@@ -26,6 +26,7 @@ from mjhover.callbacks import REGISTRY
 from mjhover.errors import ConvergenceError
 from mjhover.kinematics import WingKinematics
 from mjhover.sim import LATERAL, LONGITUDINAL, Simulator
+from mjhover.spec import InsectSpec
 from mjhover.trim import TrimResult, trim
 
 ORBIT_TOLERANCE = 1e-11
@@ -342,3 +343,25 @@ class PeriodMap:
         starts = [dict(zip(self.names, np.asarray(x) * self.scales, strict=True)) for x in xs]
         runs = run_periods(self.sim, starts, [self.kinematics] * len(starts))
         return np.array([[run.end[n] for n in self.names] for run in runs]) / self.scales
+
+
+@dataclass(frozen=True)
+class Hover:
+    """A hover limit cycle: its kinematics and its body state at phase 0 (simulation units)."""
+
+    kinematics: WingKinematics
+    state: dict[str, float]
+    residual: float
+
+
+_HOVER_CACHE: dict[tuple[str, str, str], Hover] = {}
+
+
+def hover_cycle(spec: InsectSpec, body: str) -> Hover:
+    """The free-flight hover orbit of a spec (computed once per process)."""
+    key = (spec.name, str(spec.path), body)
+    if key not in _HOVER_CACHE:
+        orbit = find_orbit(Simulator(spec, body))
+        _HOVER_CACHE[key] = Hover(kinematics=orbit.kinematics, state=dict(orbit.state),
+                                  residual=orbit.residual)
+    return _HOVER_CACHE[key]

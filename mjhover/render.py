@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 
 from mjhover.callbacks import REGISTRY
-from mjhover.envs.hover import hover_cycle
 from mjhover.errors import DivergenceError, SpecError
+from mjhover.orbit import hover_cycle
 from mjhover.report import _atomic
 from mjhover.sim import Simulator
 from mjhover.simulate import dimensional_state

@@ -1,8 +1,9 @@
 """Headless free-flight simulation with recording and divergence checks.
 
-:func:`simulate` flies an insect for a number of wingbeats from a body state (default: the
-reference attitude at rest, plus an optional perturbation) with given wing kinematics (default:
-the body-fixed trim). It records, ``samples_per_wingbeat`` times per wingbeat, the time, the
+:func:`simulate` flies an insect for a number of wingbeats, by default from the hover limit
+cycle (its kinematics and its body state at phase 0), or with ``start="trim"`` from the
+reference attitude at rest with the body-fixed trim kinematics; an optional perturbation is
+added to the start. It records, ``samples_per_wingbeat`` times per wingbeat, the time, the
 body state, the wing joint angles and the aerodynamic force and moment, and stops with a
 :class:`~mjhover.errors.DivergenceError` carrying the time and the state as soon as the state
 stops being finite, MuJoCo flags a bad acceleration, or the pitch or roll angle leaves
@@ -100,18 +101,26 @@ def _check(sim: Simulator, d: mujoco.MjData, max_attitude: float, bad_acc0: int)
 def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None = None,
              perturb: dict[str, float] | None = None, initial: dict[str, float] | None = None,
              samples_per_wingbeat: int = 50, max_attitude_deg: float = MAX_ATTITUDE_DEG,
-             progress: bool | None = False) -> SimulationResult:
+             progress: bool | None = False, start: str = "orbit") -> SimulationResult:
     """Fly ``wingbeats`` wingbeats and record the flight (see the module docstring).
 
-    ``initial``: body state in simulation units (default: reference at rest); ``perturb``:
-    added to it, in Sun's non-dimensional units. ``progress=None`` shows a bar only on a
-    terminal.
+    ``start`` ("orbit" or "trim") picks the defaults for ``kinematics`` and ``initial`` (body
+    state, simulation units); ``perturb`` is added to the start in Sun's non-dimensional
+    units. ``progress=None`` shows a bar only on a terminal.
     """
     if not (np.isfinite(wingbeats) and wingbeats > 0):
         raise SpecError(f"cycles: must be a positive number, got {wingbeats}")
     if samples_per_wingbeat < 1:
         raise SpecError(f"samples_per_wingbeat: must be >= 1, got {samples_per_wingbeat}")
-    if kinematics is None:
+    if start not in ("orbit", "trim"):
+        raise SpecError(f"start: {start!r} is not one of orbit, trim")
+    if kinematics is None and start == "orbit":
+        from mjhover.orbit import hover_cycle
+
+        hover = hover_cycle(sim.spec, sim.body_joints)
+        kinematics = hover.kinematics
+        initial = hover.state if initial is None else initial
+    elif kinematics is None:
         from mjhover.trim import trim
 
         kinematics = trim(sim).kinematics

@@ -166,3 +166,24 @@ def test_simulate_records_and_saves(specs, trims, tmp_path):
         assert path.exists() and not list(tmp_path.glob(".*.tmp*"))
     loaded = np.load(tmp_path / "run.npz")
     assert np.array_equal(loaded["aero_fz_world_mN"], cols["aero_fz_world_mN"])
+
+
+@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
+def test_simulate_from_the_limit_cycle_returns_to_it(specs, name):
+    """Flown from the orbit, the body comes back to the same state, at the same place, every
+    wingbeat: a periodic orbit with zero mean drift."""
+    from mjhover.orbit import hover_cycle
+
+    sim = Simulator(specs[name])
+    result = simulate(sim, 3, samples_per_wingbeat=1)
+    hover = hover_cycle(specs[name], "planar")
+    c = result.columns
+    U = 2 * np.radians(specs[name].kinematics.stroke_amplitude_deg) * (
+        specs[name].kinematics.frequency_hz * 1e-3) * specs[name].wing.r2_over_R * (
+        specs[name].wing.length_mm)
+    for k in range(1, 4):
+        assert abs(c["u_m_s"][k] - hover.state["u"]) < 1e-8 * U
+        assert abs(c["w_m_s"][k] - hover.state["w"]) < 1e-8 * U
+        assert abs(c["theta_rad"][k] - hover.state["theta"]) < 1e-8
+        assert abs(c["x_mm"][k]) < 1e-6 and abs(c["z_mm"][k]) < 1e-6
+    assert np.ptp(c["theta_rad"]) < 1e-8   # sampled once per wingbeat: always the same

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import mujoco
@@ -17,37 +16,15 @@ from mjhover.callbacks import REGISTRY
 from mjhover.errors import SpecError
 from mjhover.kinematics import WingKinematics
 from mjhover.model import asset_path
-from mjhover.orbit import REDUCED, find_orbit, state_scales
+from mjhover.orbit import REDUCED, hover_cycle, state_scales
 from mjhover.sim import Simulator
-from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec, resolve_insect
+from mjhover.spec import BUILTIN_INSECTS, load_spec, resolve_insect
 
 ACTIONS = {
     "planar": ("stroke_amplitude", "mean_stroke", "alpha_symmetric", "alpha_differential"),
     "free": ("stroke_amplitude", "mean_stroke", "alpha_symmetric", "alpha_differential",
              "stroke_amplitude_asymmetric", "mean_stroke_asymmetric", "alpha_asymmetric"),
 }
-
-
-@dataclass(frozen=True)
-class Hover:
-    """The hover limit cycle an environment is built around (simulation units)."""
-
-    kinematics: WingKinematics
-    state: dict[str, float]
-    residual: float
-
-
-_HOVER_CACHE: dict[tuple[str, str, str], Hover] = {}
-
-
-def hover_cycle(spec: InsectSpec, body: str) -> Hover:
-    """The free-flight hover orbit of a spec (computed once per process)."""
-    key = (spec.name, str(spec.path), body)
-    if key not in _HOVER_CACHE:
-        orbit = find_orbit(Simulator(spec, body))
-        _HOVER_CACHE[key] = Hover(kinematics=orbit.kinematics, state=dict(orbit.state),
-                                  residual=orbit.residual)
-    return _HOVER_CACHE[key]
 
 
 def action_to_kinematics(hover: WingKinematics, action: np.ndarray,
