@@ -74,7 +74,7 @@ def run_period(sim: Simulator, start: dict[str, float],
     names = REDUCED[sim.body_joints] + POSITIONS[sim.body_joints]
     rows = []
     theta_sum = 0.0
-    warnings0 = _warning_count(d)
+    warnings0 = 0   # reset() cleared the counters: any warning since is this run's
     for k in range(n + 1):
         if k:
             sim.step(data=d)
@@ -86,8 +86,7 @@ def run_period(sim: Simulator, start: dict[str, float],
         theta_sum += weight * state["theta"]
         if record:
             rows.append([state[name] for name in names])
-    return PeriodRun(start=sim.body_state_from(start), end=sim.body_state(d),
-                     mean_theta=theta_sum / n,
+    return PeriodRun(start=sim.body_state_from(start), end=state, mean_theta=theta_sum / n,
                      samples=np.array(rows) if record else None, names=names)
 
 
@@ -118,16 +117,22 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
     scratch = mujoco.MjData(m)
     x0 = np.zeros((len(starts), mujoco.mj_stateSize(m, STATE)))
     controls = np.zeros((len(starts), 1, m.nuserdata))
+    blown = np.zeros(len(starts), dtype=bool)
     for i, (start, kin) in enumerate(zip(starts, kinematics, strict=True)):
         _apply_kinematics(sim, kin, scratch)
         sim.reset(start, time=0.0, data=scratch)
+        blown[i] = _warning_count(scratch) > 0   # already unphysical at the start
         mujoco.mj_getState(m, scratch, x0[i], STATE)
         controls[i, 0] = scratch.userdata
     workers = sim.rollout_workers(min(threads(), len(starts)))
     n = sim.steps_per_wingbeat
+    warnings0 = sum(_warning_count(w) for w in workers)
     with REGISTRY.installed():
         states, _ = rollout.rollout(m, workers, x0, controls, nstep=n,
                                     control_spec=mujoco.mjtState.mjSTATE_USERDATA)
+    if sum(_warning_count(w) for w in workers) > warnings0:
+        # MuJoCo reset a blown-up rollout and carried on; find out which one, serially
+        return [run_period(sim, st, k) for st, k in zip(starts, kinematics, strict=True)]
     runs = []
     for i, start in enumerate(starts):
         qpos = np.vstack([x0[i, 1:1 + m.nq], states[i, :, 1:1 + m.nq]])
@@ -135,7 +140,7 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
         mean_theta = (0.5 * (theta[0] + theta[-1]) + theta[1:-1].sum()) / n
         mujoco.mj_setState(m, scratch, states[i, -1], STATE)
         end = sim.body_state(scratch)
-        if not np.all(np.isfinite(states[i, -1])):
+        if blown[i] or not np.all(np.isfinite(states[i, -1])):
             end = dict.fromkeys(end, np.nan)
         runs.append(PeriodRun(start=sim.body_state_from(start), end=end, mean_theta=mean_theta))
     return runs

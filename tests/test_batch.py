@@ -76,3 +76,16 @@ def test_rollouts_fall_back_to_serial_when_python_would_run(specs, trims):
     del slow
     gc.collect()
     assert REGISTRY.dispatches_natively()
+
+
+def test_a_blown_up_period_is_reported_not_finite(specs, trims):
+    """MuJoCo silently resets a state that blows up; the period maps must not pass it on."""
+    from mjhover.orbit import run_period, run_periods
+
+    sim = Simulator(specs["dronefly"], backend="c")
+    kin = trims["dronefly"].kinematics
+    wild = {"u": 1e9, "q": 1e6}
+    for run in (run_period(sim, wild, kin), run_periods(sim, [wild, {"u": 0.0}], [kin, kin])[0]):
+        assert all(np.isnan(v) for v in run.end.values())
+    fine = run_periods(sim, [wild, {"u": 0.0}], [kin, kin])[1]
+    assert np.isfinite(fine.end["u"])
