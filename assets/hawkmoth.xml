@@ -1,7 +1,7 @@
 <mujoco model="hawkmoth_free">
   <compiler autolimits="true" angle="radian" inertiafromgeom="false"/>
   <option timestep="0.190114068441" gravity="0 0 -0.00981" integrator="RK4">
-    <flag contact="disable"/>
+    <flag contact="disable" autoreset="disable"/>
   </option>
   <size nuserdata="25"/>
   <visual>

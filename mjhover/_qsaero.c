@@ -73,6 +73,7 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   for (int s = 0; s < 2; s++) for (int j = 0; j < 3; j++) e.wing_qpos[s][j] = ints[k++];
   for (int s = 0; s < 2; s++) for (int j = 0; j < 3; j++) e.wing_dof[s][j] = ints[k++];
   for (int s = 0; s < 2; s++) for (int j = 0; j < 3; j++) e.wing_act[s][j] = ints[k++];
+  if (m->nv > 12) return -1;   /* the drive's dense scratch matrices hold nv <= 12 */
   e.nbody = ints[k++];
   if (e.nbody < 1 || e.nbody > 6) return -1;
   for (int i = 0; i < e.nbody; i++) e.body_dofs[i] = ints[k++];

@@ -66,6 +66,8 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
     root.option.gravity = [0.0, 0.0, -spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2]
     root.option.integrator = integrator
     root.option.flag.contact = "disable"
+    # MuJoCo would silently reset a blown-up state and carry on; let NaN show instead
+    root.option.flag.autoreset = "disable"
     root.size.nuserdata = USERDATA_SIZE
     length = spec.body.length_mm
     root.visual.map.znear = 0.01

@@ -96,9 +96,11 @@ def register(handler) -> bool:
     left = aero["left"]
     body_dofs = list(handler.body_dofs)
     wing_dofs = list(handler.wing_dofs)
-    coeff = COEFFICIENT_KIND.get(left.coefficients, 1)
     from mjhover.aero import BERMAN_WANG
 
+    if left.coefficients not in COEFFICIENT_KIND and left.coefficients not in BERMAN_WANG:
+        raise ValueError(f"compiled backend: no coefficient set {left.coefficients!r}")
+    coeff = COEFFICIENT_KIND.get(left.coefficients, 1)
     ct, cd0, cd90 = BERMAN_WANG.get(left.coefficients, (0.0, 0.0, 0.0))
     ints = [handler.body_id, *(handler.wing_id[s] for s in sides)]
     for table in (handler.wing_qpos, handler.wing_dof, handler.wing_act):
@@ -117,7 +119,8 @@ def register(handler) -> bool:
     real_arr = (ctypes.c_double * len(reals))(*[float(r) for r in reals])
     slot = lib.mjh_register(ctypes.c_void_p(handler.model._address), int_arr, real_arr)
     if slot < 0:
-        raise RuntimeError("mjhover: the compiled backend's model table is full")
+        raise RuntimeError("compiled backend: model rejected (table full, more than 12 dofs, "
+                           "or more than 200 strips)")
     return True
 
 

@@ -14,6 +14,7 @@ keeps the lateral state at zero and checks it stays there.
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field
 
@@ -359,12 +360,12 @@ class Hover:
     residual: float
 
 
-_HOVER_CACHE: dict[tuple[str, str, str], Hover] = {}
+_HOVER_CACHE: dict[tuple[str, str], Hover] = {}
 
 
 def hover_cycle(spec: InsectSpec, body: str) -> Hover:
     """The free-flight hover orbit of a spec (computed once per process)."""
-    key = (spec.name, str(spec.path), body)
+    key = (json.dumps(spec.to_dict(), sort_keys=True), body)
     if key not in _HOVER_CACHE:
         orbit = find_orbit(Simulator(spec, body))
         _HOVER_CACHE[key] = Hover(kinematics=orbit.kinematics, state=dict(orbit.state),

@@ -283,7 +283,17 @@ class Simulator:
         wings = self.handler.wing_dofs
         qpos_idx = np.concatenate([self.handler.wing_qpos[s] for s in SIDES])
         phase = round((t / self.period) % 1.0, 12)
-        key = (d.userdata.tobytes(), phase)
+        userdata = d.userdata.copy()
+        t_switch = userdata[SWITCH]
+        if t - self.period >= t_switch + self.period:     # the blend is long over
+            userdata[OLD:OLD + 2 * N_PARAMS] = userdata[NEW:NEW + 2 * N_PARAMS]
+            userdata[SWITCH] = NO_SWITCH
+        elif t <= t_switch:                                # the switch is still to come
+            userdata[NEW:NEW + 2 * N_PARAMS] = userdata[OLD:OLD + 2 * N_PARAMS]
+            userdata[SWITCH] = NO_SWITCH
+        # inside a blend the settled motion depends on the time since the switch too
+        since = None if userdata[SWITCH] == NO_SWITCH else round((t - t_switch) / self.period, 12)
+        key = (userdata.tobytes(), phase, since)
         if key not in self._settled:
             scratch = mujoco.MjData(self.model)
             scratch.userdata[:] = d.userdata

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import optimize
 
 from mjhover.averaged import along_orbit_matrix, reference_scales, sun_derivatives, system_matrix
 from mjhover.floquet import exponents, mode_labels, mode_shape, monodromy, sort_order
@@ -51,9 +52,18 @@ def display_order(values: np.ndarray) -> np.ndarray:
     return np.array([p for x in pairs for p in (x, np.conj(x))] + real)
 
 
+def match(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Indices into b of the values nearest a, one to one (so sorting can never mismatch)."""
+    a, b = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
+    rows, cols = optimize.linear_sum_assignment(np.abs(a[:, None] - b[None, :]))
+    return cols[np.argsort(rows)]
+
+
 def _rel_change(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest |a_j - b_j| / |a_j| over matched (identically sorted) exponents."""
-    return float(np.max(np.abs(np.asarray(a) - np.asarray(b)) / np.abs(np.asarray(a))))
+    """Largest |a_j - b_j| / |a_j| over one-to-one matched exponents."""
+    a, b = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
+    b = b[match(a, b)]
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(a), 1e-12)))
 
 
 def mode_table(rho: np.ndarray, vectors: np.ndarray, names: tuple[str, ...],
@@ -204,20 +214,14 @@ def _ratios(floquet: np.ndarray, averaged: np.ndarray, ref: dict) -> dict:
 
 def _validate(orbit: Orbit, fl, averaged: np.ndarray) -> dict:
     out = {}
-    done = set()
-    averaged_display = display_order(averaged)
     labels = mode_labels(fl.exponents)
+    partner = np.asarray(averaged, dtype=complex)[match(fl.exponents, averaged)]
     for j, rho in enumerate(fl.exponents):
-        if rho.imag < -1e-12 or labels[j] in done:
-            continue
-        done.add(labels[j])
+        if rho.imag < -1e-12:
+            continue   # the conjugate of a pair already flown
         samples = fly_perturbed(orbit, fl.vectors[:, j])
         fit = fit_mode(samples, complex(rho))
-        if abs(rho.imag) > 1e-12:
-            avg = averaged_display[0]
-        else:
-            real_fl = sorted(x.real for x in fl.exponents if abs(x.imag) <= 1e-12)
-            avg = averaged_display[2 + real_fl.index(rho.real)]
+        avg = partner[j]
         entry = {
             "floquet_exponent": rho,
             "averaged_exponent": avg,
@@ -232,5 +236,6 @@ def _validate(orbit: Orbit, fl, averaged: np.ndarray) -> dict:
         if abs(rho.imag) > 1e-12:
             entry["rel_error_frequency"] = abs(fit.frequency - rho.imag) / abs(rho.imag)
             entry["rel_error_frequency_averaged"] = abs(fit.frequency - avg.imag) / abs(avg.imag)
-        out[labels[j].replace(" ", "_")] = entry
+        key = labels[j].replace(" ", "_")
+        out[key if key not in out else f"{key}_{j}"] = entry
     return out

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 from scipy import optimize
 
@@ -49,25 +50,27 @@ class CycleMean:
 
 def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinematics],
                body_velocity: dict[str, float] | None = None) -> CycleMean:
-    """Cycle-mean wrench on the body held at the reference with constant ``body_velocity``."""
+    """Cycle-mean wrench on the body held at the reference with constant ``body_velocity``.
+
+    Works on a scratch MjData: the simulator's own state is left as it was.
+    """
+    d = mujoco.MjData(sim.model)
     if isinstance(kinematics, WingKinematics):
-        sim.set_kinematics(kinematics)
+        sim.set_kinematics(kinematics, data=d)
     else:
-        sim.set_kinematics(kinematics["left"], kinematics["right"])
-    d = sim.data
-    sim.set_body_state(body_velocity or {})
+        sim.set_kinematics(kinematics["left"], kinematics["right"], data=d)
+    sim.set_body_state(body_velocity or {}, d)
     n = sim.steps_per_wingbeat
     if sim.handler.native:
         out = native.cycle_mean(sim.model, d, n)
         return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],
                          wing_weight_moment=out[6:9],
                          per_wing_force={"left": out[9:12], "right": out[12:15]})
-    return _numpy_cycle_mean(sim, n)
+    return _numpy_cycle_mean(sim, d, n)
 
 
-def _numpy_cycle_mean(sim: Simulator, n: int) -> CycleMean:
+def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> CycleMean:
     """The numpy reference of the compiled cycle mean (same phases, same sums)."""
-    d = sim.data
     force = np.zeros(3)
     moment = np.zeros(3)
     weight_moment = np.zeros(3)
@@ -77,8 +80,8 @@ def _numpy_cycle_mean(sim: Simulator, n: int) -> CycleMean:
     for k in range(n):
         t = k * sim.period / n
         d.time = t
-        sim.place_wings(t)
-        wrenches = sim.aero_wrenches()
+        sim.place_wings(t, data=d)
+        wrenches = sim.aero_wrenches(d)
         for side, wr in wrenches.items():
             force += wr.force
             moment += wr.moment

@@ -104,3 +104,20 @@ def test_stability_results_do_not_depend_on_the_backend(specs, name):
                             report["averaged_along_orbit"]["eigenvalues"])
     for slow, fast in zip(results["numpy"], results["c"], strict=True):
         assert np.max(np.abs(np.asarray(slow) - np.asarray(fast))) < 1e-8
+
+
+def test_asymmetric_and_blending_trajectories_agree(pairs, trims):
+    """The compiled drive and aero outside the symmetric shortcut: left != right, mid-blend."""
+    ref, fast = pairs["hawkmoth"]
+    kin = trims["hawkmoth"].kinematics
+    right = kin.with_changes(alpha_down=kin.alpha_down + 0.1, mean_stroke=kin.mean_stroke + 0.05)
+    for sim in (ref, fast):
+        sim.set_kinematics(kin, right)
+        sim.reset({"u": 0.1, "p": 0.002})
+        sim.schedule_kinematics(kin.with_changes(stroke_amplitude=kin.stroke_amplitude + 0.1),
+                                kin, t_switch=0.3 * sim.period)
+        sim.step(sim.steps_per_wingbeat)
+    for a, b in ((ref.data.qpos, fast.data.qpos), (ref.data.qvel, fast.data.qvel),
+                 (ref.data.ctrl, fast.data.ctrl)):
+        assert np.allclose(a, b, rtol=1e-10, atol=1e-10 * np.max(np.abs(a)))
+    assert abs(fast.body_state()["phi"]) > 1e-6   # the asymmetry did roll the body

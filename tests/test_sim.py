@@ -187,3 +187,36 @@ def test_simulate_from_the_limit_cycle_returns_to_it(specs, name):
         assert abs(c["theta_rad"][k] - hover.state["theta"]) < 1e-8
         assert abs(c["x_mm"][k]) < 1e-6 and abs(c["z_mm"][k]) < 1e-6
     assert np.ptp(c["theta_rad"]) < 1e-8   # sampled once per wingbeat: always the same
+
+
+def test_settled_wings_respect_a_pending_switch(specs, trims):
+    """The settled-wing cache must not hand out a motion from another blend state."""
+    sim = Simulator(specs["hawkmoth"])
+    kin = trims["hawkmoth"].kinematics
+    sim.set_kinematics(kin)
+    sim.schedule_kinematics(kin.with_changes(stroke_amplitude=0.7 * kin.stroke_amplitude),
+                            t_switch=0.5 * sim.period)
+    for t in (0.0, 0.8 * sim.period, 3.0 * sim.period):
+        sim.reset({}, time=t)
+        assert np.max(np.abs(sim.wing_angles() - sim.wing_reference(t))) < 1e-5
+
+
+def test_cycle_mean_leaves_the_simulator_alone(specs, trims):
+    from mjhover.trim import cycle_mean
+
+    sim = Simulator(specs["dronefly"])
+    sim.set_kinematics(trims["dronefly"].kinematics)
+    sim.reset({"u": 0.1}, time=1.0)
+    before = (sim.data.qpos.copy(), sim.data.qvel.copy(), sim.data.userdata.copy(), sim.data.time)
+    cycle_mean(sim, trims["dronefly"].kinematics.with_changes(alpha_down=0.5), {"q": 0.01})
+    after = (sim.data.qpos, sim.data.qvel, sim.data.userdata, sim.data.time)
+    for a, b in zip(before, after, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_hover_cycle_follows_the_spec_values(specs):
+    from mjhover.orbit import hover_cycle
+
+    base = hover_cycle(specs["dronefly"], "planar")
+    heavier = hover_cycle(specs["dronefly"].with_values({"body.mass_mg": 146.0}), "planar")
+    assert heavier.kinematics.alpha_down > base.kinematics.alpha_down
