@@ -12,6 +12,7 @@ as an outside anchor when gymnasium's MuJoCo environments are importable.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
 import os
@@ -23,6 +24,7 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
+import numpy as np
 
 from mjhover import native
 from mjhover.callbacks import REGISTRY
@@ -42,35 +44,45 @@ def best_of(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def step_costs(name: str, steps: int, repeats: int) -> dict[str, float]:
-    """Microseconds per RK4 step of the free-body model: bare, numpy and compiled aero."""
+def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
+    """Microseconds per RK4 step of the free-body model: bare, numpy and compiled aero.
+
+    Every variant steps from the same recorded states of one hover wingbeat (restored with
+    ``mj_setState`` before each step), so the bare step is timed on physical states too: run
+    on its own, an undriven wing would flail and the bare model blow up.
+    """
     spec = load_spec(name)
     out: dict[str, float | None] = {}
     kin = trim(Simulator(spec)).kinematics
     gc.collect()
+    flags = mujoco.mjtState.mjSTATE_INTEGRATION
     for backend in ("numpy", "c"):
         if backend == "c" and native.library() is None:
             out["c_aero_step_us"] = None
             continue
         sim = Simulator(spec, "free", backend=backend)
         sim.set_kinematics(kin)
-        n = steps if backend == "c" else max(20, steps // 10)
+        sim.reset()
+        m, d = sim.model, sim.data
+        states = []
+        with REGISTRY.installed():
+            for _ in range(steps):
+                row = np.zeros(mujoco.mj_stateSize(m, flags))
+                mujoco.mj_getState(m, d, row, flags)
+                states.append(row)
+                mujoco.mj_step(m, d)
+        n = steps if backend == "c" else max(10, steps // 10)
 
-        def run(sim=sim, n=n):
-            sim.reset()
-            with REGISTRY.installed():
-                for _ in range(n):
-                    mujoco.mj_step(sim.model, sim.data)
+        def run(states=states[:n], m=m, d=d, installed=True):
+            with REGISTRY.installed() if installed else contextlib.nullcontext():
+                for row in states:
+                    mujoco.mj_setState(m, d, row, flags)
+                    mujoco.mj_step(m, d)
 
-        out[f"{backend}_aero_step_us"] = best_of(run, repeats * (4 if backend == "c" else 1)
-                                                 ) / n * 1e6
+        out[f"{backend}_aero_step_us"] = best_of(run, repeats) / n * 1e6
         if backend == "c":
-            def run_bare(sim=sim, n=n):
-                sim.reset()
-                for _ in range(n):     # no callback installed: MuJoCo alone, same model
-                    mujoco.mj_step(sim.model, sim.data)
-
-            out["bare_step_us"] = best_of(run_bare, 4 * repeats) / n * 1e6
+            out["bare_step_us"] = best_of(lambda run=run: run(installed=False),
+                                          repeats) / n * 1e6
         del sim, run
         gc.collect()   # a numpy handler left registered would force Python dispatch
     if out["c_aero_step_us"] is not None:
@@ -138,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
                     "mujoco": mujoco.__version__},
         "backend": native.backend_name(),
     }
-    result.update(step_costs("hawkmoth", 200, args.repeats))
+    result.update(step_costs("hawkmoth", 200, 4 * args.repeats))
     result["stability_s"] = {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS}
     result["env_wingbeats_per_s"] = {n: env_wingbeats_per_s(n, 200) for n in BUILTIN_INSECTS}
     result["hopper_v5_steps_per_s"] = hopper_steps_per_s(5000)

@@ -16,8 +16,8 @@ flip, keeping the joints within about 1.5e-6 rad of the analytic kinematics. As 
 accelerations do not depend on the body state, the drive adds no dynamics of its own to the
 body's linearisation: it is a kinematic constraint, not a servo. The wing motion it produces
 is a fixed periodic function of time; :meth:`Simulator.reset` starts the wings on that
-settled motion (one period of the drive from the analytic state, cached), so that a flight
-restarted at any wingbeat continues exactly as an uninterrupted one.
+settled motion (the drive flown for 12 time constants from the analytic state, cached), so
+that a flight restarted at any wingbeat continues as an uninterrupted one (to about 1e-10).
 
 **Integrator.** RK4. MuJoCo's Euler integrator is first order for this coupled system: with
 the wing flipping through about 125 deg in a quarter period it lost about 11 % of the wing
@@ -62,6 +62,7 @@ from mjhover.units import M_PER_S2_TO_MM_PER_MS2, period_ms
 
 LONGITUDINAL = ("u", "w", "q", "theta")
 DRIVE_BANDWIDTH_STEPS = 10.0   # drive error time constant, in timesteps
+SETTLE_BANDWIDTHS = 12          # drive time constants flown to settle the wings
 LATERAL = ("v", "p", "r", "phi")
 FLIP = np.diag([1.0, -1.0, -1.0])   # MuJoCo axes (y left, z up) <-> Sun's (y right, z down)
 
@@ -277,7 +278,9 @@ class Simulator:
         """Put the wing joints on the drive's settled periodic motion at time t (ms).
 
         The drive's motion does not depend on the body, so it is computed once per
-        (kinematics, phase) by flying one period from the analytic state at t - T.
+        (kinematics, phase) by flying the drive from the analytic state
+        ``SETTLE_BANDWIDTHS`` time constants earlier; what is left of the start-up transient
+        is below (1 + 12) e^-12 = 8e-5 of the 1.5e-6 rad pattern, about 1e-10 rad.
         """
         d = self.data if data is None else data
         wings = self.handler.wing_dofs
@@ -295,13 +298,14 @@ class Simulator:
         since = None if userdata[SWITCH] == NO_SWITCH else round((t - t_switch) / self.period, 12)
         key = (userdata.tobytes(), phase, since)
         if key not in self._settled:
+            steps = int(SETTLE_BANDWIDTHS * DRIVE_BANDWIDTH_STEPS)
             scratch = mujoco.MjData(self.model)
             scratch.userdata[:] = d.userdata
-            scratch.time = t - self.period
+            scratch.time = t - steps * self.timestep
             self.place_wings(scratch.time, scratch)
             with REGISTRY.installed():
                 mujoco.mj_forward(self.model, scratch)
-            self.step(self.steps_per_wingbeat, scratch)
+            self.step(steps, scratch)
             self._settled[key] = (scratch.qpos[qpos_idx].copy(), scratch.qvel[wings].copy())
         d.qpos[qpos_idx], d.qvel[wings] = self._settled[key]
 
