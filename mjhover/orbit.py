@@ -49,7 +49,6 @@ def state_scales(sim: Simulator, names: tuple[str, ...]) -> np.ndarray:
 class PeriodRun:
     """One period flown from phase 0: end state (simulation units) and cycle statistics."""
 
-    start: dict[str, float]
     end: dict[str, float]
     mean_theta: float
     samples: np.ndarray | None = None   # (N+1, len(names)) if recorded
@@ -87,7 +86,7 @@ def run_period(sim: Simulator, start: dict[str, float],
         theta_sum += weight * state["theta"]
         if record:
             rows.append([state[name] for name in names])
-    return PeriodRun(start=sim.body_state_from(start), end=state, mean_theta=theta_sum / n,
+    return PeriodRun(end=state, mean_theta=theta_sum / n,
                      samples=np.array(rows) if record else None, names=names)
 
 
@@ -135,7 +134,7 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
         # MuJoCo reset a blown-up rollout and carried on; find out which one, serially
         return [run_period(sim, st, k) for st, k in zip(starts, kinematics, strict=True)]
     runs = []
-    for i, start in enumerate(starts):
+    for i in range(len(starts)):
         qpos = np.vstack([x0[i, 1:1 + m.nq], states[i, :, 1:1 + m.nq]])
         theta = _pitch_series(sim, qpos)
         mean_theta = (0.5 * (theta[0] + theta[-1]) + theta[1:-1].sum()) / n
@@ -143,7 +142,7 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
         end = sim.body_state(scratch)
         if blown[i] or not np.all(np.isfinite(states[i, -1])):
             end = dict.fromkeys(end, np.nan)
-        runs.append(PeriodRun(start=sim.body_state_from(start), end=end, mean_theta=mean_theta))
+        runs.append(PeriodRun(end=end, mean_theta=mean_theta))
     return runs
 
 

@@ -346,12 +346,6 @@ class Simulator:
         return {"u": u, "w": w, "q": q, "theta": theta, "v": v, "p": p, "r": r, "phi": phi,
                 "x": d.qpos[0], "y": d.qpos[1], "z": d.qpos[2], "psi": psi}
 
-    def body_state_from(self, state: dict[str, float]) -> dict[str, float]:
-        """A full body-state dict (as :meth:`body_state` returns) from a partial one."""
-        d = mujoco.MjData(self.model)
-        self.set_body_state(state, d)
-        return self.body_state(d)
-
     def reset(self, body: dict[str, float] | None = None, time: float = 0.0,
               data: mujoco.MjData | None = None) -> None:
         """Body at the given state (default: reference attitude at rest), wings on the drive's

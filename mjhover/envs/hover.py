@@ -195,7 +195,6 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
             start[name] = start.get(name, 0.0) + scale * self.np_random.uniform(-noise, noise)
         self.sim.set_kinematics(self.hover.kinematics)
         self.sim.reset(start, time=0.0)
-        self._last_action = np.zeros(self.action_space.shape)
         return self._get_obs()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -204,9 +203,8 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         self.sim.schedule_kinematics(left, right, t_switch=self.data.time)
         with REGISTRY.installed():
             mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
-        self._last_action = action
-        obs = self._get_obs()
         state = self.sim.body_state()
+        obs = self._get_obs(state)
         pos_err = self._position_error(state)
         att = self._attitude(state)
         terms = {
@@ -236,8 +234,8 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
             return np.array([state["phi"], state["theta"], state["psi"]])
         return np.array([state["theta"]])
 
-    def _get_obs(self) -> np.ndarray:
-        state = self.sim.body_state()
+    def _get_obs(self, state: dict[str, float] | None = None) -> np.ndarray:
+        state = self.sim.body_state() if state is None else state
         T, U = self.period, self.U
         if self.body == "free":
             vel = np.array([state["u"], state["v"], state["w"]]) / U
