@@ -41,7 +41,7 @@ class PeriodicLQR:
         self.A = monodromy(pm, pm.x0, eps, batch_map=pm.batch)
         n_u = env.action_space.shape[0]
         h = hover.kinematics
-        rows, starts = [], []
+        rows = []
         for j in range(n_u):
             for sign in (1.0, -1.0):
                 du = np.zeros(n_u)
@@ -63,7 +63,6 @@ class PeriodicLQR:
         P = linalg.solve_discrete_are(A_aug, B_aug, Q, R)
         self.K = np.linalg.solve(R + B_aug.T @ P @ B_aug, B_aug.T @ P @ A_aug)
         self.closed_loop_multipliers = np.linalg.eigvals(A_aug - B_aug @ self.K)
-        self.hover_state = hover.state
         self.u_prev = np.zeros(n_u)
 
     def reset(self) -> None:
