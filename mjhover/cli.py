@@ -175,7 +175,14 @@ def _cmd_build_assets(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mjhover", description=__doc__.splitlines()[0])
+    import mjhover
+
+    parser = _Parser(prog="mjhover",
+                     description="Flight dynamics of hovering insects in MuJoCo: hover trim, "
+                                 "limit cycle, Floquet and averaged-model stability, flight "
+                                 "simulation and video. Exit codes: 0 success, 1 a solver or "
+                                 "simulation failed, 2 bad input.")
+    parser.add_argument("--version", action="version", version=f"mjhover {mjhover.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("trim", help="body-fixed hover trim (alpha_d, alpha_u, phi_bar)")
