@@ -51,7 +51,7 @@ class PeriodicLQR:
                 rows.append(pack_userdata((h, h), moved, 0.0))      # u = du
         starts = [dict(hover.state)] * len(rows)
         runs = run_periods(self.sim, starts, rows)
-        ends = np.array([[r.end[n] for n in pm.names] for r in runs]) / pm.scales
+        ends = np.array([pm.nondim(r.end) for r in runs])
         ends = ends.reshape(n_u, 2, 2, -1)   # action, sign, (old, new), state
         self.B_old = ((ends[:, 0, 0] - ends[:, 1, 0]) / (2 * eps)).T
         self.B_new = ((ends[:, 0, 1] - ends[:, 1, 1]) / (2 * eps)).T
@@ -73,7 +73,7 @@ class PeriodicLQR:
         env = getattr(env, "unwrapped", env)
         state = env.sim.body_state()
         pm = self.period_map
-        x = np.array([state[n] for n in pm.names]) / pm.scales - pm.x0
+        x = pm.nondim(state) - pm.x0
         u = np.clip(-self.K @ np.concatenate([x, self.u_prev]), -1.0, 1.0)
         self.u_prev = u
         return u.astype(np.float32)

@@ -23,12 +23,11 @@ from dm_control.suite import base
 from dm_control.utils import rewards
 from dm_env import specs
 
-from mjhover import native
 from mjhover.callbacks import REGISTRY
 from mjhover.envs.hover import ACTIONS, action_to_kinematics
 from mjhover.model import model_xml
 from mjhover.orbit import hover_cycle, state_scales
-from mjhover.sim import Simulator, WingHandler
+from mjhover.sim import Simulator, WingHandler, forget_model
 from mjhover.spec import load_spec
 
 TASKS = ("hover",)
@@ -52,7 +51,7 @@ class Physics(mujoco.Physics):
         self.handler = WingHandler(model, spec)
         REGISTRY.register(model, self.handler)
         address = model._address
-        weakref.finalize(self, _forget, id(model), address)
+        weakref.finalize(self, forget_model, id(model), address)
 
     def body_state(self) -> dict[str, float]:
         """Body state in Sun's convention (see mjhover.sim), simulation units."""
@@ -62,11 +61,6 @@ class Physics(mujoco.Physics):
         state = self.body_state()
         keys = ("x", "y", "z") if self.body_joints == "free" else ("x", "z")
         return np.array([state[k] - target.get(k, 0.0) for k in keys])
-
-
-def _forget(model_id: int, address: int) -> None:
-    REGISTRY.unregister(model_id)
-    native.unregister(address)
 
 
 class Hover(base.Task):

@@ -147,6 +147,6 @@ def _reduced_jacobian(orbit: Orbit, qpos0: np.ndarray, qvel0: np.ndarray,
         for sign in (1.0, -1.0):
             d.qpos[:], d.qvel[:] = _perturbed(m, qpos0, qvel0, j, sign * h, nb, body)
             state = sim.body_state(d)
-            pair.append(np.array([state[n] for n in pm.names]) / pm.scales)
+            pair.append(pm.nondim(state))
         cols.append((pair[0] - pair[1]) / (2 * h))
     return np.array(cols).T

@@ -79,6 +79,16 @@ def pack_userdata(old: tuple[WingKinematics, WingKinematics],
                            new[1].to_array(), [t_switch]])
 
 
+def unpack_userdata(userdata: np.ndarray) -> tuple[tuple[WingKinematics, WingKinematics],
+                                                   tuple[WingKinematics, WingKinematics], float]:
+    """Inverse of :func:`pack_userdata`: ((old left, old right), (new left, new right), t)."""
+    def pair(block: int) -> tuple[WingKinematics, WingKinematics]:
+        return (WingKinematics.from_array(userdata[block:block + N_PARAMS]),
+                WingKinematics.from_array(userdata[block + N_PARAMS:block + 2 * N_PARAMS]))
+
+    return pair(OLD), pair(NEW), float(userdata[SWITCH])
+
+
 def side_offset(side: str) -> int:
     return 0 if side == "left" else N_PARAMS
 

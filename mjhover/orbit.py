@@ -180,9 +180,6 @@ class Orbit:
     def names(self) -> tuple[str, ...]:
         return REDUCED[self.sim.body_joints]
 
-    def nondim_state(self) -> np.ndarray:
-        return np.array([self.state[n] for n in self.names]) / state_scales(self.sim, self.names)
-
     def amplitudes(self) -> dict[str, float]:
         """Half peak-to-peak oscillation of each body state over the cycle (sim. units)."""
         s = self.period_run.samples
@@ -331,23 +328,24 @@ class PeriodMap:
         self.kinematics = kinematics
         self.names = names or (REDUCED[sim.body_joints] + POSITIONS[sim.body_joints])
         self.scales = state_scales(sim, self.names)
-        self.x0 = np.array([state.get(n, 0.0) for n in self.names]) / self.scales
-        self._data = mujoco.MjData(sim.model)
+        self.x0 = self.nondim({**dict.fromkeys(self.names, 0.0), **state})
 
     @classmethod
     def of(cls, orbit: Orbit, names: tuple[str, ...] | None = None) -> PeriodMap:
         return cls(orbit.sim, orbit.kinematics, orbit.state, names)
 
+    def nondim(self, state: dict[str, float]) -> np.ndarray:
+        """A body-state dict (simulation units) as a non-dimensional vector over ``names``."""
+        return np.array([state[n] for n in self.names]) / self.scales
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        start = dict(zip(self.names, np.asarray(x) * self.scales, strict=True))
-        run = run_period(self.sim, start, self.kinematics, data=self._data)
-        return np.array([run.end[n] for n in self.names]) / self.scales
+        return self.batch([x])[0]
 
     def batch(self, xs: np.ndarray) -> np.ndarray:
         """The period map of many states in one threaded rollout."""
         starts = [dict(zip(self.names, np.asarray(x) * self.scales, strict=True)) for x in xs]
         runs = run_periods(self.sim, starts, [self.kinematics] * len(starts))
-        return np.array([[run.end[n] for n in self.names] for run in runs]) / self.scales
+        return np.array([self.nondim(run.end) for run in runs])
 
 
 @dataclass(frozen=True)

@@ -43,17 +43,14 @@ from mjhover import native
 from mjhover.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_wrench
 from mjhover.callbacks import REGISTRY, compile_xml
 from mjhover.kinematics import (
-    N_PARAMS,
-    NEW,
-    NO_SWITCH,
-    OLD,
     SIDES,
     SPAN_SIGN,
-    SWITCH,
     WingKinematics,
     cross,
     joint_motion,
     joint_state,
+    pack_userdata,
+    unpack_userdata,
 )
 from mjhover.model import WING_JOINTS, BodyJoints, model_xml
 from mjhover.planform import planform
@@ -82,9 +79,8 @@ def spec_kinematics(spec: InsectSpec) -> WingKinematics:
 
 def read_kinematics(d: mujoco.MjData) -> dict[str, WingKinematics]:
     """The kinematic parameters in force after the last switch (``d.userdata``)."""
-    ud = d.userdata
-    return {side: WingKinematics.from_array(ud[NEW + i * N_PARAMS:NEW + (i + 1) * N_PARAMS])
-            for i, side in enumerate(SIDES)}
+    _, new, _ = unpack_userdata(d.userdata)
+    return dict(zip(SIDES, new, strict=True))
 
 
 @dataclass(frozen=True)
@@ -228,14 +224,15 @@ class Simulator:
         self.data = mujoco.MjData(self.model)
         self.handler = WingHandler(self.model, spec, aerodynamics, backend)
         REGISTRY.register(self.model, self.handler)
-        weakref.finalize(self, _forget, id(self.model), self.model._address)
+        weakref.finalize(self, forget_model, id(self.model), self.model._address)
         self.period = self.handler.period
         self.timestep = float(self.model.opt.timestep)
         self.steps_per_wingbeat = spec.simulation.steps_per_wingbeat
         self.backend = self.handler.backend
         self.weight = self.model.body_subtreemass[self.handler.body_id] * (
             spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2)
-        self._settled: dict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = {}
+        self._settled: dict[tuple[bytes, float, float | None],
+                            tuple[np.ndarray, np.ndarray]] = {}
         self._workers: list[mujoco.MjData] = []
         self.set_kinematics(spec_kinematics(spec))
 
@@ -245,11 +242,7 @@ class Simulator:
         """Store the wing kinematic parameters (right defaults to the mirror of left), in
         force at all times (no switch)."""
         d = self.data if data is None else data
-        right = left if right is None else right
-        for block in (OLD, NEW):
-            d.userdata[block:block + N_PARAMS] = left.to_array()
-            d.userdata[block + N_PARAMS:block + 2 * N_PARAMS] = right.to_array()
-        d.userdata[SWITCH] = NO_SWITCH
+        d.userdata[:] = pack_userdata((left, left if right is None else right))
 
     def schedule_kinematics(self, left: WingKinematics, right: WingKinematics | None = None,
                             t_switch: float | None = None,
@@ -257,11 +250,9 @@ class Simulator:
         """Switch to new parameters phase-continuously: the wings blend from the parameters in
         force now to these over one period starting at ``t_switch`` (default: now)."""
         d = self.data if data is None else data
-        right = left if right is None else right
-        d.userdata[OLD:OLD + 2 * N_PARAMS] = d.userdata[NEW:NEW + 2 * N_PARAMS]
-        d.userdata[NEW:NEW + N_PARAMS] = left.to_array()
-        d.userdata[NEW + N_PARAMS:NEW + 2 * N_PARAMS] = right.to_array()
-        d.userdata[SWITCH] = d.time if t_switch is None else t_switch
+        _, current, _ = unpack_userdata(d.userdata)
+        d.userdata[:] = pack_userdata(current, (left, left if right is None else right),
+                                      d.time if t_switch is None else t_switch)
 
     def kinematics(self, data: mujoco.MjData | None = None) -> dict[str, WingKinematics]:
         return read_kinematics(self.data if data is None else data)
@@ -286,16 +277,15 @@ class Simulator:
         wings = self.handler.wing_dofs
         qpos_idx = np.concatenate([self.handler.wing_qpos[s] for s in SIDES])
         phase = round((t / self.period) % 1.0, 12)
-        userdata = d.userdata.copy()
-        t_switch = userdata[SWITCH]
+        old, new, t_switch = unpack_userdata(d.userdata)
+        since = None
         if t - self.period >= t_switch + self.period:     # the blend is long over
-            userdata[OLD:OLD + 2 * N_PARAMS] = userdata[NEW:NEW + 2 * N_PARAMS]
-            userdata[SWITCH] = NO_SWITCH
+            userdata = pack_userdata(new)
         elif t <= t_switch:                                # the switch is still to come
-            userdata[NEW:NEW + 2 * N_PARAMS] = userdata[OLD:OLD + 2 * N_PARAMS]
-            userdata[SWITCH] = NO_SWITCH
-        # inside a blend the settled motion depends on the time since the switch too
-        since = None if userdata[SWITCH] == NO_SWITCH else round((t - t_switch) / self.period, 12)
+            userdata = pack_userdata(old)
+        else:   # inside a blend the settled motion depends on the time since the switch too
+            userdata = d.userdata.copy()
+            since = round((t - t_switch) / self.period, 12)
         key = (userdata.tobytes(), phase, since)
         if key not in self._settled:
             steps = int(SETTLE_BANDWIDTHS * DRIVE_BANDWIDTH_STEPS)
@@ -397,7 +387,8 @@ class Simulator:
         return np.concatenate([joint_state(d.userdata, s, t, self.period)[0] for s in SIDES])
 
 
-def _forget(model_id: int, model_address: int) -> None:
+def forget_model(model_id: int, model_address: int) -> None:
+    """Remove a model from the callback registry and the compiled backend's table."""
     REGISTRY.unregister(model_id)
     native.unregister(model_address)
 
