@@ -22,25 +22,21 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from mjhover.aero import reference_velocity
 from mjhover.errors import DivergenceError, SpecError
 from mjhover.kinematics import SIDES, WingKinematics
 from mjhover.model import WING_JOINTS, BodyJoints
+from mjhover.orbit import REDUCED, hover_cycle, state_scales
 from mjhover.report import write_csv_atomic, write_npz_atomic
 from mjhover.sim import Simulator
+from mjhover.trim import trim
 
-PERTURBABLE = {"planar": ("u", "w", "q", "theta"),
-               "free": ("u", "w", "q", "theta", "v", "p", "r", "phi")}
-VELOCITY_KEYS = ("u", "w", "v")
-RATE_KEYS = ("q", "p", "r")
 MAX_ATTITUDE_DEG = 90.0
 
 
 def dimensional_state(sim: Simulator, nondim: dict[str, float]) -> dict[str, float]:
     """Sun's non-dimensional state (u+, q+, angles) in simulation units (mm/ms, rad/ms)."""
-    allowed = PERTURBABLE[sim.body_joints]
+    allowed = REDUCED[sim.body_joints]
     out = {}
-    U = reference_velocity(sim.spec)
     for key, value in nondim.items():
         if key not in allowed:
             raise SpecError(f"perturb: unknown state {key!r} for a {sim.body_joints} body; "
@@ -48,8 +44,7 @@ def dimensional_state(sim: Simulator, nondim: dict[str, float]) -> dict[str, flo
         value = float(value)
         if not np.isfinite(value):
             raise SpecError(f"perturb.{key}: must be finite, got {value}")
-        scale = U if key in VELOCITY_KEYS else 1 / sim.period if key in RATE_KEYS else 1.0
-        out[key] = value * scale
+        out[key] = value * float(state_scales(sim, (key,))[0])
     return out
 
 
@@ -115,14 +110,10 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
     if start not in ("orbit", "trim"):
         raise SpecError(f"start: {start!r} is not one of orbit, trim")
     if kinematics is None and start == "orbit":
-        from mjhover.orbit import hover_cycle
-
         hover = hover_cycle(sim.spec, sim.body_joints)
         kinematics = hover.kinematics
         initial = hover.state if initial is None else initial
     elif kinematics is None:
-        from mjhover.trim import trim
-
         kinematics = trim(sim).kinematics
     sim.set_kinematics(kinematics)
     start = dict(initial or {})
