@@ -24,9 +24,9 @@ from dm_control.utils import rewards
 from dm_env import specs
 
 from mjhover.callbacks import REGISTRY
-from mjhover.envs.hover import ACTIONS, action_to_kinematics
+from mjhover.envs.hover import ACTIONS, action_to_kinematics, noisy_start
 from mjhover.model import model_xml
-from mjhover.orbit import hover_cycle, state_scales
+from mjhover.orbit import hover_cycle
 from mjhover.sim import Simulator, WingHandler, forget_model
 from mjhover.spec import load_spec
 
@@ -78,12 +78,7 @@ class Hover(base.Task):
     def initialize_episode(self, physics: Physics) -> None:
         sim = physics.helper
         d = physics.data.ptr
-        start = dict(self.hover.state)
-        names = tuple(k for k in ("u", "w", "q", "theta", "v", "p", "r", "phi")
-                      if self.body == "free" or k in ("u", "w", "q", "theta"))
-        for name, scale in zip(names, state_scales(sim, names), strict=True):
-            noise = self.random.uniform(-self.reset_noise_scale, self.reset_noise_scale)
-            start[name] = start.get(name, 0.0) + scale * noise
+        start = noisy_start(sim, self.hover, self.reset_noise_scale, self.random)
         sim.set_kinematics(self.hover.kinematics, data=d)
         sim.reset(start, time=0.0, data=d)
         super().initialize_episode(physics)

@@ -16,7 +16,7 @@ from mjhover.callbacks import REGISTRY
 from mjhover.errors import SpecError
 from mjhover.kinematics import WingKinematics
 from mjhover.model import asset_path
-from mjhover.orbit import REDUCED, hover_cycle, state_scales
+from mjhover.orbit import REDUCED, Hover, hover_cycle, state_scales
 from mjhover.sim import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec, resolve_insect
 
@@ -25,6 +25,16 @@ ACTIONS = {
     "free": ("stroke_amplitude", "mean_stroke", "alpha_symmetric", "alpha_differential",
              "stroke_amplitude_asymmetric", "mean_stroke_asymmetric", "alpha_asymmetric"),
 }
+
+
+def noisy_start(sim: Simulator, hover: Hover, noise: float, rng: Any) -> dict[str, float]:
+    """The hover state at phase 0 plus uniform noise of +-``noise`` (non-dimensional) on every
+    reduced state, drawn from ``rng`` (a numpy Generator or RandomState) in a fixed order."""
+    names = REDUCED[sim.body_joints]
+    start = dict(hover.state)
+    for name, scale in zip(names, state_scales(sim, names), strict=True):
+        start[name] = start.get(name, 0.0) + scale * rng.uniform(-noise, noise)
+    return start
 
 
 def action_to_kinematics(hover: WingKinematics, action: np.ndarray,
@@ -156,7 +166,6 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         self.body_length = self.spec.body.length_mm
         self.U = reference_velocity(self.spec)
         self.period = self.sim.period
-        self.state_names = REDUCED[body]
         n_frames = self.wingbeats_per_step * self.sim.steps_per_wingbeat
         dt_s = self.sim.timestep * n_frames * 1e-3
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / dt_s))}
@@ -188,11 +197,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         return self.model.opt.timestep * self.frame_skip * 1e-3
 
     def reset_model(self) -> np.ndarray:
-        noise = self.reset_noise_scale
-        scales = state_scales(self.sim, self.state_names)
-        start = dict(self.hover.state)
-        for name, scale in zip(self.state_names, scales, strict=True):
-            start[name] = start.get(name, 0.0) + scale * self.np_random.uniform(-noise, noise)
+        start = noisy_start(self.sim, self.hover, self.reset_noise_scale, self.np_random)
         self.sim.set_kinematics(self.hover.kinematics)
         self.sim.reset(start, time=0.0)
         return self._get_obs()
