@@ -30,7 +30,8 @@ setup(
             "mjhover._qsaero",
             sources=["mjhover/_qsaero.c"],
             include_dirs=mujoco_include(),
-            extra_compile_args=["-O3", "-std=c99", "-D_GNU_SOURCE", "-fno-fast-math"],
+            extra_compile_args=["-O3", "-std=c99", "-D_GNU_SOURCE", "-fno-fast-math",
+                                "-fno-math-errno", "-fno-trapping-math"],
             optional=True,
         )
     ]

@@ -16,6 +16,7 @@
  */
 #include <math.h>
 #include <pthread.h>
+#include <stdint.h>
 #include <string.h>
 
 #include <mujoco/mujoco.h>
@@ -28,6 +29,17 @@
 #define UD_SWITCH (4 * NPARAM)
 #define TWO_PI 6.283185307179586
 
+/* The strip loop is compiled for AVX-512 and AVX2 besides the baseline and the widest the CPU
+ * runs is picked at load time (GCC function multi-versioning, ELF/x86-64 only). Floating-point
+ * contraction is off (setup.py), so every version computes bitwise the same numbers. */
+#if defined(MJH_SIMD_CLONES)
+/* set by the build */
+#elif defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__)
+#define MJH_SIMD_CLONES __attribute__((target_clones("default", "avx2", "avx512f")))
+#else
+#define MJH_SIMD_CLONES
+#endif
+
 typedef struct {
   const mjModel* m;
   int body_id, wing_id[2];
@@ -36,6 +48,16 @@ typedef struct {
   int nstrip, coeff, rotational, added_mass, aero_on;
   double span_y[2][MAXSTRIP], chord[MAXSTRIP], x_cp[MAXSTRIP], x_half[MAXSTRIP];
   double width, rho, ct, cd0, cd90, c_rot, eps_lift, eps_rot, period, beta, bandwidth;
+  double stroke_plane[9];      /* rotation by beta about the body y axis */
+  /* strip added mass m_a = pi/4 rho c^2 width and its moments over the half-chord points
+   * (x, y) of each wing: sum m_a x, m_a y, m_a x^2, m_a x y, m_a y^2 */
+  double am_x[2], am_y[2], am_xx[2], am_xy[2], am_yy[2];
+  /* Both wings' strips side by side for the strip loop: left at [0, n), right at
+   * [stride, stride + n), stride = n rounded up to 4, zeros between (strips of no area). */
+  int stride;
+  double strip_y[2 * MAXSTRIP], strip_x_cp[2 * MAXSTRIP];
+  double q_coeff[2 * MAXSTRIP];    /* 1/2 rho c width: dynamic pressure times area / |v|^2 */
+  double rot_coeff[2 * MAXSTRIP];  /* C_rot rho c^2 width */
 } Entry;
 
 static Entry table[MAXENTRY];
@@ -43,11 +65,18 @@ static volatile int used[MAXENTRY];
 static volatile int nslots = 0;   /* one past the highest slot ever used */
 static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
 
-/* joint axes (stroke, deviation, pitch) per wing, as in kinematics.JOINT_AXES */
-static const double AXES[2][3][3] = {
-  {{0, 0, -1}, {1, 0, 0}, {0, -1, 0}},
-  {{0, 0, 1}, {-1, 0, 0}, {0, -1, 0}},
-};
+/* joint axes (stroke, deviation, pitch) per wing, as in kinematics.JOINT_AXES: the axis is
+ * AXIS_SIGN * e_AXIS_INDEX, left {-z, +x, -y}, right {+z, -x, -y} */
+static const int AXIS_INDEX[2][3] = {{2, 0, 1}, {2, 0, 1}};
+static const double AXIS_SIGN[2][3] = {{-1, 1, -1}, {1, -1, -1}};
+
+/* rotation by an angle (given by its cosine c and sine s) about the unit axis a */
+static void axis_rotation(const double a[3], double c, double s, double R[9]) {
+  double x = a[0], y = a[1], z = a[2], C = 1 - c;
+  R[0] = c + x * x * C;     R[1] = x * y * C - z * s; R[2] = x * z * C + y * s;
+  R[3] = y * x * C + z * s; R[4] = c + y * y * C;     R[5] = y * z * C - x * s;
+  R[6] = z * x * C - y * s; R[7] = z * y * C + x * s; R[8] = c + z * z * C;
+}
 
 static const Entry* lookup(const mjModel* m) {
   int n = nslots;
@@ -81,7 +110,7 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   if (e.nwing != 6) return -1;
   for (int i = 0; i < e.nwing; i++) e.wing_dofs[i] = ints[k++];
   e.nstrip = ints[k++];
-  if (e.nstrip < 1 || e.nstrip > MAXSTRIP) return -1;
+  if (e.nstrip < 1 || e.nstrip > MAXSTRIP - 4) return -1;
   e.coeff = ints[k++];
   e.rotational = ints[k++];
   e.added_mass = ints[k++];
@@ -96,6 +125,27 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   for (int i = 0; i < n; i++) e.chord[i] = reals[r++];
   for (int i = 0; i < n; i++) e.x_cp[i] = reals[r++];
   for (int i = 0; i < n; i++) e.x_half[i] = reals[r++];
+  static const double yaxis[3] = {0, 1, 0};
+  axis_rotation(yaxis, cos(e.beta), sin(e.beta), e.stroke_plane);
+  for (int side = 0; side < 2; side++) {
+    for (int i = 0; i < n; i++) {
+      double m_a = 0.25 * M_PI * e.rho * e.chord[i] * e.chord[i] * e.width;
+      double x = e.x_half[i], y = e.span_y[side][i];
+      e.am_x[side] += m_a * x; e.am_y[side] += m_a * y;
+      e.am_xx[side] += m_a * x * x; e.am_xy[side] += m_a * x * y; e.am_yy[side] += m_a * y * y;
+    }
+  }
+  e.stride = (n + 3) / 4 * 4;
+  for (int side = 0; side < 2; side++) {
+    for (int i = 0; i < n; i++) {
+      double c = e.chord[i];
+      int j = side * e.stride + i;
+      e.strip_y[j] = e.span_y[side][i];
+      e.strip_x_cp[j] = e.x_cp[i];
+      e.q_coeff[j] = 0.5 * e.rho * c * e.width;
+      e.rot_coeff[j] = e.c_rot * e.rho * c * c * e.width;
+    }
+  }
 
   pthread_mutex_lock(&lock);
   int slot = -1;
@@ -191,19 +241,6 @@ static void joint_state(const double* ud, int side, double t, double T, double q
   }
 }
 
-static void axis_rotation(const double a[3], double angle, double R[9]) {
-  double x = a[0], y = a[1], z = a[2], c = cos(angle), s = sin(angle), C = 1 - c;
-  R[0] = c + x * x * C;     R[1] = x * y * C - z * s; R[2] = x * z * C + y * s;
-  R[3] = y * x * C + z * s; R[4] = c + y * y * C;     R[5] = y * z * C - x * s;
-  R[6] = z * x * C - y * s; R[7] = z * y * C + x * s; R[8] = c + z * z * C;
-}
-
-static void matmul3(const double A[9], const double B[9], double C[9]) {
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++)
-      C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
-}
-
 static void matvec3(const double A[9], const double v[3], double out[3]) {
   for (int i = 0; i < 3; i++) out[i] = A[3 * i] * v[0] + A[3 * i + 1] * v[1] + A[3 * i + 2] * v[2];
 }
@@ -218,132 +255,343 @@ static void cross3(const double a[3], const double b[3], double out[3]) {
   out[0] = o0; out[1] = o1; out[2] = o2;
 }
 
-/* wing orientation, angular velocity and acceleration relative to the body, from the
- * joint angles, rates and accelerations (kinematics.joint_motion) */
-static void joint_motion(const double q[3], const double qd[3], const double qdd[3], int side,
-                         double beta, double R[9], double omega[3], double omega_dot[3]) {
-  static const double yaxis[3] = {0, 1, 0};
-  axis_rotation(yaxis, beta, R);
+/* Wing orientation, angular velocity and acceleration relative to the body, from the joint
+ * angles (by their cosines cq and sines sq), rates and accelerations (kinematics.
+ * joint_motion). Each joint axis is +-e_k, so the joint's axis in body axes is +-column k
+ * of the rotation so far, and composing its rotation mixes the other two columns. */
+static void joint_motion(const Entry* e, int side, const double cq[3], const double sq[3],
+                         const double qd[3], const double qdd[3], double R[9],
+                         double omega[3], double omega_dot[3]) {
+  memcpy(R, e->stroke_plane, sizeof(e->stroke_plane));
   omega[0] = omega[1] = omega[2] = 0;
   omega_dot[0] = omega_dot[1] = omega_dot[2] = 0;
   for (int i = 0; i < 3; i++) {
-    double a[3], wxa[3], Ri[9], Rn[9];
-    matvec3(R, AXES[side][i], a);
+    int k = AXIS_INDEX[side][i], p = (k + 1) % 3, q = (k + 2) % 3;
+    double sign = AXIS_SIGN[side][i], c = cq[i], s = sign * sq[i];
+    double a[3] = {sign * R[k], sign * R[3 + k], sign * R[6 + k]}, wxa[3];
     cross3(omega, a, wxa);
     for (int j = 0; j < 3; j++) {
       omega_dot[j] = omega_dot[j] + qdd[i] * a[j] + qd[i] * wxa[j];
       omega[j] = omega[j] + qd[i] * a[j];
     }
-    axis_rotation(AXES[side][i], q[i], Ri);
-    matmul3(R, Ri, Rn);
-    memcpy(R, Rn, sizeof(Rn));
+    for (int row = 0; row < 3; row++) {   /* R <- R Rot_k(angle) */
+      double rp = R[3 * row + p], rq = R[3 * row + q];
+      R[3 * row + p] = c * rp + s * rq;
+      R[3 * row + q] = c * rq - s * rp;
+    }
   }
 }
 
 /* ---- aerodynamics (aero.py) ---------------------------------------------------------- */
 
-/* tanh, skipping the call where the double result is exactly +-1 anyway (|x| > 19.0615) */
-static double tanh1(double x) {
-  return fabs(x) > 19.1 ? copysign(1.0, x) : tanh(x);
+/* m = expm1(-2|x|), |x| capped at 19.1, without branches or library calls so that the strip
+ * loop vectorises; tanh|x| = -m / (2 + m), to a few ulp (np.tanh is the reference, and
+ * tests/test_native.py holds the two together). Past |x| = 19.1 the double tanh is exactly 1.
+ * With y = -2|x| = k ln2 + r, |r| <= ln2 / 2: expm1(y) = 2^k expm1(r) + (2^k - 1). The
+ * Cody-Waite split of ln2 is fdlibm's; the shifter 1.5 * 2^52 rounds y / ln2 to the nearest
+ * integer k (in [-55, 0]) and leaves it in the low mantissa bits, from which 2^k is built;
+ * expm1(r) = r Q(r) with Q the degree-10 interpolant of expm1(r) / r at the Chebyshev nodes
+ * of [-ln2/2, ln2/2] (relative error 2.4e-17, found with mpmath). */
+static inline double expm1_minus_2abs(double x) {
+  const double shifter = 6755399441055744.0, log2e = 1.4426950408889634;
+  const double ln2_hi = 6.93147180369123816490e-01, ln2_lo = 1.90821492927058770002e-10;
+  double a = fabs(x);
+  double y = -2.0 * (a < 19.1 ? a : 19.1);
+  double t = y * log2e + shifter;
+  double k = t - shifter;
+  double r = (y - k * ln2_hi) - k * ln2_lo;
+  double q = 2.510520637395701e-08;
+  q = q * r + 2.7626357241447223e-07;  q = q * r + 2.7557255425746435e-06;
+  q = q * r + 2.4801504346997686e-05;  q = q * r + 0.00019841269874800493;
+  q = q * r + 0.0013888888932488599;   q = q * r + 0.008333333333326141;
+  q = q * r + 0.04166666666657314;     q = q * r + 0.1666666666666667;
+  q = q * r + 0.5000000000000006;      q = q * r + 1.0;
+  uint64_t bits;
+  memcpy(&bits, &t, sizeof(bits));
+  bits = (bits + 1023) << 52;        /* k + 1023 in [968, 1023]: the exponent field of 2^k */
+  double scale;
+  memcpy(&scale, &bits, sizeof(scale));
+  return scale * (r * q) + (scale - 1.0);
 }
 
-/* C_L, C_D at alpha = atan2(|v_n|, |v_c|); cos and sin of alpha come in directly as
- * |v_c| / |v| and |v_n| / |v| (the Berman & Wang forms need no angle at all). */
-static void force_coefficients(const Entry* e, double abs_vc, double abs_vn, double speed,
-                               double* cl, double* cd) {
-  if (e->coeff == 0) {    /* Dickinson et al. 1999, alpha in degrees */
-    double a = atan2(abs_vn, abs_vc) * 180.0 / M_PI;
-    *cl = 0.225 + 1.58 * sin((2.13 * a - 7.20) * M_PI / 180.0);
-    *cd = 1.92 - 1.55 * cos((2.04 * a - 9.82) * M_PI / 180.0);
-  } else {                /* Berman & Wang 2007 */
-    double c = speed > 0 ? abs_vc / speed : 1.0, s = speed > 0 ? abs_vn / speed : 0.0;
-    *cl = e->ct * 2 * s * c;
-    *cd = e->cd0 * c * c + e->cd90 * s * s;
+static inline double tanh_branchless(double x) {
+  double m = expm1_minus_2abs(x);
+  return copysign(-m / (2.0 + m), x);
+}
+
+/* tanh(x1) tanh(x2) and tanh(x3), from m_i = expm1_minus_2abs(x_i), with one division:
+ * t_i = -m_i / (2 + m_i), so t1 t2 = m1 m2 (2 + m3) / P and t3 = -m3 (2 + m1)(2 + m2) / P
+ * with P = (2 + m1)(2 + m2)(2 + m3), in [1, 8]. */
+static inline void sign_switches(double x1, double x2, double x3, double m1, double m2,
+                                 double m3, double* t12, double* t3) {
+  double p1 = 2.0 + m1, p2 = 2.0 + m2, p3 = 2.0 + m3, p12 = p1 * p2;
+  double inv = 1.0 / (p12 * p3);
+  *t12 = copysign((m1 * m2) * p3 * inv, x1) * copysign(1.0, x2);
+  *t3 = copysign(-m3 * p12 * inv, x3);
+}
+
+/* atan2(y, x) for x, y >= 0, in [0, pi/2], without branches or library calls (the strip
+ * loop vectorises): atan(t) of t = min / max in [0, 1], by Cephes' atan (S. Moshier): for
+ * t > 0.66, atan t = pi/4 + atan((t - 1) / (t + 1)); then u + u^3 P(u^2) / Q(u^2) on
+ * |u| <= 0.66 (relative error ~1e-16); pi/2 - atan where y > x. The tail of pi/2 and pi/4
+ * that a double misses (Cephes' MOREBITS) is added back. */
+static inline double atan2_first_quadrant(double y, double x) {
+  const double pio2 = 1.57079632679489661923, pio4 = 7.85398163397448309616e-1;
+  const double morebits = 6.123233995736765886130e-17;
+  int swap = y > x;
+  double hi = swap ? y : x, lo = swap ? x : y;
+  double t = lo / (hi > 0 ? hi : 1.0);
+  int reduce = t > 0.66;
+  double u = reduce ? (t - 1.0) / (t + 1.0) : t;
+  double z = u * u;
+  double p = (((-8.750608600031904122785e-1 * z - 1.615753718733365076637e1) * z -
+               7.500855792314704667340e1) * z - 1.228866684490136173410e2) * z -
+             6.485021904942025371773e1;
+  double q = ((((z + 2.485846490142306297962e1) * z + 1.650270098316988542046e2) * z +
+               4.328810604912902668951e2) * z + 4.853903996359136964868e2) * z +
+             1.945506571482613964425e2;
+  double at = u * z * p / q + u;
+  at = reduce ? pio4 + (at + 0.5 * morebits) : at;
+  return swap ? (pio2 - at) + morebits : at;
+}
+
+/* sin and cos of theta in [-pi/4, 5 pi/4], without branches or library calls: theta =
+ * n pi/2 + r with n in {0, 1, 2} and |r| <= pi/4 (pi/2 in three parts, as Cephes), then
+ * Cephes' sin and cos kernels on r (relative error ~1e-16), swapped and signed by n. */
+static inline void sincos_bounded(double theta, double* sin_out, double* cos_out) {
+  const double two_over_pi = 6.36619772367581343076e-1;
+  const double pio2_1 = 1.57079625129699707031, pio2_2 = 7.54978941586159635335e-08,
+               pio2_3 = 5.39030285815811905290e-15;
+  double n = theta * two_over_pi + 6755399441055744.0 - 6755399441055744.0;   /* nearest */
+  double r = ((theta - n * pio2_1) - n * pio2_2) - n * pio2_3;
+  double z = r * r;
+  double ps = ((((1.58962301576546568060e-10 * z - 2.50507477628578072866e-8) * z +
+                 2.75573136213857245213e-6) * z - 1.98412698295895385996e-4) * z +
+               8.33333333332211858878e-3) * z - 1.66666666666666307295e-1;
+  double pc = ((((-1.13585365213876817300e-11 * z + 2.08757008419747316778e-9) * z -
+                 2.75573141792967388112e-7) * z + 2.48015872888517045348e-5) * z -
+               1.38888888888730564116e-3) * z + 4.16666666666665929218e-2;
+  double sin_r = r + r * z * ps;
+  double cos_r = 1.0 - 0.5 * z + z * z * pc;
+  /* n = 0: (sin r, cos r); 1: (cos r, -sin r); 2: (-sin r, -cos r) */
+  *sin_out = n == 1.0 ? cos_r : (n == 2.0 ? -sin_r : sin_r);
+  *cos_out = n == 1.0 ? -sin_r : (n == 2.0 ? -cos_r : cos_r);
+}
+
+/* For the tests, over arrays: tanh(x), alone and as sign_switches(x, -x / 2, 3 x) gives it;
+ * atan2(|x|, |y|), and sin and cos of y clipped to [-pi/4, 5 pi/4] (sincos_bounded). */
+void mjh_kernels(const double* x, const double* y, int n, double* tanh_x, double* product,
+                 double* third, double* atan2_xy, double* sin_y, double* cos_y) {
+  for (int i = 0; i < n; i++) {
+    double x1 = x[i], x2 = -0.5 * x[i], x3 = 3.0 * x[i];
+    tanh_x[i] = tanh_branchless(x1);
+    sign_switches(x1, x2, x3, expm1_minus_2abs(x1), expm1_minus_2abs(x2), expm1_minus_2abs(x3),
+                  product + i, third + i);
+    atan2_xy[i] = atan2_first_quadrant(fabs(x[i]), fabs(y[i]));
+    double theta = fmin(fmax(y[i], -0.25 * M_PI), 1.25 * M_PI);
+    sincos_bounded(theta, sin_y + i, cos_y + i);
   }
 }
 
-static void quasi_steady_wrench(const Entry* e, int side, const double R[9],
-                                const double v_origin[3], const double omega[3],
-                                double force[3], double torque[3]) {
-  double v[3], w[3];
-  mattvec3(R, v_origin, v);
-  mattvec3(R, omega, w);
-  double fx_sum = 0, fz_sum = 0, t0 = 0, t1 = 0, t2 = 0;
-  for (int i = 0; i < e->nstrip; i++) {
-    double y = e->span_y[side][i], c = e->chord[i];
-    double v_c = v[0] - w[2] * y, v_n = v[2] + w[0] * y;
-    double speed = sqrt(v_c * v_c + v_n * v_n);
-    double safe = speed > 0 ? speed : 1.0;
-    double cl, cd;
-    force_coefficients(e, fabs(v_c), fabs(v_n), speed, &cl, &cd);
-    double sign = tanh1(v_c / (safe * e->eps_lift)) * tanh1(v_n / (safe * e->eps_lift));
-    double q_area = 0.5 * e->rho * c * e->width * speed;
-    double fx = q_area * (cl * sign * v_n - cd * v_c);
-    double fz = q_area * (-cl * sign * v_c - cd * v_n);
-    if (e->rotational) {
-      double alpha_dot = -w[1];
-      fz = fz + e->c_rot * e->rho * speed * alpha_dot * c * c * e->width *
-                tanh1(v_c / e->eps_rot);
+/* Translational + rotational force of each strip in its wing's frame (aero.strip_forces),
+ * from the strip's chordwise and normal velocity v_c, v_n and its wing's pitch rate
+ * alpha_dot (wing axes). With L = q C_L sign, D = q C_D and q = 1/2 rho c width |v|:
+ * f_x = L v_n - D v_c, f_z = -L v_c - D v_n. The work is split in passes over the strips with
+ * no loop-carried state, short dependency chains and no library calls, so that each
+ * vectorises and the processor overlaps its iterations: the speeds and the
+ * three tanh arguments; the exponentials of all of them as one flat array; the forces. */
+static inline __attribute__((always_inline)) void strip_forces(
+    const Entry* e, int dickinson, int n, const double* restrict v_c_in,
+    const double* restrict v_n_in, const double* restrict alpha_dot_in, double* restrict fx,
+    double* restrict fz) {
+  const double* q_coeff = e->q_coeff;
+  const double* rot_coeff = e->rot_coeff;
+  const int rotational = e->rotational;
+  const double inv_eps_lift = 1.0 / e->eps_lift, inv_eps_rot = 1.0 / e->eps_rot;
+  const double two_ct = 2.0 * e->ct, cd0 = e->cd0, cd90 = e->cd90;
+  double speed[2 * MAXSTRIP], inv[2 * MAXSTRIP], arg[3 * 2 * MAXSTRIP], m[3 * 2 * MAXSTRIP];
+  for (int i = 0; i < n; i++) {
+    double v_c = v_c_in[i], v_n = v_n_in[i];
+    double s = sqrt(v_c * v_c + v_n * v_n);
+    double r = 1.0 / (s > 0 ? s : 1.0);   /* at speed 0 every force term is 0 */
+    speed[i] = s;
+    inv[i] = r;
+    arg[i] = v_c * r * inv_eps_lift;              /* lift direction: cos alpha / eps */
+    arg[n + i] = v_n * r * inv_eps_lift;          /*                 sin alpha / eps */
+    arg[2 * n + i] = v_c * inv_eps_rot;           /* rotational force: v_c / eps_rot */
+  }
+  for (int i = 0; i < 3 * n; i++) m[i] = expm1_minus_2abs(arg[i]);
+  for (int i = 0; i < n; i++) {
+    double v_c = v_c_in[i], v_n = v_n_in[i];
+    double vc2 = v_c * v_c, vn2 = v_n * v_n, abs_vc = fabs(v_c), abs_vn = fabs(v_n);
+    double k = q_coeff[i] * inv[i];               /* q / |v|^2 */
+    double lift_k, drag_k;                        /* C_L |v|^2, C_D |v|^2 */
+    if (dickinson) {      /* Dickinson et al. 1999: alpha in degrees in the formulas */
+      const double deg = M_PI / 180.0;
+      double alpha = atan2_first_quadrant(abs_vn, abs_vc), speed2 = vc2 + vn2;
+      double sin_l, cos_l, sin_d, cos_d;   /* of 2.13 alpha - 7.20 deg, 2.04 alpha - 9.82 deg */
+      sincos_bounded(2.13 * alpha - 7.20 * deg, &sin_l, &cos_l);
+      sincos_bounded(2.04 * alpha - 9.82 * deg, &sin_d, &cos_d);
+      lift_k = speed2 * (0.225 + 1.58 * sin_l);
+      drag_k = speed2 * (1.92 - 1.55 * cos_d);
+    } else {              /* Berman & Wang 2007: 2 C_T sin a cos a, C_D0 cos^2 + C_D90 sin^2 */
+      lift_k = two_ct * abs_vc * abs_vn;
+      drag_k = cd0 * vc2 + cd90 * vn2;
     }
-    fx_sum += fx; fz_sum += fz;
-    t0 += y * fz; t1 += -e->x_cp[i] * fz; t2 += -y * fx;
+    double lift_switch, rot_switch;   /* tanh(v_c/|v|eps) tanh(v_n/|v|eps), tanh(v_c/eps_rot) */
+    sign_switches(arg[i], arg[n + i], arg[2 * n + i], m[i], m[n + i], m[2 * n + i],
+                  &lift_switch, &rot_switch);
+    double lift = k * lift_k * lift_switch, drag = k * drag_k;
+    fx[i] = lift * v_n - drag * v_c;
+    double f_z = -lift * v_c - drag * v_n;
+    double f_rot = rot_coeff[i] * speed[i] * alpha_dot_in[i] * rot_switch;
+    fz[i] = rotational ? f_z + f_rot : f_z;
   }
-  double fw[3] = {fx_sum, 0, fz_sum}, tw[3] = {t0, t1, t2};
-  matvec3(R, fw, force);
-  matvec3(R, tw, torque);
 }
 
+/* Quasi-steady forces and moments about the roots of both wings (aero.quasi_steady_wrench),
+ * their strips in one loop: R[side] maps wing axes to world, vel[side] is the wing's
+ * (angular, linear) velocity at its root in world axes, the results are in world axes. The
+ * strip sums run in four interleaved partial sums, so they vectorise too. */
+MJH_SIMD_CLONES static void quasi_steady_wrenches(const Entry* e, const double* R[2],
+                                                  const double vel[2][6], double force[2][3],
+                                                  double torque[2][3]) {
+  const int stride = e->stride, total = 2 * stride;
+  double v_c[2 * MAXSTRIP], v_n[2 * MAXSTRIP], alpha_dot[2 * MAXSTRIP];
+  double fx[2 * MAXSTRIP], fz[2 * MAXSTRIP];
+  for (int side = 0; side < 2; side++) {
+    double v[3], w[3];
+    mattvec3(R[side], vel[side] + 3, v);
+    mattvec3(R[side], vel[side], w);
+    const double* y = e->strip_y + side * stride;
+    double* vc = v_c + side * stride;
+    double* vn = v_n + side * stride;
+    double* ad = alpha_dot + side * stride;
+    for (int i = 0; i < stride; i++) {   /* past n: y = 0, no area, so no force */
+      vc[i] = v[0] - w[2] * y[i];
+      vn[i] = v[2] + w[0] * y[i];
+      ad[i] = -w[1];
+    }
+  }
+  if (e->coeff == 0) strip_forces(e, 1, total, v_c, v_n, alpha_dot, fx, fz);
+  else strip_forces(e, 0, total, v_c, v_n, alpha_dot, fx, fz);
+  for (int side = 0; side < 2; side++) {
+    const double* y = e->strip_y + side * stride;
+    const double* x = e->strip_x_cp + side * stride;
+    const double* px = fx + side * stride;
+    const double* pz = fz + side * stride;
+    double s_fx[4] = {0}, s_fz[4] = {0}, s_t0[4] = {0}, s_t1[4] = {0}, s_t2[4] = {0};
+    for (int i = 0; i < stride; i += 4) {
+      for (int l = 0; l < 4; l++) {
+        s_fx[l] += px[i + l]; s_fz[l] += pz[i + l];
+        s_t0[l] += y[i + l] * pz[i + l]; s_t1[l] += -x[i + l] * pz[i + l];
+        s_t2[l] += -y[i + l] * px[i + l];
+      }
+    }
+#define SUM4(a) (((a)[0] + (a)[1]) + ((a)[2] + (a)[3]))
+    double fw[3] = {SUM4(s_fx), 0, SUM4(s_fz)}, tw[3] = {SUM4(s_t0), SUM4(s_t1), SUM4(s_t2)};
+#undef SUM4
+    matvec3(R[side], fw, force[side]);
+    matvec3(R[side], tw, torque[side]);
+  }
+}
+
+/* Impulse-form added-mass force and moment about the root (aero.added_mass_wrench), from the
+ * wing's orientation R, angular velocity and acceleration relative to the body (body axes;
+ * the results too). In wing axes each strip gives, with V_n = w_x y - w_y x,
+ * f = m_a (-V_n w_y, V_n w_x, -dV_n/dt) at (x, y, 0); V_n is linear in (x, y), so the sums
+ * over the strips are those of the strip moments am_* (registration), in closed form. */
 static void added_mass_wrench(const Entry* e, int side, const double R[9],
                               const double omega[3], const double omega_dot[3],
                               double force[3], double torque[3]) {
   double w[3], wd[3];
   mattvec3(R, omega, w);
   mattvec3(R, omega_dot, wd);
-  double fx_s = 0, fy_s = 0, fz_s = 0, t0 = 0, t1 = 0, t2 = 0;
-  for (int i = 0; i < e->nstrip; i++) {
-    double x = e->x_half[i], y = e->span_y[side][i], c = e->chord[i];
-    double m_a = 0.25 * M_PI * e->rho * c * c * e->width;
-    double v_n = w[0] * y - w[1] * x;
-    double v_n_dot = wd[0] * y - wd[1] * x;
-    double fx = -m_a * v_n * w[1], fy = m_a * v_n * w[0], fz = -m_a * v_n_dot;
-    fx_s += fx; fy_s += fy; fz_s += fz;
-    t0 += y * fz; t1 += -x * fz; t2 += x * fy - y * fx;
-  }
-  double fw[3] = {fx_s, fy_s, fz_s}, tw[3] = {t0, t1, t2};
+  double sx = e->am_x[side], sy = e->am_y[side];
+  double sxx = e->am_xx[side], sxy = e->am_xy[side], syy = e->am_yy[side];
+  double vn = w[0] * sy - w[1] * sx;               /* sum m_a V_n */
+  double vn_x = w[0] * sxy - w[1] * sxx;           /* sum m_a V_n x */
+  double vn_y = w[0] * syy - w[1] * sxy;           /* sum m_a V_n y */
+  double fw[3] = {-vn * w[1], vn * w[0], -(wd[0] * sy - wd[1] * sx)};
+  double tw[3] = {-(wd[0] * syy - wd[1] * sxy),    /* sum y f_z */
+                  wd[0] * sxy - wd[1] * sxx,       /* -sum x f_z */
+                  w[0] * vn_x + w[1] * vn_y};      /* sum x f_y - y f_x */
   matvec3(R, fw, force);
   matvec3(R, tw, torque);
 }
 
-/* per-wing force (world) and moment about the body CoM (world), out[12] */
 static int symmetric(const double* ud) {
   return memcmp(ud + UD_OLD, ud + UD_OLD + NPARAM, NPARAM * sizeof(double)) == 0 &&
          memcmp(ud + UD_NEW, ud + UD_NEW + NPARAM, NPARAM * sizeof(double)) == 0;
 }
 
+/* Prescribed joint angles, rates and accelerations of both wings at d->time. In symmetric
+ * flapping (left and right parameters equal) they are the same for both wings (the axes are
+ * mirrored), and are computed once. They are a function of the period, the time and the
+ * userdata only, and the drive (mjcb_control) asks for those the aerodynamics (mjcb_passive)
+ * computed a moment before in the same thread, so the last result is kept per thread,
+ * keyed on exactly those inputs. Returns whether the two wings' states are the same. */
+typedef struct {
+  int valid, sym;
+  double period, time, userdata[UD_SWITCH + 1];
+  double q[2][3], qd[2][3], qdd[2][3];
+} JointStates;
+
+static __thread JointStates last_states;
+
+static int wing_joint_states(const Entry* e, const mjData* d, double q[2][3], double qd[2][3],
+                             double qdd[2][3]) {
+  JointStates* c = &last_states;
+  const size_t ud_size = sizeof(c->userdata);
+  if (!(c->valid && c->period == e->period && c->time == d->time &&
+        memcmp(c->userdata, d->userdata, ud_size) == 0)) {
+    c->valid = 0;
+    c->sym = symmetric(d->userdata);
+    joint_state(d->userdata, 0, d->time, e->period, c->q[0], c->qd[0], c->qdd[0]);
+    if (c->sym) {
+      memcpy(c->q[1], c->q[0], sizeof(c->q[0]));
+      memcpy(c->qd[1], c->qd[0], sizeof(c->qd[0]));
+      memcpy(c->qdd[1], c->qdd[0], sizeof(c->qdd[0]));
+    } else {
+      joint_state(d->userdata, 1, d->time, e->period, c->q[1], c->qd[1], c->qdd[1]);
+    }
+    c->period = e->period;
+    c->time = d->time;
+    memcpy(c->userdata, d->userdata, ud_size);
+    c->valid = 1;
+  }
+  memcpy(q, c->q, sizeof(c->q));
+  memcpy(qd, c->qd, sizeof(c->qd));
+  memcpy(qdd, c->qdd, sizeof(c->qdd));
+  return c->sym;
+}
+
+/* per-wing force (world) and moment about the body CoM (world), out[12] */
 static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, double out[12]) {
   const double* body_rot = d->xmat + 9 * e->body_id;
   const double* centre = d->xpos + 3 * e->body_id;
-  /* joint angles are the same for both wings in symmetric flapping (mirrored axes) */
-  double qs[2][3], qds[2][3], qdds[2][3];
-  int sym = symmetric(d->userdata);
-  for (int side = 0; side < 2; side++) {
-    if (side == 1 && sym) {
-      memcpy(qs[1], qs[0], sizeof(qs[0]));
-      memcpy(qds[1], qds[0], sizeof(qds[0]));
-      memcpy(qdds[1], qdds[0], sizeof(qdds[0]));
-    } else {
-      joint_state(d->userdata, side, d->time, e->period, qs[side], qds[side], qdds[side]);
+  double q[2][3], qd[2][3], qdd[2][3], cq[2][3], sq[2][3];
+  if (e->added_mass) {
+    int sym = wing_joint_states(e, d, q, qd, qdd);
+    for (int side = 0; side < (sym ? 1 : 2); side++) {
+      for (int j = 0; j < 3; j++) { cq[side][j] = cos(q[side][j]); sq[side][j] = sin(q[side][j]); }
     }
+    if (sym) { memcpy(cq[1], cq[0], sizeof(cq[0])); memcpy(sq[1], sq[0], sizeof(sq[0])); }
   }
+  const double* R[2];
+  double vel[2][6], qs_force[2][3], qs_torque[2][3];
+  for (int side = 0; side < 2; side++) {
+    R[side] = d->xmat + 9 * e->wing_id[side];
+    mj_objectVelocity(m, d, mjOBJ_XBODY, e->wing_id[side], vel[side], 0);
+  }
+  quasi_steady_wrenches(e, R, (const double (*)[6])vel, qs_force, qs_torque);
   for (int side = 0; side < 2; side++) {
     int wid = e->wing_id[side];
-    const double* R = d->xmat + 9 * wid;
-    double vel[6], force[3], torque[3];
-    mj_objectVelocity(m, d, mjOBJ_XBODY, wid, vel, 0);
-    quasi_steady_wrench(e, side, R, vel + 3, vel, force, torque);
+    double* force = qs_force[side];
+    double* torque = qs_torque[side];
     if (e->added_mass) {
       double Rr[9], wr[3], wdr[3], fam[3], tam[3], fb[3], tb[3];
-      joint_motion(qs[side], qds[side], qdds[side], side, e->beta, Rr, wr, wdr);
+      joint_motion(e, side, cq[side], sq[side], qd[side], qdd[side], Rr, wr, wdr);
       added_mass_wrench(e, side, Rr, wr, wdr, fam, tam);
       matvec3(body_rot, fam, fb);
       matvec3(body_rot, tam, tb);
@@ -367,18 +615,50 @@ int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]) {
   return 0;
 }
 
+/* Both wings' wrenches act on the body about its origin: applied once, summed. */
 void mjh_passive(const mjModel* m, mjData* d) {
   const Entry* e = lookup(m);
   if (!e || !e->aero_on) return;
-  double w[12];
+  double w[12], force[3], torque[3];
   wing_wrenches(e, m, d, w);
-  for (int side = 0; side < 2; side++) {
-    mj_applyFT(m, d, w + 6 * side, w + 6 * side + 3, d->xpos + 3 * e->body_id, e->body_id,
-               d->qfrc_passive);
+  for (int j = 0; j < 3; j++) {
+    force[j] = w[j] + w[6 + j];
+    torque[j] = w[3 + j] + w[9 + j];
   }
+  mj_applyFT(m, d, force, torque, d->xpos + 3 * e->body_id, e->body_id, d->qfrc_passive);
 }
 
 /* ---- wing drive (sim.WingHandler.control) -------------------------------------------- */
+
+/* x = A^-1 b for a symmetric positive-definite n x n A (row-major, n <= 6; its lower triangle
+ * is overwritten by the Cholesky factor L, A = L L^T). MuJoCo's mju_cholFactor/Solve do the
+ * same for any n; this fixed-size form costs half as much in the drive's inner loop. */
+static void spd_solve(double* A, int n, const double* b, double* x) {
+  double inv_diag[6], y[6];
+  for (int j = 0; j < n; j++) {
+    double s = A[n * j + j];
+    for (int k = 0; k < j; k++) s -= A[n * j + k] * A[n * j + k];
+    double l = sqrt(s);
+    A[n * j + j] = l;
+    inv_diag[j] = 1.0 / l;
+    for (int i = j + 1; i < n; i++) {
+      double t = A[n * i + j];
+      for (int k = 0; k < j; k++) t -= A[n * i + k] * A[n * j + k];
+      A[n * i + j] = t * inv_diag[j];
+    }
+  }
+  for (int i = 0; i < n; i++) {           /* L y = b */
+    double t = b[i];
+    for (int k = 0; k < i; k++) t -= A[n * i + k] * y[k];
+    y[i] = t * inv_diag[i];
+  }
+  for (int i = n - 1; i >= 0; i--) {      /* L^T x = y */
+    double t = y[i];
+    for (int k = i + 1; k < n; k++) t -= A[n * k + i] * x[k];
+    x[i] = t * inv_diag[i];
+  }
+}
+
 
 void mjh_control(const mjModel* m, mjData* d) {
   const Entry* e = lookup(m);
@@ -387,13 +667,12 @@ void mjh_control(const mjModel* m, mjData* d) {
   if (nv > 12) return;
   double omega = 1.0 / (e->bandwidth * m->opt.timestep);
   double kp = omega * omega, kd = 2.0 * omega;
-  double a_w[6];
+  double a_w[6], q[2][3], qd[2][3], qdd[2][3];
+  wing_joint_states(e, d, q, qd, qdd);
   for (int side = 0; side < 2; side++) {
-    double q[3], qd[3], qdd[3];
-    joint_state(d->userdata, side, d->time, e->period, q, qd, qdd);
     for (int j = 0; j < 3; j++) {
       double qj = d->qpos[e->wing_qpos[side][j]], vj = d->qvel[e->wing_dof[side][j]];
-      a_w[3 * side + j] = qdd[j] + kp * (q[j] - qj) + kd * (qd[j] - vj);
+      a_w[3 * side + j] = qdd[side][j] + kp * (q[side][j] - qj) + kd * (qd[side][j] - vj);
     }
   }
   double M[144], f[12];
@@ -413,8 +692,7 @@ void mjh_control(const mjModel* m, mjData* d) {
     rhs[i] = s;
     for (int j = 0; j < nb; j++) Mbb[nb * i + j] = M[nv * e->body_dofs[i] + e->body_dofs[j]];
   }
-  mju_cholFactor(Mbb, nb, 0.0);
-  mju_cholSolve(a_b, Mbb, rhs, nb);
+  spd_solve(Mbb, nb, rhs, a_b);
   for (int i = 0; i < 6; i++) {
     int wi = e->wing_dofs[i];
     double tau = -f[wi];
