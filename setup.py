@@ -31,7 +31,7 @@ setup(
             sources=["mjhover/_qsaero.c"],
             include_dirs=mujoco_include(),
             extra_compile_args=["-O3", "-std=c99", "-D_GNU_SOURCE", "-fno-fast-math",
-                                "-fno-math-errno", "-fno-trapping-math"],
+                                "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=fast"],
             optional=True,
         )
     ]

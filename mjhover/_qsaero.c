@@ -29,13 +29,17 @@
 #define UD_SWITCH (4 * NPARAM)
 #define TWO_PI 6.283185307179586
 
-/* The strip loop is compiled for AVX-512 and AVX2 besides the baseline and the widest the CPU
- * runs is picked at load time (GCC function multi-versioning, ELF/x86-64 only). Floating-point
- * contraction is off (setup.py), so every version computes bitwise the same numbers. */
+/* The strip loop is compiled for x86-64-v4 (AVX-512) and x86-64-v3 (AVX2, FMA) besides the
+ * baseline, and the widest the CPU runs is picked at load time (GCC function multi-
+ * versioning, ELF/x86-64 only). The build allows floating-point contraction (setup.py), so
+ * the versions with FMA fuse multiply-adds and the baseline does not: the versions agree to
+ * an ulp, and each is deterministic (threaded or not). */
 #if defined(MJH_SIMD_CLONES)
 /* set by the build */
-#elif defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__)
-#define MJH_SIMD_CLONES __attribute__((target_clones("default", "avx2", "avx512f")))
+#elif defined(__GNUC__) && __GNUC__ >= 11 && !defined(__clang__) && defined(__x86_64__) && \
+    defined(__ELF__)
+#define MJH_SIMD_CLONES \
+  __attribute__((target_clones("default", "arch=x86-64-v3", "arch=x86-64-v4")))
 #else
 #define MJH_SIMD_CLONES
 #endif
@@ -355,10 +359,11 @@ static inline double atan2_first_quadrant(double y, double x) {
   return swap ? (pio2 - at) + morebits : at;
 }
 
-/* sin and cos of theta in [-pi/4, 5 pi/4], without branches or library calls: theta =
- * n pi/2 + r with n in {0, 1, 2} and |r| <= pi/4 (pi/2 in three parts, as Cephes), then
- * Cephes' sin and cos kernels on r (relative error ~1e-16), swapped and signed by n. */
-static inline void sincos_bounded(double theta, double* sin_out, double* cos_out) {
+/* sin and cos of a moderate theta (|theta| < 1e5; the strip loop's are within [-0.2, 3.3]),
+ * without branches or library calls: theta = n pi/2 + r with |r| <= pi/4 (pi/2 in three
+ * parts, as Cephes), Cephes' sin and cos kernels on r (relative error ~1e-16), then swapped
+ * and signed by the quadrant n mod 4. */
+static inline void sincos_moderate(double theta, double* sin_out, double* cos_out) {
   const double two_over_pi = 6.36619772367581343076e-1;
   const double pio2_1 = 1.57079625129699707031, pio2_2 = 7.54978941586159635335e-08,
                pio2_3 = 5.39030285815811905290e-15;
@@ -373,14 +378,15 @@ static inline void sincos_bounded(double theta, double* sin_out, double* cos_out
                1.38888888888730564116e-3) * z + 4.16666666666665929218e-2;
   double sin_r = r + r * z * ps;
   double cos_r = 1.0 - 0.5 * z + z * z * pc;
-  /* n = 0: (sin r, cos r); 1: (cos r, -sin r); 2: (-sin r, -cos r) */
-  *sin_out = n == 1.0 ? cos_r : (n == 2.0 ? -sin_r : sin_r);
-  *cos_out = n == 1.0 ? -sin_r : (n == 2.0 ? -cos_r : cos_r);
+  int quadrant = (int)n & 3;   /* 0: (sin r, cos r), 1: (cos r, -sin r), 2: -(0), 3: -(1) */
+  double s = quadrant & 1 ? cos_r : sin_r, c = quadrant & 1 ? -sin_r : cos_r;
+  *sin_out = quadrant & 2 ? -s : s;
+  *cos_out = quadrant & 2 ? -c : c;
 }
 
 /* For the tests, over arrays: tanh(x), alone and as sign_switches(x, -x / 2, 3 x) gives it;
- * atan2(|x|, |y|), and sin and cos of y clipped to [-pi/4, 5 pi/4] (sincos_bounded). */
-void mjh_kernels(const double* x, const double* y, int n, double* tanh_x, double* product,
+ * atan2(|x|, |y|), and sin and cos of y (sincos_moderate). */
+MJH_SIMD_CLONES void mjh_kernels(const double* x, const double* y, int n, double* tanh_x, double* product,
                  double* third, double* atan2_xy, double* sin_y, double* cos_y) {
   for (int i = 0; i < n; i++) {
     double x1 = x[i], x2 = -0.5 * x[i], x3 = 3.0 * x[i];
@@ -388,8 +394,7 @@ void mjh_kernels(const double* x, const double* y, int n, double* tanh_x, double
     sign_switches(x1, x2, x3, expm1_minus_2abs(x1), expm1_minus_2abs(x2), expm1_minus_2abs(x3),
                   product + i, third + i);
     atan2_xy[i] = atan2_first_quadrant(fabs(x[i]), fabs(y[i]));
-    double theta = fmin(fmax(y[i], -0.25 * M_PI), 1.25 * M_PI);
-    sincos_bounded(theta, sin_y + i, cos_y + i);
+    sincos_moderate(y[i], sin_y + i, cos_y + i);
   }
 }
 
@@ -430,8 +435,8 @@ static inline __attribute__((always_inline)) void strip_forces(
       const double deg = M_PI / 180.0;
       double alpha = atan2_first_quadrant(abs_vn, abs_vc), speed2 = vc2 + vn2;
       double sin_l, cos_l, sin_d, cos_d;   /* of 2.13 alpha - 7.20 deg, 2.04 alpha - 9.82 deg */
-      sincos_bounded(2.13 * alpha - 7.20 * deg, &sin_l, &cos_l);
-      sincos_bounded(2.04 * alpha - 9.82 * deg, &sin_d, &cos_d);
+      sincos_moderate(2.13 * alpha - 7.20 * deg, &sin_l, &cos_l);
+      sincos_moderate(2.04 * alpha - 9.82 * deg, &sin_d, &cos_d);
       lift_k = speed2 * (0.225 + 1.58 * sin_l);
       drag_k = speed2 * (1.92 - 1.55 * cos_d);
     } else {              /* Berman & Wang 2007: 2 C_T sin a cos a, C_D0 cos^2 + C_D90 sin^2 */

@@ -77,14 +77,13 @@ def test_branch_free_kernels_match_libm_to_a_few_ulp():
     half = 200_000
     x = np.concatenate([np.linspace(-25, 25, half), [0.0, -0.0, 19.06, 19.1, -40.0, 0.66, 1e-310],
                         10.0 ** rng.uniform(-300, 1.5, half) * rng.choice([-1, 1], half)])
-    y = np.concatenate([np.linspace(-1, 4.5, half), [0.0, 1.0, 0.0, 2.0, 1e-300, 1.0, 3.0],
+    y = np.concatenate([np.linspace(-12, 12, half), [0.0, 1.0, 0.0, 2.0, 1e-300, 1.0, 3.0],
                         10.0 ** rng.uniform(-300, 1, half)])
     outs = [np.empty_like(x) for _ in range(6)]
     kernels(x.ctypes.data_as(ptr), y.ctypes.data_as(ptr), len(x),
             *[o.ctypes.data_as(ptr) for o in outs])
-    theta = np.clip(y, -0.25 * np.pi, 1.25 * np.pi)
     expected = [np.tanh(x), np.tanh(x) * np.tanh(-0.5 * x), np.tanh(3 * x),
-                np.arctan2(np.abs(x), np.abs(y)), np.sin(theta), np.cos(theta)]
+                np.arctan2(np.abs(x), np.abs(y)), np.sin(y), np.cos(y)]
     for got, want in zip(outs, expected, strict=True):
         ulp = np.spacing(np.maximum(np.abs(want), np.finfo(float).tiny))
         assert np.max(np.abs(got - want) / ulp) <= 8
