@@ -50,6 +50,13 @@ typedef struct {
   int wing_qpos[2][3], wing_dof[2][3], wing_act[2][3];
   int nbody, body_dofs[6], nwing, wing_dofs[6];
   int nstrip, coeff, rotational, added_mass, aero_on;
+  int root_body;   /* the body is a child of the world and its dofs are body_dofs */
+  /* The drive's view of the sparse inertia d->M (lower triangle by rows, as mj_mulM reads
+   * it): the address of each nonzero in a body-body, body-wing and wing-wing block, with its
+   * row and column index within body_dofs / wing_dofs. */
+  int n_bb, bb_k[21], bb_i[21], bb_j[21];
+  int n_bw, bw_k[36], bw_b[36], bw_w[36];
+  int n_ww, ww_k[21], ww_i[21], ww_j[21];
   double span_y[2][MAXSTRIP], chord[MAXSTRIP], x_cp[MAXSTRIP], x_half[MAXSTRIP];
   double width, rho, ct, cd0, cd90, c_rot, eps_lift, eps_rot, period, beta, bandwidth;
   double stroke_plane[9];      /* rotation by beta about the body y axis */
@@ -113,6 +120,35 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   e.nwing = ints[k++];
   if (e.nwing != 6) return -1;
   for (int i = 0; i < e.nwing; i++) e.wing_dofs[i] = ints[k++];
+  int dof_body[12], dof_wing[12];   /* per dof: its index in body_dofs / wing_dofs, or -1 */
+  for (int i = 0; i < m->nv; i++) dof_body[i] = dof_wing[i] = -1;
+  for (int i = 0; i < e.nbody; i++) {
+    if (e.body_dofs[i] < 0 || e.body_dofs[i] >= m->nv) return -1;
+    dof_body[e.body_dofs[i]] = i;
+  }
+  for (int i = 0; i < e.nwing; i++) {
+    if (e.wing_dofs[i] < 0 || e.wing_dofs[i] >= m->nv) return -1;
+    dof_wing[e.wing_dofs[i]] = i;
+  }
+  for (int row = 0; row < m->nv; row++) {
+    if ((dof_body[row] < 0) == (dof_wing[row] < 0)) return -1;   /* the drive knows no other */
+    for (int k = m->M_rowadr[row]; k < m->M_rowadr[row] + m->M_rownnz[row]; k++) {
+      int col = m->M_colind[k], rb = dof_body[row], rw = dof_wing[row];
+      int cb = dof_body[col], cw = dof_wing[col];
+      if (rb >= 0 && cb >= 0) {
+        e.bb_k[e.n_bb] = k; e.bb_i[e.n_bb] = rb; e.bb_j[e.n_bb] = cb; e.n_bb++;
+      } else if (rw >= 0 && cw >= 0) {
+        e.ww_k[e.n_ww] = k; e.ww_i[e.n_ww] = rw; e.ww_j[e.n_ww] = cw; e.n_ww++;
+      } else {
+        e.bw_k[e.n_bw] = k; e.bw_b[e.n_bw] = rb >= 0 ? rb : cb; e.bw_w[e.n_bw] = rw >= 0 ? rw : cw;
+        e.n_bw++;
+      }
+    }
+  }
+  e.root_body = m->body_parentid[e.body_id] == 0 && m->body_dofnum[e.body_id] == e.nbody;
+  for (int i = 0; i < e.nbody; i++) {
+    e.root_body = e.root_body && m->body_dofadr[e.body_id] + i == e.body_dofs[i];
+  }
   e.nstrip = ints[k++];
   if (e.nstrip < 1 || e.nstrip > MAXSTRIP - 4) return -1;
   e.coeff = ints[k++];
@@ -178,115 +214,7 @@ void mjh_unregister(const mjModel* m) {
   pthread_mutex_unlock(&lock);
 }
 
-/* ---- kinematics (kinematics.py) ------------------------------------------------------ */
-
-static void stroke_angle(const double* k, double t, double T, double out[3]) {
-  double w = TWO_PI / T, half = 0.5 * k[0];
-  double c = cos(w * t), s = sin(w * t);
-  out[0] = k[1] - half * c;
-  out[1] = half * w * s;
-  out[2] = half * w * w * c;
-}
-
-static double pymod1(double x) {   /* Python's x % 1.0 */
-  double r = fmod(x, 1.0);
-  if (r < 0) r += 1.0;
-  return r;
-}
-
-static void pitch_angle(const double* k, double t, double T, double out[3]) {
-  double d = k[4];
-  double eta_down = k[2], eta_up = M_PI - k[3];
-  double u = pymod1(t / T - k[5] + 0.5) - 0.5;
-  double s, start, change;
-  if (fabs(u) < 0.5 * d) {
-    s = (u + 0.5 * d) / d; start = eta_up; change = eta_down - eta_up;
-  } else if (fabs(u) > 0.5 - 0.5 * d) {
-    s = (u > 0 ? u - (0.5 - 0.5 * d) : u + 0.5 + 0.5 * d) / d;
-    start = eta_down; change = eta_up - eta_down;
-  } else {
-    out[0] = u > 0 ? eta_down : eta_up; out[1] = 0; out[2] = 0;
-    return;
-  }
-  double tau = d * T;
-  out[0] = start + change * (s - sin(TWO_PI * s) / TWO_PI);
-  out[1] = change * (1 - cos(TWO_PI * s)) / tau;
-  out[2] = change * TWO_PI * sin(TWO_PI * s) / (tau * tau);
-}
-
-static void joint_angles(const double* k, double t, double T, double q[3], double qd[3],
-                         double qdd[3]) {
-  double phi[3], eta[3];
-  stroke_angle(k, t, T, phi);
-  pitch_angle(k, t, T, eta);
-  q[0] = phi[0]; q[1] = 0; q[2] = eta[0];
-  qd[0] = phi[1]; qd[1] = 0; qd[2] = eta[1];
-  qdd[0] = phi[2]; qdd[1] = 0; qdd[2] = eta[2];
-}
-
-/* joint_state of kinematics.py: angles, rates, accelerations of one wing from userdata */
-static void joint_state(const double* ud, int side, double t, double T, double q[3],
-                        double qd[3], double qdd[3]) {
-  double ts = ud[UD_SWITCH];
-  const double* knew = ud + UD_NEW + NPARAM * side;
-  if (t >= ts + T) { joint_angles(knew, t, T, q, qd, qdd); return; }
-  const double* kold = ud + UD_OLD + NPARAM * side;
-  if (t < ts) { joint_angles(kold, t, T, q, qd, qdd); return; }
-  double tau = (t - ts) / T, c = cos(TWO_PI * tau), s = sin(TWO_PI * tau);
-  double b = tau - s / TWO_PI, bd = (1 - c) / T, bdd = TWO_PI * s / (T * T);
-  double qo[3], qdo[3], qddo[3], qn[3], qdn[3], qddn[3];
-  joint_angles(kold, t, T, qo, qdo, qddo);
-  joint_angles(knew, t, T, qn, qdn, qddn);
-  for (int j = 0; j < 3; j++) {
-    double dq = qn[j] - qo[j], dqd = qdn[j] - qdo[j];
-    q[j] = qo[j] + b * dq;
-    qd[j] = qdo[j] + b * dqd + bd * dq;
-    qdd[j] = qddo[j] + b * (qddn[j] - qddo[j]) + 2 * bd * dqd + bdd * dq;
-  }
-}
-
-static void matvec3(const double A[9], const double v[3], double out[3]) {
-  for (int i = 0; i < 3; i++) out[i] = A[3 * i] * v[0] + A[3 * i + 1] * v[1] + A[3 * i + 2] * v[2];
-}
-
-static void mattvec3(const double A[9], const double v[3], double out[3]) {
-  for (int i = 0; i < 3; i++) out[i] = A[i] * v[0] + A[3 + i] * v[1] + A[6 + i] * v[2];
-}
-
-static void cross3(const double a[3], const double b[3], double out[3]) {
-  double o0 = a[1] * b[2] - a[2] * b[1], o1 = a[2] * b[0] - a[0] * b[2],
-         o2 = a[0] * b[1] - a[1] * b[0];
-  out[0] = o0; out[1] = o1; out[2] = o2;
-}
-
-/* Wing orientation, angular velocity and acceleration relative to the body, from the joint
- * angles (by their cosines cq and sines sq), rates and accelerations (kinematics.
- * joint_motion). Each joint axis is +-e_k, so the joint's axis in body axes is +-column k
- * of the rotation so far, and composing its rotation mixes the other two columns. */
-static void joint_motion(const Entry* e, int side, const double cq[3], const double sq[3],
-                         const double qd[3], const double qdd[3], double R[9],
-                         double omega[3], double omega_dot[3]) {
-  memcpy(R, e->stroke_plane, sizeof(e->stroke_plane));
-  omega[0] = omega[1] = omega[2] = 0;
-  omega_dot[0] = omega_dot[1] = omega_dot[2] = 0;
-  for (int i = 0; i < 3; i++) {
-    int k = AXIS_INDEX[side][i], p = (k + 1) % 3, q = (k + 2) % 3;
-    double sign = AXIS_SIGN[side][i], c = cq[i], s = sign * sq[i];
-    double a[3] = {sign * R[k], sign * R[3 + k], sign * R[6 + k]}, wxa[3];
-    cross3(omega, a, wxa);
-    for (int j = 0; j < 3; j++) {
-      omega_dot[j] = omega_dot[j] + qdd[i] * a[j] + qd[i] * wxa[j];
-      omega[j] = omega[j] + qd[i] * a[j];
-    }
-    for (int row = 0; row < 3; row++) {   /* R <- R Rot_k(angle) */
-      double rp = R[3 * row + p], rq = R[3 * row + q];
-      R[3 * row + p] = c * rp + s * rq;
-      R[3 * row + q] = c * rq - s * rp;
-    }
-  }
-}
-
-/* ---- aerodynamics (aero.py) ---------------------------------------------------------- */
+/* ---- branch-free elementary functions (the strip loop vectorises with them) ---------- */
 
 /* m = expm1(-2|x|), |x| capped at 19.1, without branches or library calls so that the strip
  * loop vectorises; tanh|x| = -m / (2 + m), to a few ulp (np.tanh is the reference, and
@@ -383,6 +311,129 @@ static inline void sincos_moderate(double theta, double* sin_out, double* cos_ou
   *sin_out = quadrant & 2 ? -s : s;
   *cos_out = quadrant & 2 ? -c : c;
 }
+
+/* sin and cos of any x: the kernel above where its reduction is exact, libm beyond */
+static void sin_cos(double x, double* s, double* c) {
+  if (fabs(x) < 1e8) {
+    sincos_moderate(x, s, c);
+  } else {
+    *s = sin(x);
+    *c = cos(x);
+  }
+}
+
+/* ---- kinematics (kinematics.py) ------------------------------------------------------ */
+
+static void stroke_angle(const double* k, double t, double T, double out[3]) {
+  double w = TWO_PI / T, half = 0.5 * k[0];
+  double s, c;
+  sin_cos(w * t, &s, &c);
+  out[0] = k[1] - half * c;
+  out[1] = half * w * s;
+  out[2] = half * w * w * c;
+}
+
+static double pymod1(double x) {   /* Python's x % 1.0 */
+  double r = fmod(x, 1.0);
+  if (r < 0) r += 1.0;
+  return r;
+}
+
+static void pitch_angle(const double* k, double t, double T, double out[3]) {
+  double d = k[4];
+  double eta_down = k[2], eta_up = M_PI - k[3];
+  double u = pymod1(t / T - k[5] + 0.5) - 0.5;
+  double s, start, change;
+  if (fabs(u) < 0.5 * d) {
+    s = (u + 0.5 * d) / d; start = eta_up; change = eta_down - eta_up;
+  } else if (fabs(u) > 0.5 - 0.5 * d) {
+    s = (u > 0 ? u - (0.5 - 0.5 * d) : u + 0.5 + 0.5 * d) / d;
+    start = eta_down; change = eta_up - eta_down;
+  } else {
+    out[0] = u > 0 ? eta_down : eta_up; out[1] = 0; out[2] = 0;
+    return;
+  }
+  double tau = d * T, sin_s, cos_s;
+  sin_cos(TWO_PI * s, &sin_s, &cos_s);
+  out[0] = start + change * (s - sin_s / TWO_PI);
+  out[1] = change * (1 - cos_s) / tau;
+  out[2] = change * TWO_PI * sin_s / (tau * tau);
+}
+
+static void joint_angles(const double* k, double t, double T, double q[3], double qd[3],
+                         double qdd[3]) {
+  double phi[3], eta[3];
+  stroke_angle(k, t, T, phi);
+  pitch_angle(k, t, T, eta);
+  q[0] = phi[0]; q[1] = 0; q[2] = eta[0];
+  qd[0] = phi[1]; qd[1] = 0; qd[2] = eta[1];
+  qdd[0] = phi[2]; qdd[1] = 0; qdd[2] = eta[2];
+}
+
+/* joint_state of kinematics.py: angles, rates, accelerations of one wing from userdata */
+static void joint_state(const double* ud, int side, double t, double T, double q[3],
+                        double qd[3], double qdd[3]) {
+  double ts = ud[UD_SWITCH];
+  const double* knew = ud + UD_NEW + NPARAM * side;
+  if (t >= ts + T) { joint_angles(knew, t, T, q, qd, qdd); return; }
+  const double* kold = ud + UD_OLD + NPARAM * side;
+  if (t < ts) { joint_angles(kold, t, T, q, qd, qdd); return; }
+  double tau = (t - ts) / T, c, s;
+  sin_cos(TWO_PI * tau, &s, &c);
+  double b = tau - s / TWO_PI, bd = (1 - c) / T, bdd = TWO_PI * s / (T * T);
+  double qo[3], qdo[3], qddo[3], qn[3], qdn[3], qddn[3];
+  joint_angles(kold, t, T, qo, qdo, qddo);
+  joint_angles(knew, t, T, qn, qdn, qddn);
+  for (int j = 0; j < 3; j++) {
+    double dq = qn[j] - qo[j], dqd = qdn[j] - qdo[j];
+    q[j] = qo[j] + b * dq;
+    qd[j] = qdo[j] + b * dqd + bd * dq;
+    qdd[j] = qddo[j] + b * (qddn[j] - qddo[j]) + 2 * bd * dqd + bdd * dq;
+  }
+}
+
+static void matvec3(const double A[9], const double v[3], double out[3]) {
+  for (int i = 0; i < 3; i++) out[i] = A[3 * i] * v[0] + A[3 * i + 1] * v[1] + A[3 * i + 2] * v[2];
+}
+
+static void mattvec3(const double A[9], const double v[3], double out[3]) {
+  for (int i = 0; i < 3; i++) out[i] = A[i] * v[0] + A[3 + i] * v[1] + A[6 + i] * v[2];
+}
+
+static void cross3(const double a[3], const double b[3], double out[3]) {
+  double o0 = a[1] * b[2] - a[2] * b[1], o1 = a[2] * b[0] - a[0] * b[2],
+         o2 = a[0] * b[1] - a[1] * b[0];
+  out[0] = o0; out[1] = o1; out[2] = o2;
+}
+
+/* Wing orientation, angular velocity and acceleration relative to the body, from the joint
+ * angles (by their cosines cq and sines sq), rates and accelerations (kinematics.
+ * joint_motion). Each joint axis is +-e_k, so the joint's axis in body axes is +-column k
+ * of the rotation so far, and composing its rotation mixes the other two columns. */
+static void joint_motion(const Entry* e, int side, const double cq[3], const double sq[3],
+                         const double qd[3], const double qdd[3], double R[9],
+                         double omega[3], double omega_dot[3]) {
+  memcpy(R, e->stroke_plane, sizeof(e->stroke_plane));
+  omega[0] = omega[1] = omega[2] = 0;
+  omega_dot[0] = omega_dot[1] = omega_dot[2] = 0;
+  for (int i = 0; i < 3; i++) {
+    int k = AXIS_INDEX[side][i], p = (k + 1) % 3, q = (k + 2) % 3;
+    double sign = AXIS_SIGN[side][i], c = cq[i], s = sign * sq[i];
+    double a[3] = {sign * R[k], sign * R[3 + k], sign * R[6 + k]}, wxa[3];
+    cross3(omega, a, wxa);
+    for (int j = 0; j < 3; j++) {
+      omega_dot[j] = omega_dot[j] + qdd[i] * a[j] + qd[i] * wxa[j];
+      omega[j] = omega[j] + qd[i] * a[j];
+    }
+    for (int row = 0; row < 3; row++) {   /* R <- R Rot_k(angle) */
+      double rp = R[3 * row + p], rq = R[3 * row + q];
+      R[3 * row + p] = c * rp + s * rq;
+      R[3 * row + q] = c * rq - s * rp;
+    }
+  }
+}
+
+/* ---- aerodynamics (aero.py) ---------------------------------------------------------- */
 
 /* For the tests, over arrays: tanh(x), alone and as sign_switches(x, -x / 2, 3 x) gives it;
  * atan2(|x|, |y|), and sin and cos of y (sincos_moderate). */
@@ -579,7 +630,7 @@ static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, dou
   if (e->added_mass) {
     int sym = wing_joint_states(e, d, q, qd, qdd);
     for (int side = 0; side < (sym ? 1 : 2); side++) {
-      for (int j = 0; j < 3; j++) { cq[side][j] = cos(q[side][j]); sq[side][j] = sin(q[side][j]); }
+      for (int j = 0; j < 3; j++) sin_cos(q[side][j], &sq[side][j], &cq[side][j]);
     }
     if (sym) { memcpy(cq[1], cq[0], sizeof(cq[0])); memcpy(sq[1], sq[0], sizeof(sq[0])); }
   }
@@ -620,7 +671,11 @@ int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]) {
   return 0;
 }
 
-/* Both wings' wrenches act on the body about its origin: applied once, summed. */
+/* Both wings' wrenches act on the body about its origin p: summed, and applied once. On a
+ * body that is a child of the world, whose own dofs are all its chain has, the generalized
+ * force of dof i is what mj_applyFT computes with the body Jacobian at p, written with its
+ * com-based motion axis (w_i, v_i) = cdof_i about c = subtree_com of the body:
+ * v_i . F + w_i . (T + (p - c) x F). */
 void mjh_passive(const mjModel* m, mjData* d) {
   const Entry* e = lookup(m);
   if (!e || !e->aero_on) return;
@@ -630,15 +685,83 @@ void mjh_passive(const mjModel* m, mjData* d) {
     force[j] = w[j] + w[6 + j];
     torque[j] = w[3 + j] + w[9 + j];
   }
-  mj_applyFT(m, d, force, torque, d->xpos + 3 * e->body_id, e->body_id, d->qfrc_passive);
+  const double* p = d->xpos + 3 * e->body_id;
+  if (!e->root_body) {
+    mj_applyFT(m, d, force, torque, p, e->body_id, d->qfrc_passive);
+    return;
+  }
+  const double* c = d->subtree_com + 3 * e->body_id;
+  double arm[3] = {p[0] - c[0], p[1] - c[1], p[2] - c[2]}, moment[3];
+  cross3(arm, force, moment);
+  for (int j = 0; j < 3; j++) moment[j] += torque[j];
+  for (int i = 0; i < e->nbody; i++) {
+    const double* axis = d->cdof + 6 * e->body_dofs[i];
+    d->qfrc_passive[e->body_dofs[i]] += axis[0] * moment[0] + axis[1] * moment[1] +
+                                        axis[2] * moment[2] + axis[3] * force[0] +
+                                        axis[4] * force[1] + axis[5] * force[2];
+  }
 }
 
 /* ---- wing drive (sim.WingHandler.control) -------------------------------------------- */
 
-/* x = A^-1 b for a symmetric positive-definite n x n A (row-major, n <= 6; its lower triangle
- * is overwritten by the Cholesky factor L, A = L L^T). MuJoCo's mju_cholFactor/Solve do the
- * same for any n; this fixed-size form costs half as much in the drive's inner loop. */
+/* inverse of a symmetric positive-definite 3 x 3 matrix by cofactors (one division) */
+static void inverse3(const double A[9], double inv[9]) {
+  double c00 = A[4] * A[8] - A[5] * A[7], c01 = A[5] * A[6] - A[3] * A[8],
+         c02 = A[3] * A[7] - A[4] * A[6];
+  double r = 1.0 / (A[0] * c00 + A[1] * c01 + A[2] * c02);
+  inv[0] = c00 * r;
+  inv[1] = (A[2] * A[7] - A[1] * A[8]) * r;
+  inv[2] = (A[1] * A[5] - A[2] * A[4]) * r;
+  inv[3] = c01 * r;
+  inv[4] = (A[0] * A[8] - A[2] * A[6]) * r;
+  inv[5] = (A[2] * A[3] - A[0] * A[5]) * r;
+  inv[6] = c02 * r;
+  inv[7] = (A[1] * A[6] - A[0] * A[7]) * r;
+  inv[8] = (A[0] * A[4] - A[1] * A[3]) * r;
+}
+
+/* x = A^-1 b for a symmetric positive-definite n x n A (row-major, n <= 6; A is overwritten).
+ * n = 3: by the cofactor inverse; n = 6: by 3 x 3 blocks [P Q^T; Q R], with the Schur
+ * complement S = R - Q P^-1 Q^T; otherwise by Cholesky. MuJoCo's mju_cholFactor/Solve do
+ * this for any n; these short, shallow forms cost half as much, and the drive runs at every
+ * stage of every step. */
 static void spd_solve(double* A, int n, const double* b, double* x) {
+  if (n == 3) {
+    double inv[9];
+    inverse3(A, inv);
+    matvec3(inv, b, x);
+    return;
+  }
+  if (n == 6) {
+    double P[9], Q[9], R[9], Pinv[9], W[9], S[9], Sinv[9], y[3], t[3];
+    for (int i = 0; i < 3; i++) {
+      for (int j = 0; j < 3; j++) {
+        P[3 * i + j] = A[6 * i + j];
+        Q[3 * i + j] = A[6 * (i + 3) + j];
+        R[3 * i + j] = A[6 * (i + 3) + j + 3];
+      }
+    }
+    inverse3(P, Pinv);
+    for (int i = 0; i < 3; i++) {           /* W = Q P^-1 */
+      for (int j = 0; j < 3; j++) {
+        W[3 * i + j] = Q[3 * i] * Pinv[j] + Q[3 * i + 1] * Pinv[3 + j] + Q[3 * i + 2] * Pinv[6 + j];
+      }
+    }
+    for (int i = 0; i < 3; i++) {           /* S = R - W Q^T, y = b_2 - W b_1 */
+      for (int j = 0; j < 3; j++) {
+        S[3 * i + j] = R[3 * i + j] - (W[3 * i] * Q[3 * j] + W[3 * i + 1] * Q[3 * j + 1] +
+                                       W[3 * i + 2] * Q[3 * j + 2]);
+      }
+      y[i] = b[3 + i] - (W[3 * i] * b[0] + W[3 * i + 1] * b[1] + W[3 * i + 2] * b[2]);
+    }
+    inverse3(S, Sinv);
+    matvec3(Sinv, y, x + 3);
+    for (int i = 0; i < 3; i++) {           /* x_1 = P^-1 (b_1 - Q^T x_2) */
+      t[i] = b[i] - (Q[i] * x[3] + Q[3 + i] * x[4] + Q[6 + i] * x[5]);
+    }
+    matvec3(Pinv, t, x);
+    return;
+  }
   double inv_diag[6], y[6];
   for (int j = 0; j < n; j++) {
     double s = A[n * j + j];
@@ -664,7 +787,6 @@ static void spd_solve(double* A, int n, const double* b, double* x) {
   }
 }
 
-
 void mjh_control(const mjModel* m, mjData* d) {
   const Entry* e = lookup(m);
   if (!e) return;
@@ -680,8 +802,7 @@ void mjh_control(const mjModel* m, mjData* d) {
       a_w[3 * side + j] = qdd[side][j] + kp * (q[side][j] - qj) + kd * (qd[side][j] - vj);
     }
   }
-  double M[144], f[12];
-  mj_fullM(m, d, M);
+  double f[12];   /* every generalized force but the drive's */
   for (int i = 0; i < nv; i++) f[i] = d->qfrc_passive[i] - d->qfrc_bias[i] + d->qfrc_applied[i];
   for (int b = 0; b < m->nbody; b++) {
     const double* x = d->xfrc_applied + 6 * b;
@@ -689,22 +810,27 @@ void mjh_control(const mjModel* m, mjData* d) {
       mj_applyFT(m, d, x, x + 3, d->xipos + 3 * b, b, f);
     }
   }
+  /* body rows: M_bb a_b = f_b - M_bw a_w; wing rows: tau = M_wb a_b + M_ww a_w - f_w */
+  const double* M = d->M;
   int nb = e->nbody;
-  double Mbb[36], rhs[6], a_b[6];
-  for (int i = 0; i < nb; i++) {
-    double s = f[e->body_dofs[i]];
-    for (int j = 0; j < 6; j++) s -= M[nv * e->body_dofs[i] + e->wing_dofs[j]] * a_w[j];
-    rhs[i] = s;
-    for (int j = 0; j < nb; j++) Mbb[nb * i + j] = M[nv * e->body_dofs[i] + e->body_dofs[j]];
+  double Mbb[36] = {0}, rhs[6], a_b[6], tau[6];
+  for (int i = 0; i < nb; i++) rhs[i] = f[e->body_dofs[i]];
+  for (int i = 0; i < 6; i++) tau[i] = -f[e->wing_dofs[i]];
+  for (int n = 0; n < e->n_bb; n++) {
+    double v = M[e->bb_k[n]];
+    Mbb[nb * e->bb_i[n] + e->bb_j[n]] = v;
+    Mbb[nb * e->bb_j[n] + e->bb_i[n]] = v;
+  }
+  for (int n = 0; n < e->n_bw; n++) rhs[e->bw_b[n]] -= M[e->bw_k[n]] * a_w[e->bw_w[n]];
+  for (int n = 0; n < e->n_ww; n++) {
+    int i = e->ww_i[n], j = e->ww_j[n];
+    double v = M[e->ww_k[n]];
+    tau[i] += v * a_w[j];
+    if (i != j) tau[j] += v * a_w[i];
   }
   spd_solve(Mbb, nb, rhs, a_b);
-  for (int i = 0; i < 6; i++) {
-    int wi = e->wing_dofs[i];
-    double tau = -f[wi];
-    for (int j = 0; j < nb; j++) tau += M[nv * wi + e->body_dofs[j]] * a_b[j];
-    for (int j = 0; j < 6; j++) tau += M[nv * wi + e->wing_dofs[j]] * a_w[j];
-    d->ctrl[e->wing_act[i / 3][i % 3]] = tau;
-  }
+  for (int n = 0; n < e->n_bw; n++) tau[e->bw_w[n]] += M[e->bw_k[n]] * a_b[e->bw_b[n]];
+  for (int i = 0; i < 6; i++) d->ctrl[e->wing_act[i / 3][i % 3]] = tau[i];
 }
 
 /* ---- body-fixed cycle mean (trim.cycle_mean) ------------------------------------------ */
