@@ -25,6 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from mjhover import native
 from mjhover.callbacks import REGISTRY
@@ -47,15 +48,17 @@ def best_of(fn, repeats: int) -> float:
 def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
     """Microseconds per RK4 step of the free-body model: bare, numpy and compiled aero.
 
-    Every variant steps from the same recorded states of one hover wingbeat (restored with
-    ``mj_setState`` before each step), so the bare step is timed on physical states too: run
-    on its own, an undriven wing would flail and the bare model blow up.
+    Every variant steps from the same recorded states of one hover wingbeat, one step from
+    each, so the bare step is timed on physical states too: run on its own, an undriven wing
+    would flail and the bare model blow up. The bare and compiled steps run in C, as one
+    ``mujoco.rollout`` over those states (no Python between steps); the numpy step, whose
+    callbacks are Python, from a Python loop.
     """
     spec = load_spec(name)
     out: dict[str, float | None] = {}
     kin = trim(Simulator(spec)).kinematics
     gc.collect()
-    flags = mujoco.mjtState.mjSTATE_INTEGRATION
+    flags = mujoco.mjtState.mjSTATE_FULLPHYSICS
     for backend in ("numpy", "c"):
         if backend == "c" and native.library() is None:
             out["c_aero_step_us"] = None
@@ -64,26 +67,29 @@ def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
         sim.set_kinematics(kin)
         sim.reset()
         m, d = sim.model, sim.data
-        states = []
+        states = np.zeros((steps, mujoco.mj_stateSize(m, flags)))
         with REGISTRY.installed():
-            for _ in range(steps):
-                row = np.zeros(mujoco.mj_stateSize(m, flags))
+            for row in states:
                 mujoco.mj_getState(m, d, row, flags)
-                states.append(row)
                 mujoco.mj_step(m, d)
-        n = steps if backend == "c" else max(10, steps // 10)
+        if backend == "numpy":
+            few = states[:max(10, steps // 10)]
 
-        def run(states=states[:n], m=m, d=d, installed=True):
-            with REGISTRY.installed() if installed else contextlib.nullcontext():
-                for row in states:
-                    mujoco.mj_setState(m, d, row, flags)
-                    mujoco.mj_step(m, d)
+            def run_numpy(states=few, m=m, d=d):
+                with REGISTRY.installed():
+                    for row in states:
+                        mujoco.mj_setState(m, d, row, flags)
+                        mujoco.mj_step(m, d)
 
-        out[f"{backend}_aero_step_us"] = best_of(run, repeats) / n * 1e6
-        if backend == "c":
-            out["bare_step_us"] = best_of(lambda run=run: run(installed=False),
-                                          repeats) / n * 1e6
-        del sim, run
+            out["numpy_aero_step_us"] = best_of(run_numpy, repeats) / len(few) * 1e6
+        else:
+            def run_c(installed: bool, m=m, d=d, states=states):
+                with REGISTRY.installed() if installed else contextlib.nullcontext():
+                    rollout.rollout(m, d, states, nstep=1)
+
+            out["c_aero_step_us"] = best_of(lambda: run_c(True), repeats) / steps * 1e6
+            out["bare_step_us"] = best_of(lambda: run_c(False), repeats) / steps * 1e6
+        del sim
         gc.collect()   # a numpy handler left registered would force Python dispatch
     if out["c_aero_step_us"] is not None:
         out["c_over_bare"] = out["c_aero_step_us"] / out["bare_step_us"]
@@ -150,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
                     "mujoco": mujoco.__version__},
         "backend": native.backend_name(),
     }
-    result.update(step_costs("hawkmoth", 200, 4 * args.repeats))
+    result.update(step_costs("hawkmoth", 200, 4 * args.repeats))   # the headline figures
+    result["dronefly_step"] = step_costs("dronefly", 200, 4 * args.repeats)
     result["stability_s"] = {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS}
     result["env_wingbeats_per_s"] = {n: env_wingbeats_per_s(n, 200) for n in BUILTIN_INSECTS}
     result["hopper_v5_steps_per_s"] = hopper_steps_per_s(5000)

@@ -46,6 +46,7 @@
 
 typedef struct {
   const mjModel* m;
+  unsigned long generation;   /* distinct for every registration */
   int body_id, wing_id[2];
   int wing_qpos[2][3], wing_dof[2][3], wing_act[2][3];
   int nbody, body_dofs[6], nwing, wing_dofs[6];
@@ -188,6 +189,8 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   }
 
   pthread_mutex_lock(&lock);
+  static unsigned long registrations = 0;
+  e.generation = ++registrations;
   int slot = -1;
   for (int i = 0; i < MAXENTRY; i++) {        /* re-registering a model replaces it */
     if (used[i] && table[i].m == m) { slot = i; break; }
@@ -581,84 +584,101 @@ static int symmetric(const double* ud) {
          memcmp(ud + UD_NEW, ud + UD_NEW + NPARAM, NPARAM * sizeof(double)) == 0;
 }
 
-/* Prescribed joint angles, rates and accelerations of both wings at d->time. In symmetric
- * flapping (left and right parameters equal) they are the same for both wings (the axes are
- * mirrored), and are computed once. They are a function of the period, the time and the
- * userdata only, and the drive (mjcb_control) asks for those the aerodynamics (mjcb_passive)
- * computed a moment before in the same thread, so the last result is kept per thread,
- * keyed on exactly those inputs. Returns whether the two wings' states are the same. */
+/* The prescribed motion of both wings at d->time: joint angles, rates and accelerations,
+ * and (when first asked for) the added-mass wrench in body axes, which depends on nothing
+ * else. In symmetric flapping (left and right parameters equal) the joint states are the
+ * same for both wings (the axes are mirrored), and are computed once. All of it is a
+ * function of the registration, the time and the userdata only, and is asked for again and
+ * again at one time: by the drive right after the aerodynamics, and at the two RK4 stages
+ * that share a time (and the next step's first). So the last result is kept per thread,
+ * keyed on exactly those inputs. */
 typedef struct {
-  int valid, sym;
-  double period, time, userdata[UD_SWITCH + 1];
+  int valid, sym, have_added_mass;
+  const Entry* entry;
+  unsigned long generation;
+  double time, userdata[UD_SWITCH + 1];
   double q[2][3], qd[2][3], qdd[2][3];
-} JointStates;
+  double am_force[2][3], am_torque[2][3];   /* added mass about each wing root, body axes */
+} PrescribedMotion;
 
-static __thread JointStates last_states;
+static __thread PrescribedMotion last_motion;
 
-static int wing_joint_states(const Entry* e, const mjData* d, double q[2][3], double qd[2][3],
-                             double qdd[2][3]) {
-  JointStates* c = &last_states;
+static PrescribedMotion* prescribed_motion(const Entry* e, const mjData* d) {
+  PrescribedMotion* c = &last_motion;
   const size_t ud_size = sizeof(c->userdata);
-  if (!(c->valid && c->period == e->period && c->time == d->time &&
-        memcmp(c->userdata, d->userdata, ud_size) == 0)) {
-    c->valid = 0;
-    c->sym = symmetric(d->userdata);
-    joint_state(d->userdata, 0, d->time, e->period, c->q[0], c->qd[0], c->qdd[0]);
-    if (c->sym) {
-      memcpy(c->q[1], c->q[0], sizeof(c->q[0]));
-      memcpy(c->qd[1], c->qd[0], sizeof(c->qd[0]));
-      memcpy(c->qdd[1], c->qdd[0], sizeof(c->qdd[0]));
-    } else {
-      joint_state(d->userdata, 1, d->time, e->period, c->q[1], c->qd[1], c->qdd[1]);
-    }
-    c->period = e->period;
-    c->time = d->time;
-    memcpy(c->userdata, d->userdata, ud_size);
-    c->valid = 1;
+  if (c->valid && c->entry == e && c->generation == e->generation && c->time == d->time &&
+      memcmp(c->userdata, d->userdata, ud_size) == 0) {
+    return c;
   }
-  memcpy(q, c->q, sizeof(c->q));
-  memcpy(qd, c->qd, sizeof(c->qd));
-  memcpy(qdd, c->qdd, sizeof(c->qdd));
-  return c->sym;
+  c->valid = 0;
+  c->have_added_mass = 0;
+  c->sym = symmetric(d->userdata);
+  joint_state(d->userdata, 0, d->time, e->period, c->q[0], c->qd[0], c->qdd[0]);
+  if (c->sym) {
+    memcpy(c->q[1], c->q[0], sizeof(c->q[0]));
+    memcpy(c->qd[1], c->qd[0], sizeof(c->qd[0]));
+    memcpy(c->qdd[1], c->qdd[0], sizeof(c->qdd[0]));
+  } else {
+    joint_state(d->userdata, 1, d->time, e->period, c->q[1], c->qd[1], c->qdd[1]);
+  }
+  c->entry = e;
+  c->generation = e->generation;
+  c->time = d->time;
+  memcpy(c->userdata, d->userdata, ud_size);
+  c->valid = 1;
+  return c;
+}
+
+/* the added-mass wrench of both wings in body axes, into the cache entry */
+static void prescribed_added_mass(const Entry* e, PrescribedMotion* c) {
+  if (c->have_added_mass) return;
+  double cq[2][3], sq[2][3];
+  for (int side = 0; side < (c->sym ? 1 : 2); side++) {
+    for (int j = 0; j < 3; j++) sin_cos(c->q[side][j], &sq[side][j], &cq[side][j]);
+  }
+  if (c->sym) { memcpy(cq[1], cq[0], sizeof(cq[0])); memcpy(sq[1], sq[0], sizeof(sq[0])); }
+  for (int side = 0; side < 2; side++) {
+    double Rr[9], wr[3], wdr[3];
+    joint_motion(e, side, cq[side], sq[side], c->qd[side], c->qdd[side], Rr, wr, wdr);
+    added_mass_wrench(e, side, Rr, wr, wdr, c->am_force[side], c->am_torque[side]);
+  }
+  c->have_added_mass = 1;
 }
 
 /* per-wing force (world) and moment about the body CoM (world), out[12] */
 static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, double out[12]) {
   const double* body_rot = d->xmat + 9 * e->body_id;
   const double* centre = d->xpos + 3 * e->body_id;
-  double q[2][3], qd[2][3], qdd[2][3], cq[2][3], sq[2][3];
+  const PrescribedMotion* motion = NULL;
   if (e->added_mass) {
-    int sym = wing_joint_states(e, d, q, qd, qdd);
-    for (int side = 0; side < (sym ? 1 : 2); side++) {
-      for (int j = 0; j < 3; j++) sin_cos(q[side][j], &sq[side][j], &cq[side][j]);
-    }
-    if (sym) { memcpy(cq[1], cq[0], sizeof(cq[0])); memcpy(sq[1], sq[0], sizeof(sq[0])); }
+    PrescribedMotion* c = prescribed_motion(e, d);
+    prescribed_added_mass(e, c);
+    motion = c;
   }
   const double* R[2];
-  double vel[2][6], qs_force[2][3], qs_torque[2][3];
+  double vel[2][6], force[2][3], torque[2][3];
   for (int side = 0; side < 2; side++) {
     R[side] = d->xmat + 9 * e->wing_id[side];
     mj_objectVelocity(m, d, mjOBJ_XBODY, e->wing_id[side], vel[side], 0);
   }
-  quasi_steady_wrenches(e, R, (const double (*)[6])vel, qs_force, qs_torque);
+  quasi_steady_wrenches(e, R, (const double (*)[6])vel, force, torque);
   for (int side = 0; side < 2; side++) {
     int wid = e->wing_id[side];
-    double* force = qs_force[side];
-    double* torque = qs_torque[side];
-    if (e->added_mass) {
-      double Rr[9], wr[3], wdr[3], fam[3], tam[3], fb[3], tb[3];
-      joint_motion(e, side, cq[side], sq[side], qd[side], qdd[side], Rr, wr, wdr);
-      added_mass_wrench(e, side, Rr, wr, wdr, fam, tam);
-      matvec3(body_rot, fam, fb);
-      matvec3(body_rot, tam, tb);
-      for (int j = 0; j < 3; j++) { force[j] = force[j] + fb[j]; torque[j] = torque[j] + tb[j]; }
+    if (motion) {
+      double fb[3], tb[3];
+      matvec3(body_rot, motion->am_force[side], fb);
+      matvec3(body_rot, motion->am_torque[side], tb);
+      for (int j = 0; j < 3; j++) {
+        force[side][j] = force[side][j] + fb[j];
+        torque[side][j] = torque[side][j] + tb[j];
+      }
     }
     double arm[3], axf[3];
     for (int j = 0; j < 3; j++) arm[j] = d->xpos[3 * wid + j] - centre[j];
-    cross3(arm, force, axf);
+    cross3(arm, force[side], axf);
     for (int j = 0; j < 3; j++) {
-      out[6 * side + j] = force[j];
-      out[6 * side + 3 + j] = torque[j] + axf[j];
+      out[6 * side + j] = force[side][j];
+      out[6 * side + 3 + j] = torque[side][j] + axf[j];
     }
   }
 }
@@ -794,12 +814,13 @@ void mjh_control(const mjModel* m, mjData* d) {
   if (nv > 12) return;
   double omega = 1.0 / (e->bandwidth * m->opt.timestep);
   double kp = omega * omega, kd = 2.0 * omega;
-  double a_w[6], q[2][3], qd[2][3], qdd[2][3];
-  wing_joint_states(e, d, q, qd, qdd);
+  double a_w[6];
+  const PrescribedMotion* c = prescribed_motion(e, d);
   for (int side = 0; side < 2; side++) {
     for (int j = 0; j < 3; j++) {
       double qj = d->qpos[e->wing_qpos[side][j]], vj = d->qvel[e->wing_dof[side][j]];
-      a_w[3 * side + j] = qdd[side][j] + kp * (q[side][j] - qj) + kd * (qd[side][j] - vj);
+      a_w[3 * side + j] = c->qdd[side][j] + kp * (c->q[side][j] - qj) +
+                          kd * (c->qd[side][j] - vj);
     }
   }
   double f[12];   /* every generalized force but the drive's */
