@@ -458,7 +458,7 @@ MJH_SIMD_CLONES void mjh_kernels(const double* x, const double* y, int n, double
  * f_x = L v_n - D v_c, f_z = -L v_c - D v_n. The work is split in passes over the strips with
  * no loop-carried state, short dependency chains and no library calls, so that each
  * vectorises and the processor overlaps its iterations: the speeds and the
- * three tanh arguments; the exponentials of all of them as one flat array; the forces. */
+ * three tanh arguments; their exponentials; the forces. */
 static inline __attribute__((always_inline)) void strip_forces(
     const Entry* e, int dickinson, int n, const double* restrict v_c_in,
     const double* restrict v_n_in, const double* restrict alpha_dot_in, double* restrict fx,
@@ -468,18 +468,24 @@ static inline __attribute__((always_inline)) void strip_forces(
   const int rotational = e->rotational;
   const double inv_eps_lift = 1.0 / e->eps_lift, inv_eps_rot = 1.0 / e->eps_rot;
   const double two_ct = 2.0 * e->ct, cd0 = e->cd0, cd90 = e->cd90;
-  double speed[2 * MAXSTRIP], inv[2 * MAXSTRIP], arg[3 * 2 * MAXSTRIP], m[3 * 2 * MAXSTRIP];
+  /* the tanh arguments: lift direction cos alpha / eps and sin alpha / eps, rotational
+   * force v_c / eps_rot; m: their expm1_minus_2abs */
+  double speed[2 * MAXSTRIP], inv[2 * MAXSTRIP];
+  double arg_c[2 * MAXSTRIP], arg_n[2 * MAXSTRIP], arg_r[2 * MAXSTRIP];
+  double m_c[2 * MAXSTRIP], m_n[2 * MAXSTRIP], m_r[2 * MAXSTRIP];
   for (int i = 0; i < n; i++) {
     double v_c = v_c_in[i], v_n = v_n_in[i];
     double s = sqrt(v_c * v_c + v_n * v_n);
     double r = 1.0 / (s > 0 ? s : 1.0);   /* at speed 0 every force term is 0 */
     speed[i] = s;
     inv[i] = r;
-    arg[i] = v_c * r * inv_eps_lift;              /* lift direction: cos alpha / eps */
-    arg[n + i] = v_n * r * inv_eps_lift;          /*                 sin alpha / eps */
-    arg[2 * n + i] = v_c * inv_eps_rot;           /* rotational force: v_c / eps_rot */
+    arg_c[i] = v_c * r * inv_eps_lift;
+    arg_n[i] = v_n * r * inv_eps_lift;
+    arg_r[i] = v_c * inv_eps_rot;
   }
-  for (int i = 0; i < 3 * n; i++) m[i] = expm1_minus_2abs(arg[i]);
+  for (int i = 0; i < n; i++) m_c[i] = expm1_minus_2abs(arg_c[i]);
+  for (int i = 0; i < n; i++) m_n[i] = expm1_minus_2abs(arg_n[i]);
+  for (int i = 0; i < n; i++) m_r[i] = expm1_minus_2abs(arg_r[i]);
   for (int i = 0; i < n; i++) {
     double v_c = v_c_in[i], v_n = v_n_in[i];
     double vc2 = v_c * v_c, vn2 = v_n * v_n, abs_vc = fabs(v_c), abs_vn = fabs(v_n);
@@ -498,8 +504,8 @@ static inline __attribute__((always_inline)) void strip_forces(
       drag_k = cd0 * vc2 + cd90 * vn2;
     }
     double lift_switch, rot_switch;   /* tanh(v_c/|v|eps) tanh(v_n/|v|eps), tanh(v_c/eps_rot) */
-    sign_switches(arg[i], arg[n + i], arg[2 * n + i], m[i], m[n + i], m[2 * n + i],
-                  &lift_switch, &rot_switch);
+    sign_switches(arg_c[i], arg_n[i], arg_r[i], m_c[i], m_n[i], m_r[i], &lift_switch,
+                  &rot_switch);
     double lift = k * lift_k * lift_switch, drag = k * drag_k;
     fx[i] = lift * v_n - drag * v_c;
     double f_z = -lift * v_c - drag * v_n;
@@ -831,26 +837,36 @@ void mjh_control(const mjModel* m, mjData* d) {
       mj_applyFT(m, d, x, x + 3, d->xipos + 3 * b, b, f);
     }
   }
-  /* body rows: M_bb a_b = f_b - M_bw a_w; wing rows: tau = M_wb a_b + M_ww a_w - f_w */
+  /* body rows: M_bb a_b = f_b - M_bw a_w; wing rows: tau = M_wb a_b + M_ww a_w - f_w. The
+   * blocks are scattered from the sparse lower triangle, then multiplied densely (sums held
+   * in registers, not read-modify-written through memory entry by entry). */
   const double* M = d->M;
   int nb = e->nbody;
-  double Mbb[36] = {0}, rhs[6], a_b[6], tau[6];
-  for (int i = 0; i < nb; i++) rhs[i] = f[e->body_dofs[i]];
-  for (int i = 0; i < 6; i++) tau[i] = -f[e->wing_dofs[i]];
+  double Mbb[36] = {0}, Mbw[36] = {0}, Mww[36] = {0}, rhs[6], a_b[6], tau[6];
   for (int n = 0; n < e->n_bb; n++) {
     double v = M[e->bb_k[n]];
     Mbb[nb * e->bb_i[n] + e->bb_j[n]] = v;
     Mbb[nb * e->bb_j[n] + e->bb_i[n]] = v;
   }
-  for (int n = 0; n < e->n_bw; n++) rhs[e->bw_b[n]] -= M[e->bw_k[n]] * a_w[e->bw_w[n]];
+  for (int n = 0; n < e->n_bw; n++) Mbw[6 * e->bw_b[n] + e->bw_w[n]] = M[e->bw_k[n]];
   for (int n = 0; n < e->n_ww; n++) {
-    int i = e->ww_i[n], j = e->ww_j[n];
     double v = M[e->ww_k[n]];
-    tau[i] += v * a_w[j];
-    if (i != j) tau[j] += v * a_w[i];
+    Mww[6 * e->ww_i[n] + e->ww_j[n]] = v;
+    Mww[6 * e->ww_j[n] + e->ww_i[n]] = v;
+  }
+  for (int i = 0; i < nb; i++) {
+    const double* row = Mbw + 6 * i;
+    rhs[i] = f[e->body_dofs[i]] - (row[0] * a_w[0] + row[1] * a_w[1] + row[2] * a_w[2] +
+                                   row[3] * a_w[3] + row[4] * a_w[4] + row[5] * a_w[5]);
   }
   spd_solve(Mbb, nb, rhs, a_b);
-  for (int n = 0; n < e->n_bw; n++) tau[e->bw_w[n]] += M[e->bw_k[n]] * a_b[e->bw_b[n]];
+  for (int i = 0; i < 6; i++) {
+    const double* row = Mww + 6 * i;
+    double t = row[0] * a_w[0] + row[1] * a_w[1] + row[2] * a_w[2] + row[3] * a_w[3] +
+               row[4] * a_w[4] + row[5] * a_w[5];
+    for (int j = 0; j < nb; j++) t += Mbw[6 * j + i] * a_b[j];
+    tau[i] = t - f[e->wing_dofs[i]];
+  }
   for (int i = 0; i < 6; i++) d->ctrl[e->wing_act[i / 3][i % 3]] = tau[i];
 }
 
