@@ -35,7 +35,7 @@ from mjhover.stability import Options, analyse
 from mjhover.trim import trim
 
 
-def best_of(fn, repeats: int) -> float:
+def median_time(fn, repeats: int) -> float:
     """Median of ``repeats`` timings of fn() (seconds)."""
     times = []
     for _ in range(repeats):
@@ -45,14 +45,27 @@ def best_of(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
+def interleaved_minimum(first, second, repeats: int) -> tuple[float, float]:
+    """Fastest of ``repeats`` timings (seconds) of each of two functions, run alternately, so
+    that both see the same machine: on a shared virtual machine the minimum is the steadiest
+    estimate of what the code itself costs, and alternating keeps drifts out of the ratio."""
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeats):
+        for fn, out in ((first, times[0]), (second, times[1])):
+            t0 = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t0)
+    return min(times[0]), min(times[1])
+
+
 def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
     """Microseconds per RK4 step of the free-body model: bare, numpy and compiled aero.
 
     Every variant steps from the same recorded states of one hover wingbeat, one step from
     each, so the bare step is timed on physical states too: run on its own, an undriven wing
     would flail and the bare model blow up. The bare and compiled steps run in C, as one
-    ``mujoco.rollout`` over those states (no Python between steps); the numpy step, whose
-    callbacks are Python, from a Python loop.
+    ``mujoco.rollout`` over those states (no Python between steps), alternately, and the
+    fastest of each counts; the numpy step, whose callbacks are Python, from a Python loop.
     """
     spec = load_spec(name)
     out: dict[str, float | None] = {}
@@ -81,14 +94,15 @@ def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
                         mujoco.mj_setState(m, d, row, flags)
                         mujoco.mj_step(m, d)
 
-            out["numpy_aero_step_us"] = best_of(run_numpy, repeats) / len(few) * 1e6
+            out["numpy_aero_step_us"] = median_time(run_numpy, repeats) / len(few) * 1e6
         else:
             def run_c(installed: bool, m=m, d=d, states=states):
                 with REGISTRY.installed() if installed else contextlib.nullcontext():
                     rollout.rollout(m, d, states, nstep=1)
 
-            out["c_aero_step_us"] = best_of(lambda: run_c(True), repeats) / steps * 1e6
-            out["bare_step_us"] = best_of(lambda: run_c(False), repeats) / steps * 1e6
+            on, off = interleaved_minimum(lambda: run_c(True), lambda: run_c(False), 10 * repeats)
+            out["c_aero_step_us"] = on / steps * 1e6
+            out["bare_step_us"] = off / steps * 1e6
         del sim
         gc.collect()   # a numpy handler left registered would force Python dispatch
     if out["c_aero_step_us"] is not None:
@@ -101,7 +115,7 @@ def stability_seconds(name: str, repeats: int) -> float:
     spec = load_spec(name)
     options = Options(validate=False, checks=False, lateral=False)
     analyse(spec, options)   # warm-up: imports, thread pools
-    return best_of(lambda: analyse(spec, options), repeats)
+    return median_time(lambda: analyse(spec, options), repeats)
 
 
 def env_wingbeats_per_s(name: str, wingbeats: int) -> float | None:

@@ -146,6 +146,8 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
       }
     }
   }
+  /* the drive reads the body-body and body-wing blocks as dense */
+  if (e.n_bb != e.nbody * (e.nbody + 1) / 2 || e.n_bw != 6 * e.nbody) return -1;
   e.root_body = m->body_parentid[e.body_id] == 0 && m->body_dofnum[e.body_id] == e.nbody;
   for (int i = 0; i < e.nbody; i++) {
     e.root_body = e.root_body && m->body_dofadr[e.body_id] + i == e.body_dofs[i];
@@ -218,6 +220,19 @@ void mjh_unregister(const mjModel* m) {
 }
 
 /* ---- branch-free elementary functions (the strip loop vectorises with them) ---------- */
+
+/* 1/sqrt(x) for a positive normal x without the divider, whose sqrt and division would
+ * otherwise bound the strip loop: an estimate from the exponent bits (relative error below
+ * 3.5 %), then four Newton steps, each squaring the error, to within an ulp or two. */
+static inline double reciprocal_sqrt(double x) {
+  uint64_t bits;
+  memcpy(&bits, &x, sizeof(bits));
+  bits = 0x5FE6EB50C7B537A9ULL - (bits >> 1);
+  double y, half = 0.5 * x;
+  memcpy(&y, &bits, sizeof(y));
+  for (int i = 0; i < 4; i++) y = y * (1.5 - half * y * y);
+  return y;
+}
 
 /* m = expm1(-2|x|), |x| capped at 19.1, without branches or library calls so that the strip
  * loop vectorises; tanh|x| = -m / (2 + m), to a few ulp (np.tanh is the reference, and
@@ -439,17 +454,28 @@ static void joint_motion(const Entry* e, int side, const double cq[3], const dou
 /* ---- aerodynamics (aero.py) ---------------------------------------------------------- */
 
 /* For the tests, over arrays: tanh(x), alone and as sign_switches(x, -x / 2, 3 x) gives it;
- * atan2(|x|, |y|), and sin and cos of y (sincos_moderate). */
-MJH_SIMD_CLONES void mjh_kernels(const double* x, const double* y, int n, double* tanh_x, double* product,
-                 double* third, double* atan2_xy, double* sin_y, double* cos_y) {
+ * atan2(|x|, |y|); sin and cos of y (sincos_moderate); 1/sqrt(|x|) (reciprocal_sqrt).
+ * mjh_kernels runs the instruction set the callbacks use here, mjh_kernels_baseline the
+ * baseline x86-64 (or the only) one. */
+static inline __attribute__((always_inline)) void kernels(const double* x, const double* y,
+                                                          int n, double* out) {
   for (int i = 0; i < n; i++) {
     double x1 = x[i], x2 = -0.5 * x[i], x3 = 3.0 * x[i];
-    tanh_x[i] = tanh_branchless(x1);
+    out[i] = tanh_branchless(x1);
     sign_switches(x1, x2, x3, expm1_minus_2abs(x1), expm1_minus_2abs(x2), expm1_minus_2abs(x3),
-                  product + i, third + i);
-    atan2_xy[i] = atan2_first_quadrant(fabs(x[i]), fabs(y[i]));
-    sincos_moderate(y[i], sin_y + i, cos_y + i);
+                  out + n + i, out + 2 * n + i);
+    out[3 * n + i] = atan2_first_quadrant(fabs(x[i]), fabs(y[i]));
+    sincos_moderate(y[i], out + 4 * n + i, out + 5 * n + i);
+    out[6 * n + i] = reciprocal_sqrt(fabs(x[i]));
   }
+}
+
+MJH_SIMD_CLONES void mjh_kernels(const double* x, const double* y, int n, double* out) {
+  kernels(x, y, n, out);
+}
+
+void mjh_kernels_baseline(const double* x, const double* y, int n, double* out) {
+  kernels(x, y, n, out);
 }
 
 /* Translational + rotational force of each strip in its wing's frame (aero.strip_forces),
@@ -474,10 +500,10 @@ static inline __attribute__((always_inline)) void strip_forces(
   double arg_c[2 * MAXSTRIP], arg_n[2 * MAXSTRIP], arg_r[2 * MAXSTRIP];
   double m_c[2 * MAXSTRIP], m_n[2 * MAXSTRIP], m_r[2 * MAXSTRIP];
   for (int i = 0; i < n; i++) {
-    double v_c = v_c_in[i], v_n = v_n_in[i];
-    double s = sqrt(v_c * v_c + v_n * v_n);
-    double r = 1.0 / (s > 0 ? s : 1.0);   /* at speed 0 every force term is 0 */
-    speed[i] = s;
+    double v_c = v_c_in[i], v_n = v_n_in[i], s2 = v_c * v_c + v_n * v_n;
+    /* below 1e-280 (mm/ms)^2 the speed counts as 0, where every force term is 0 */
+    double r = reciprocal_sqrt(s2 > 1e-280 ? s2 : 1.0);
+    speed[i] = s2 > 1e-280 ? s2 * r : 0.0;
     inv[i] = r;
     arg_c[i] = v_c * r * inv_eps_lift;
     arg_n[i] = v_n * r * inv_eps_lift;
@@ -838,22 +864,18 @@ void mjh_control(const mjModel* m, mjData* d) {
     }
   }
   /* body rows: M_bb a_b = f_b - M_bw a_w; wing rows: tau = M_wb a_b + M_ww a_w - f_w. The
-   * blocks are scattered from the sparse lower triangle, then multiplied densely (sums held
-   * in registers, not read-modify-written through memory entry by entry). */
+   * body-body and body-wing blocks, dense (registration checks it), are scattered from the
+   * sparse lower triangle and multiplied densely (sums held in registers); the wing-wing
+   * block has a dozen nonzeros, taken as they come. */
   const double* M = d->M;
   int nb = e->nbody;
-  double Mbb[36] = {0}, Mbw[36] = {0}, Mww[36] = {0}, rhs[6], a_b[6], tau[6];
+  double Mbb[36], Mbw[36], rhs[6], a_b[6], tau[6];
   for (int n = 0; n < e->n_bb; n++) {
     double v = M[e->bb_k[n]];
     Mbb[nb * e->bb_i[n] + e->bb_j[n]] = v;
     Mbb[nb * e->bb_j[n] + e->bb_i[n]] = v;
   }
   for (int n = 0; n < e->n_bw; n++) Mbw[6 * e->bw_b[n] + e->bw_w[n]] = M[e->bw_k[n]];
-  for (int n = 0; n < e->n_ww; n++) {
-    double v = M[e->ww_k[n]];
-    Mww[6 * e->ww_i[n] + e->ww_j[n]] = v;
-    Mww[6 * e->ww_j[n] + e->ww_i[n]] = v;
-  }
   for (int i = 0; i < nb; i++) {
     const double* row = Mbw + 6 * i;
     rhs[i] = f[e->body_dofs[i]] - (row[0] * a_w[0] + row[1] * a_w[1] + row[2] * a_w[2] +
@@ -861,11 +883,15 @@ void mjh_control(const mjModel* m, mjData* d) {
   }
   spd_solve(Mbb, nb, rhs, a_b);
   for (int i = 0; i < 6; i++) {
-    const double* row = Mww + 6 * i;
-    double t = row[0] * a_w[0] + row[1] * a_w[1] + row[2] * a_w[2] + row[3] * a_w[3] +
-               row[4] * a_w[4] + row[5] * a_w[5];
+    double t = -f[e->wing_dofs[i]];
     for (int j = 0; j < nb; j++) t += Mbw[6 * j + i] * a_b[j];
-    tau[i] = t - f[e->wing_dofs[i]];
+    tau[i] = t;
+  }
+  for (int n = 0; n < e->n_ww; n++) {
+    int i = e->ww_i[n], j = e->ww_j[n];
+    double v = M[e->ww_k[n]];
+    tau[i] += v * a_w[j];
+    if (i != j) tau[j] += v * a_w[i];
   }
   for (int i = 0; i < 6; i++) d->ctrl[e->wing_act[i / 3][i % 3]] = tau[i];
 }

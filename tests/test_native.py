@@ -65,13 +65,15 @@ def test_forces_agree_on_random_states(pairs, trims, name, phase, body, wings, p
             assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(a)))
 
 
-def test_branch_free_kernels_match_libm_to_a_few_ulp():
-    """The vectorisable tanh, atan2 and sin/cos of the strip loop against numpy's libm."""
+@pytest.mark.parametrize("build", ["mjh_kernels", "mjh_kernels_baseline"])
+def test_branch_free_kernels_match_libm_to_a_few_ulp(build):
+    """The vectorisable tanh, atan2, sin/cos and 1/sqrt of the strip loop against numpy, as
+    compiled for this CPU's instruction set and for baseline x86-64."""
     import ctypes
 
-    kernels = native.library().mjh_kernels
+    kernels = getattr(native.library(), build)
     ptr = ctypes.POINTER(ctypes.c_double)
-    kernels.argtypes = [ptr, ptr, ctypes.c_int] + [ptr] * 6
+    kernels.argtypes = [ptr, ptr, ctypes.c_int, ptr]
     kernels.restype = None
     rng = np.random.default_rng(7)
     half = 200_000
@@ -79,16 +81,18 @@ def test_branch_free_kernels_match_libm_to_a_few_ulp():
                         10.0 ** rng.uniform(-300, 1.5, half) * rng.choice([-1, 1], half)])
     y = np.concatenate([np.linspace(-12, 12, half), [0.0, 1.0, 0.0, 2.0, 1e-300, 1.0, 3.0],
                         10.0 ** rng.uniform(-300, 1, half)])
-    outs = [np.empty_like(x) for _ in range(6)]
-    kernels(x.ctypes.data_as(ptr), y.ctypes.data_as(ptr), len(x),
-            *[o.ctypes.data_as(ptr) for o in outs])
+    out = np.empty(7 * len(x))
+    kernels(x.ctypes.data_as(ptr), y.ctypes.data_as(ptr), len(x), out.ctypes.data_as(ptr))
+    got = out.reshape(7, len(x))
+    normal = np.abs(x) > 1e-300          # reciprocal_sqrt takes positive normal numbers
     expected = [np.tanh(x), np.tanh(x) * np.tanh(-0.5 * x), np.tanh(3 * x),
                 np.arctan2(np.abs(x), np.abs(y)), np.sin(y), np.cos(y)]
-    for got, want in zip(outs, expected, strict=True):
+    pairs = [*zip(got[:6], expected, strict=True), (got[6][normal], 1 / np.sqrt(np.abs(x[normal])))]
+    for row, want in pairs:
         ulp = np.spacing(np.maximum(np.abs(want), np.finfo(float).tiny))
-        assert np.max(np.abs(got - want) / ulp) <= 8
-    assert outs[0][half + 3] == 1.0 and outs[0][half + 4] == -1.0   # saturated exactly
-    assert np.signbit(outs[0][half + 1])                            # tanh(-0) = -0
+        assert np.max(np.abs(row - want) / ulp) <= 8
+    assert got[0][half + 3] == 1.0 and got[0][half + 4] == -1.0   # saturated exactly
+    assert np.signbit(got[0][half + 1])                           # tanh(-0) = -0
 
 
 @pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
