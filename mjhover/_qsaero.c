@@ -21,7 +21,7 @@
 
 #include <mujoco/mujoco.h>
 
-#define MAXSTRIP 200
+#define MAXSTRIP 204   /* the spec allows 200 strips; 4 more for padding to a multiple of 4 */
 #define MAXENTRY 256
 #define NPARAM 6
 #define UD_OLD 0
@@ -53,10 +53,10 @@ typedef struct {
   int nstrip, coeff, rotational, added_mass, aero_on;
   int root_body;   /* the body is a child of the world and its dofs are body_dofs */
   /* The drive's view of the sparse inertia d->M (lower triangle by rows, as mj_mulM reads
-   * it): the address of each nonzero in a body-body, body-wing and wing-wing block, with its
-   * row and column index within body_dofs / wing_dofs. */
-  int n_bb, bb_k[21], bb_i[21], bb_j[21];
-  int n_bw, bw_k[36], bw_b[36], bw_w[36];
+   * it): each body dof's row starts with the body columns, in body_dofs order (bb_row: its
+   * address), as does each wing dof's row (bw_row); the wing-wing nonzeros are listed, with
+   * their row and column index in wing_dofs. Registration checks this layout. */
+  int bb_row[6], bw_row[6];
   int n_ww, ww_k[21], ww_i[21], ww_j[21];
   double span_y[2][MAXSTRIP], chord[MAXSTRIP], x_cp[MAXSTRIP], x_half[MAXSTRIP];
   double width, rho, ct, cd0, cd90, c_rot, eps_lift, eps_rot, period, beta, bandwidth;
@@ -133,27 +133,29 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   }
   for (int row = 0; row < m->nv; row++) {
     if ((dof_body[row] < 0) == (dof_wing[row] < 0)) return -1;   /* the drive knows no other */
-    for (int k = m->M_rowadr[row]; k < m->M_rowadr[row] + m->M_rownnz[row]; k++) {
-      int col = m->M_colind[k], rb = dof_body[row], rw = dof_wing[row];
-      int cb = dof_body[col], cw = dof_wing[col];
-      if (rb >= 0 && cb >= 0) {
-        e.bb_k[e.n_bb] = k; e.bb_i[e.n_bb] = rb; e.bb_j[e.n_bb] = cb; e.n_bb++;
-      } else if (rw >= 0 && cw >= 0) {
-        e.ww_k[e.n_ww] = k; e.ww_i[e.n_ww] = rw; e.ww_j[e.n_ww] = cw; e.n_ww++;
-      } else {
-        e.bw_k[e.n_bw] = k; e.bw_b[e.n_bw] = rb >= 0 ? rb : cb; e.bw_w[e.n_bw] = rw >= 0 ? rw : cw;
-        e.n_bw++;
-      }
+    int adr = m->M_rowadr[row], nnz = m->M_rownnz[row], rb = dof_body[row], rw = dof_wing[row];
+    int body_cols = rb >= 0 ? rb + 1 : e.nbody;   /* body columns the row starts with */
+    if (nnz < body_cols || (rb >= 0 && nnz != body_cols)) return -1;
+    for (int j = 0; j < body_cols; j++) {
+      if (m->M_colind[adr + j] != e.body_dofs[j]) return -1;
+    }
+    if (rb >= 0) {
+      e.bb_row[rb] = adr;
+      continue;
+    }
+    e.bw_row[rw] = adr;
+    for (int k = adr + body_cols; k < adr + nnz; k++) {
+      int cw = dof_wing[m->M_colind[k]];
+      if (cw < 0) return -1;
+      e.ww_k[e.n_ww] = k; e.ww_i[e.n_ww] = rw; e.ww_j[e.n_ww] = cw; e.n_ww++;
     }
   }
-  /* the drive reads the body-body and body-wing blocks as dense */
-  if (e.n_bb != e.nbody * (e.nbody + 1) / 2 || e.n_bw != 6 * e.nbody) return -1;
   e.root_body = m->body_parentid[e.body_id] == 0 && m->body_dofnum[e.body_id] == e.nbody;
   for (int i = 0; i < e.nbody; i++) {
     e.root_body = e.root_body && m->body_dofadr[e.body_id] + i == e.body_dofs[i];
   }
   e.nstrip = ints[k++];
-  if (e.nstrip < 1 || e.nstrip > MAXSTRIP - 4) return -1;
+  if (e.nstrip < 1 || e.nstrip > MAXSTRIP - 4) return -1;   /* see MAXSTRIP */
   e.coeff = ints[k++];
   e.rotational = ints[k++];
   e.added_mass = ints[k++];
@@ -863,29 +865,26 @@ void mjh_control(const mjModel* m, mjData* d) {
       mj_applyFT(m, d, x, x + 3, d->xipos + 3 * b, b, f);
     }
   }
-  /* body rows: M_bb a_b = f_b - M_bw a_w; wing rows: tau = M_wb a_b + M_ww a_w - f_w. The
-   * body-body and body-wing blocks, dense (registration checks it), are scattered from the
-   * sparse lower triangle and multiplied densely (sums held in registers); the wing-wing
-   * block has a dozen nonzeros, taken as they come. */
+  /* body rows: M_bb a_b = f_b - M_bw a_w; wing rows: tau = M_wb a_b + M_ww a_w - f_w, with
+   * the blocks read from the rows of the sparse lower triangle (see bb_row) */
   const double* M = d->M;
   int nb = e->nbody;
-  double Mbb[36], Mbw[36], rhs[6], a_b[6], tau[6];
-  for (int n = 0; n < e->n_bb; n++) {
-    double v = M[e->bb_k[n]];
-    Mbb[nb * e->bb_i[n] + e->bb_j[n]] = v;
-    Mbb[nb * e->bb_j[n] + e->bb_i[n]] = v;
-  }
-  for (int n = 0; n < e->n_bw; n++) Mbw[6 * e->bw_b[n] + e->bw_w[n]] = M[e->bw_k[n]];
+  double Mbb[36], rhs[6], a_b[6], tau[6];
   for (int i = 0; i < nb; i++) {
-    const double* row = Mbw + 6 * i;
-    rhs[i] = f[e->body_dofs[i]] - (row[0] * a_w[0] + row[1] * a_w[1] + row[2] * a_w[2] +
-                                   row[3] * a_w[3] + row[4] * a_w[4] + row[5] * a_w[5]);
+    const double* row = M + e->bb_row[i];
+    for (int j = 0; j <= i; j++) Mbb[nb * i + j] = Mbb[nb * j + i] = row[j];
+    rhs[i] = f[e->body_dofs[i]];
+  }
+  for (int w = 0; w < 6; w++) {
+    const double* row = M + e->bw_row[w];
+    for (int i = 0; i < nb; i++) rhs[i] -= row[i] * a_w[w];
   }
   spd_solve(Mbb, nb, rhs, a_b);
-  for (int i = 0; i < 6; i++) {
-    double t = -f[e->wing_dofs[i]];
-    for (int j = 0; j < nb; j++) t += Mbw[6 * j + i] * a_b[j];
-    tau[i] = t;
+  for (int w = 0; w < 6; w++) {
+    const double* row = M + e->bw_row[w];
+    double t = -f[e->wing_dofs[w]];
+    for (int i = 0; i < nb; i++) t += row[i] * a_b[i];
+    tau[w] = t;
   }
   for (int n = 0; n < e->n_ww; n++) {
     int i = e->ww_i[n], j = e->ww_j[n];

@@ -120,7 +120,8 @@ def register(handler) -> bool:
     slot = lib.mjh_register(ctypes.c_void_p(handler.model._address), int_arr, real_arr)
     if slot < 0:
         raise RuntimeError("compiled backend: model rejected (table full, more than 12 dofs, "
-                           "or more than 200 strips)")
+                           "more than 200 strips, or dofs other than one body's and two "
+                           "wings' 3 each)")
     return True
 
 
