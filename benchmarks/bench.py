@@ -169,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                     "cpus": os.cpu_count(), "python": sys.version.split()[0],
                     "mujoco": mujoco.__version__},
         "backend": native.backend_name(),
+        "instruction_set": native.instruction_set(),
     }
     result.update(step_costs("hawkmoth", 200, 4 * args.repeats))   # the headline figures
     result["dronefly_step"] = step_costs("dronefly", 200, 4 * args.repeats)

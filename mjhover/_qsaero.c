@@ -5,9 +5,10 @@
  * installed directly as mjcb_passive / mjcb_control. Units mm, mg, ms.
  *
  * Models are registered in a fixed table keyed by their mjModel pointer; the callbacks
- * dispatch on it and do nothing for a model that is not registered. All working memory is on
- * the stack, the only shared state is the read-only table, so the callbacks are re-entrant and
- * thread-safe (multi-threaded mujoco.rollout, mujoco.batch). Registration takes a lock.
+ * dispatch on it and do nothing for a model that is not registered. Working memory is on the
+ * stack or per thread (the prescribed-motion cache), the only shared state is the read-only
+ * table, so the callbacks are re-entrant and thread-safe (multi-threaded mujoco.rollout,
+ * mujoco.batch). Registration takes a lock.
  *
  * Kinematic parameters are read from d->userdata (layout of kinematics.py): the old and the
  * new parameters, per wing (left, right) stroke amplitude, mean stroke, alpha_down, alpha_up
@@ -454,6 +455,19 @@ static void joint_motion(const Entry* e, int side, const double cq[3], const dou
 }
 
 /* ---- aerodynamics (aero.py) ---------------------------------------------------------- */
+
+/* The instruction set of the version of the callbacks this CPU runs (see MJH_SIMD_CLONES). */
+const char* mjh_instruction_set(void) {
+#if defined(__GNUC__) && __GNUC__ >= 11 && !defined(__clang__) && defined(__x86_64__) && \
+    defined(__ELF__)
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("x86-64-v4")) return "x86-64-v4 (AVX-512, FMA)";
+  if (__builtin_cpu_supports("x86-64-v3")) return "x86-64-v3 (AVX2, FMA)";
+  return "x86-64 baseline";
+#else
+  return "the compiler's target (no runtime versions)";
+#endif
+}
 
 /* For the tests, over arrays: tanh(x), alone and as sign_switches(x, -x / 2, 3 x) gives it;
  * atan2(|x|, |y|); sin and cos of y (sincos_moderate); 1/sqrt(|x|) (reciprocal_sqrt).

@@ -158,7 +158,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
     print(f"mjhover {mjhover.__version__}, MuJoCo {mujoco.__version__}")
     if native.library() is not None:
-        print("aerodynamics backend: c (compiled mjcb_passive/mjcb_control, mjhover/_qsaero.c)")
+        print("aerodynamics backend: c (compiled mjcb_passive/mjcb_control, mjhover/_qsaero.c; "
+              f"{native.instruction_set()})")
     else:
         print(f"aerodynamics backend: numpy (Python callbacks; compiled backend unavailable: "
               f"{native.unavailable_reason()})")

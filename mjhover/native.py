@@ -50,6 +50,8 @@ def _load() -> ctypes.CDLL:
     lib.mjh_wrenches.restype = ctypes.c_int
     lib.mjh_cycle_mean.argtypes = [ptr, ptr, ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
     lib.mjh_cycle_mean.restype = ctypes.c_int
+    lib.mjh_instruction_set.argtypes = []
+    lib.mjh_instruction_set.restype = ctypes.c_char_p
     callback = ctypes.CFUNCTYPE(None, ptr, ptr)
     lib.passive_callback = callback(("mjh_passive", lib))
     lib.control_callback = callback(("mjh_control", lib))
@@ -68,6 +70,12 @@ def library() -> ctypes.CDLL | None:
 
 def backend_name() -> str:
     return "c" if library() is not None else "numpy"
+
+
+def instruction_set() -> str | None:
+    """The instruction set the compiled callbacks run with on this CPU, or None (numpy)."""
+    lib = library()
+    return None if lib is None else lib.mjh_instruction_set().decode()
 
 
 def unavailable_reason() -> str | None:
