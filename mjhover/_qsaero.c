@@ -145,10 +145,10 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
       continue;
     }
     e.bw_row[rw] = adr;
-    for (int k = adr + body_cols; k < adr + nnz; k++) {
-      int cw = dof_wing[m->M_colind[k]];
+    for (int nz = adr + body_cols; nz < adr + nnz; nz++) {
+      int cw = dof_wing[m->M_colind[nz]];
       if (cw < 0) return -1;
-      e.ww_k[e.n_ww] = k; e.ww_i[e.n_ww] = rw; e.ww_j[e.n_ww] = cw; e.n_ww++;
+      e.ww_k[e.n_ww] = nz; e.ww_i[e.n_ww] = rw; e.ww_j[e.n_ww] = cw; e.n_ww++;
     }
   }
   e.root_body = m->body_parentid[e.body_id] == 0 && m->body_dofnum[e.body_id] == e.nbody;
@@ -308,10 +308,11 @@ static inline double atan2_first_quadrant(double y, double x) {
   return swap ? (pio2 - at) + morebits : at;
 }
 
-/* sin and cos of a moderate theta (|theta| < 1e5; the strip loop's are within [-0.2, 3.3]),
+/* sin and cos of a moderate theta (|theta| < 1e8; the strip loop's are within [-0.2, 3.3]),
  * without branches or library calls: theta = n pi/2 + r with |r| <= pi/4 (pi/2 in three
- * parts, as Cephes), Cephes' sin and cos kernels on r (relative error ~1e-16), then swapped
- * and signed by the quadrant n mod 4. */
+ * parts, as Cephes; the first two have 24 bits, so n times them is exact for |n| < 2^29),
+ * Cephes' sin and cos kernels on r (relative error ~1e-16), then swapped and signed by the
+ * quadrant n mod 4. */
 static inline void sincos_moderate(double theta, double* sin_out, double* cos_out) {
   const double two_over_pi = 6.36619772367581343076e-1;
   const double pio2_1 = 1.57079625129699707031, pio2_2 = 7.54978941586159635335e-08,

@@ -91,7 +91,7 @@ def warn_numpy_fallback() -> None:
     if os.environ.get(BACKEND_ENV, "").strip().lower() == "numpy":
         return   # asked for explicitly
     warnings.warn(f"compiled aerodynamics unavailable ({_state['error']}); "
-                  "using the numpy backend (30 to 60 times slower)", RuntimeWarning, stacklevel=3)
+                  "using the numpy backend (about 100 times slower)", RuntimeWarning, stacklevel=3)
 
 
 def register(handler) -> bool:

@@ -80,7 +80,7 @@ def test_branch_free_kernels_match_libm_to_a_few_ulp(build):
     x = np.concatenate([np.linspace(-25, 25, half), [0.0, -0.0, 19.06, 19.1, -40.0, 0.66, 1e-310],
                         10.0 ** rng.uniform(-300, 1.5, half) * rng.choice([-1, 1], half)])
     y = np.concatenate([np.linspace(-12, 12, half), [0.0, 1.0, 0.0, 2.0, 1e-300, 1.0, 3.0],
-                        10.0 ** rng.uniform(-300, 1, half)])
+                        10.0 ** rng.uniform(-300, 7.9, half)])   # sin_cos's kernel: < 1e8
     out = np.empty(7 * len(x))
     kernels(x.ctypes.data_as(ptr), y.ctypes.data_as(ptr), len(x), out.ctypes.data_as(ptr))
     got = out.reshape(7, len(x))
