@@ -33,12 +33,15 @@
 /* The strip loop is compiled for x86-64-v4 (AVX-512) and x86-64-v3 (AVX2, FMA) besides the
  * baseline, and the widest the CPU runs is picked at load time (GCC function multi-
  * versioning, ELF/x86-64 only). The build allows floating-point contraction (setup.py), so
- * the versions with FMA fuse multiply-adds and the baseline does not: the versions agree to
- * an ulp, and each is deterministic (threaded or not). */
+ * the versions with FMA fuse multiply-adds and the baseline does not. v3 and v4 give the same
+ * bits; the baseline differs from them by rounding, which the cancellation in f_x = L v_n -
+ * D v_c can make a few hundred ulp of a wrench, and every version is within 1e-13 of the
+ * numpy reference. Each version is deterministic, threaded or not. */
 #if defined(MJH_SIMD_CLONES)
 /* set by the build */
 #elif defined(__GNUC__) && __GNUC__ >= 11 && !defined(__clang__) && defined(__x86_64__) && \
     defined(__ELF__)
+#define MJH_RUNTIME_VERSIONS 1
 #define MJH_SIMD_CLONES \
   __attribute__((target_clones("default", "arch=x86-64-v3", "arch=x86-64-v4")))
 #else
@@ -116,6 +119,16 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   for (int s = 0; s < 2; s++) for (int j = 0; j < 3; j++) e.wing_dof[s][j] = ints[k++];
   for (int s = 0; s < 2; s++) for (int j = 0; j < 3; j++) e.wing_act[s][j] = ints[k++];
   if (m->nv > 12) return -1;   /* the drive's dense scratch matrices hold nv <= 12 */
+  if (m->nuserdata < UD_SWITCH + 1) return -1;
+  if (e.body_id < 1 || e.body_id >= m->nbody) return -1;
+  for (int s = 0; s < 2; s++) {
+    if (e.wing_id[s] < 1 || e.wing_id[s] >= m->nbody) return -1;
+    for (int j = 0; j < 3; j++) {
+      if (e.wing_qpos[s][j] < 0 || e.wing_qpos[s][j] >= m->nq) return -1;
+      if (e.wing_dof[s][j] < 0 || e.wing_dof[s][j] >= m->nv) return -1;
+      if (e.wing_act[s][j] < 0 || e.wing_act[s][j] >= m->nu) return -1;
+    }
+  }
   e.nbody = ints[k++];
   if (e.nbody < 1 || e.nbody > 6) return -1;
   for (int i = 0; i < e.nbody; i++) e.body_dofs[i] = ints[k++];
@@ -124,13 +137,15 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   for (int i = 0; i < e.nwing; i++) e.wing_dofs[i] = ints[k++];
   int dof_body[12], dof_wing[12];   /* per dof: its index in body_dofs / wing_dofs, or -1 */
   for (int i = 0; i < m->nv; i++) dof_body[i] = dof_wing[i] = -1;
-  for (int i = 0; i < e.nbody; i++) {
-    if (e.body_dofs[i] < 0 || e.body_dofs[i] >= m->nv) return -1;
-    dof_body[e.body_dofs[i]] = i;
+  for (int i = 0; i < e.nbody; i++) {   /* distinct dofs, each body or wing */
+    int dof = e.body_dofs[i];
+    if (dof < 0 || dof >= m->nv || dof_body[dof] >= 0) return -1;
+    dof_body[dof] = i;
   }
   for (int i = 0; i < e.nwing; i++) {
-    if (e.wing_dofs[i] < 0 || e.wing_dofs[i] >= m->nv) return -1;
-    dof_wing[e.wing_dofs[i]] = i;
+    int dof = e.wing_dofs[i];
+    if (dof < 0 || dof >= m->nv || dof_body[dof] >= 0 || dof_wing[dof] >= 0) return -1;
+    dof_wing[dof] = i;
   }
   for (int row = 0; row < m->nv; row++) {
     if ((dof_body[row] < 0) == (dof_wing[row] < 0)) return -1;   /* the drive knows no other */
@@ -147,7 +162,7 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
     e.bw_row[rw] = adr;
     for (int nz = adr + body_cols; nz < adr + nnz; nz++) {
       int cw = dof_wing[m->M_colind[nz]];
-      if (cw < 0) return -1;
+      if (cw < 0 || e.n_ww == 21) return -1;
       e.ww_k[e.n_ww] = nz; e.ww_i[e.n_ww] = rw; e.ww_j[e.n_ww] = cw; e.n_ww++;
     }
   }
@@ -226,7 +241,7 @@ void mjh_unregister(const mjModel* m) {
 
 /* 1/sqrt(x) for a positive normal x without the divider, whose sqrt and division would
  * otherwise bound the strip loop: an estimate from the exponent bits (relative error below
- * 3.5 %), then four Newton steps, each squaring the error, to within an ulp or two. */
+ * 3.5 %), then four Newton steps, each squaring the error, to within 3 ulp (measured). */
 static inline double reciprocal_sqrt(double x) {
   uint64_t bits;
   memcpy(&bits, &x, sizeof(bits));
@@ -310,14 +325,17 @@ static inline double atan2_first_quadrant(double y, double x) {
 
 /* sin and cos of a moderate theta (|theta| < 1e8; the strip loop's are within [-0.2, 3.3]),
  * without branches or library calls: theta = n pi/2 + r with |r| <= pi/4 (pi/2 in three
- * parts, as Cephes; the first two have 24 bits, so n times them is exact for |n| < 2^29),
- * Cephes' sin and cos kernels on r (relative error ~1e-16), then swapped and signed by the
- * quadrant n mod 4. */
+ * parts, as Cephes: the first two have 24 bits, so n times them is exact for |n| < 2^29; the
+ * sum misses pi/2 by 8.5e-32, so r is off by at most n 8.5e-32 in absolute terms), Cephes'
+ * sin and cos kernels on r (relative error ~1e-16), then swapped and signed by the quadrant
+ * n mod 4, read from the shifter's bits as in expm1_minus_2abs. Near a zero of sin or cos
+ * beyond the first few quadrants the relative error grows with that absolute one. */
 static inline void sincos_moderate(double theta, double* sin_out, double* cos_out) {
   const double two_over_pi = 6.36619772367581343076e-1;
   const double pio2_1 = 1.57079625129699707031, pio2_2 = 7.54978941586159635335e-08,
                pio2_3 = 5.39030285815811905290e-15;
-  double n = theta * two_over_pi + 6755399441055744.0 - 6755399441055744.0;   /* nearest */
+  double t = theta * two_over_pi + 6755399441055744.0;   /* nearest n in the low bits */
+  double n = t - 6755399441055744.0;
   double r = ((theta - n * pio2_1) - n * pio2_2) - n * pio2_3;
   double z = r * r;
   double ps = ((((1.58962301576546568060e-10 * z - 2.50507477628578072866e-8) * z +
@@ -328,7 +346,9 @@ static inline void sincos_moderate(double theta, double* sin_out, double* cos_ou
                1.38888888888730564116e-3) * z + 4.16666666666665929218e-2;
   double sin_r = r + r * z * ps;
   double cos_r = 1.0 - 0.5 * z + z * z * pc;
-  int quadrant = (int)n & 3;   /* 0: (sin r, cos r), 1: (cos r, -sin r), 2: -(0), 3: -(1) */
+  uint64_t bits;
+  memcpy(&bits, &t, sizeof(bits));
+  int quadrant = (int)(bits & 3);   /* n mod 4: 0 (sin r, cos r), 1 (cos r, -sin r), 2, 3: - */
   double s = quadrant & 1 ? cos_r : sin_r, c = quadrant & 1 ? -sin_r : cos_r;
   *sin_out = quadrant & 2 ? -s : s;
   *cos_out = quadrant & 2 ? -c : c;
@@ -459,14 +479,13 @@ static void joint_motion(const Entry* e, int side, const double cq[3], const dou
 
 /* The instruction set of the version of the callbacks this CPU runs (see MJH_SIMD_CLONES). */
 const char* mjh_instruction_set(void) {
-#if defined(__GNUC__) && __GNUC__ >= 11 && !defined(__clang__) && defined(__x86_64__) && \
-    defined(__ELF__)
+#if defined(MJH_RUNTIME_VERSIONS)
   __builtin_cpu_init();
   if (__builtin_cpu_supports("x86-64-v4")) return "x86-64-v4 (AVX-512, FMA)";
   if (__builtin_cpu_supports("x86-64-v3")) return "x86-64-v3 (AVX2, FMA)";
   return "x86-64 baseline";
 #else
-  return "the compiler's target (no runtime versions)";
+  return "the build's target (no runtime versions)";
 #endif
 }
 

@@ -65,6 +65,47 @@ def test_forces_agree_on_random_states(pairs, trims, name, phase, body, wings, p
             assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(a)))
 
 
+def test_registration_refuses_what_the_drive_cannot_drive(specs):
+    """Repeated or out-of-range dof and actuator indices (a wing joint missing from a custom
+    model, say) are refused, not driven wrongly."""
+    sim = Simulator(specs["hawkmoth"], "free", backend="c")
+    handler = sim.handler
+    good_dofs, good_act = handler.wing_dofs.copy(), dict(handler.wing_act)
+    try:
+        handler.wing_dofs = np.r_[good_dofs[:5], good_dofs[4]]
+        with pytest.raises(RuntimeError, match="model rejected"):
+            native.register(handler)
+        handler.wing_dofs = good_dofs
+        handler.wing_act = {**good_act, "right": np.r_[good_act["right"][:2], -1]}
+        with pytest.raises(RuntimeError, match="model rejected"):
+            native.register(handler)
+    finally:
+        handler.wing_dofs, handler.wing_act = good_dofs, good_act
+        assert native.register(handler)   # the valid entry back in the table
+
+
+@pytest.mark.parametrize("n_strips", [1, 5, 37])
+def test_forces_agree_for_strip_counts_that_need_padding(specs, n_strips):
+    """The compiled strip loop pads each wing to a multiple of 4 strips (of no area)."""
+    rng = np.random.default_rng(n_strips)
+    for name in ("dronefly", "hawkmoth"):
+        spec = specs[name].with_values({"wing.n_strips": n_strips})
+        ref = Simulator(spec, "free", backend="numpy")
+        fast = Simulator(spec, "free", backend="c")
+        for _ in range(10):
+            d = mujoco.MjData(ref.model)
+            d.userdata[:] = ref.data.userdata
+            ref.place_wings(rng.uniform() * ref.period, data=d)
+            d.qvel[:] += rng.normal(size=ref.model.nv)
+            mujoco.mj_forward(ref.model, d)
+            slow = ref.handler.numpy_wing_wrenches(ref.model, d)
+            quick = fast.handler.wing_wrenches(fast.model, d)
+            for side in ("left", "right"):
+                for a, b in ((slow[side].force, quick[side].force),
+                             (slow[side].moment, quick[side].moment)):
+                    assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(a)))
+
+
 @pytest.mark.parametrize("build", ["mjh_kernels", "mjh_kernels_baseline"])
 def test_branch_free_kernels_match_libm_to_a_few_ulp(build):
     """The vectorisable tanh, atan2, sin/cos and 1/sqrt of the strip loop against numpy, as
