@@ -128,8 +128,8 @@ def register(handler) -> bool:
     slot = lib.mjh_register(ctypes.c_void_p(handler.model._address), int_arr, real_arr)
     if slot < 0:
         raise RuntimeError("compiled backend: model rejected (table full, more than 12 dofs, "
-                           "more than 200 strips, or dofs other than one body's and two "
-                           "wings' 3 each)")
+                           "more than 200 strips, or dofs, actuators or userdata other than "
+                           "one body's and two wings' of 3 dofs each)")
     return True
 
 
