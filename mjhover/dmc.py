@@ -51,7 +51,7 @@ class Physics(mujoco.Physics):
         self.handler = WingHandler(model, spec)
         REGISTRY.register(model, self.handler)
         address = model._address
-        weakref.finalize(self, forget_model, id(model), address)
+        weakref.finalize(model, forget_model, id(model), address)   # the model's lifetime
 
     def body_state(self) -> dict[str, float]:
         """Body state in Sun's convention (see mjhover.sim), simulation units."""

@@ -92,11 +92,16 @@ class WingWrench:
 
 
 class WingHandler:
-    """Aerodynamics (mjcb_passive) and wing drive (mjcb_control) of one insect model."""
+    """Aerodynamics (mjcb_passive) and wing drive (mjcb_control) of one insect model.
+
+    The handler refers to its model weakly: the callback registry keeps handlers, and must not
+    keep their models alive. The model's own finalizer (see :class:`Simulator`) unregisters
+    the handler, so a model stays driven exactly as long as it exists.
+    """
 
     def __init__(self, model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True,
                  backend: str = "auto"):
-        self.model = model
+        self._model = weakref.ref(model)
         self.aerodynamics = aerodynamics
         self.period = period_ms(spec.kinematics.frequency_hz)
         self.stroke_plane_angle = np.radians(spec.kinematics.stroke_plane_angle_deg)
@@ -112,6 +117,17 @@ class WingHandler:
         self.wing_dof = {s: model.jnt_dofadr[joints[s]] for s in SIDES}
         self.wing_act = {s: np.array([name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{s}_{j}")
                                       for j in WING_JOINTS]) for s in SIDES}
+        found = {"body body": self.body_id}
+        for s in SIDES:
+            found[f"body {s}_wing"] = self.wing_id[s]
+            for j, joint, actuator in zip(WING_JOINTS, joints[s], self.wing_act[s], strict=True):
+                found[f"joint {s}_{j}"] = joint
+                found[f"actuator {s}_{j}"] = actuator
+        missing = [what for what, index in found.items() if index < 0]
+        if missing:
+            raise ValueError(f"model: no {', '.join(missing)} (an mjhover insect model has a "
+                             "body and two wings, each with stroke, deviation and pitch joints "
+                             "and actuators)")
         all_wing = np.concatenate([self.wing_dof[s] for s in SIDES])
         self.body_dofs = np.setdiff1d(np.arange(model.nv), all_wing)
         self.wing_dofs = all_wing
@@ -122,6 +138,11 @@ class WingHandler:
             raise RuntimeError(f"compiled backend unavailable: {native.unavailable_reason()}")
         if backend == "auto" and not self.native:
             native.warn_numpy_fallback()
+
+    @property
+    def model(self) -> mujoco.MjModel | None:
+        """The handler's model, or None once it no longer exists."""
+        return self._model()
 
     @property
     def backend(self) -> str:
@@ -224,7 +245,8 @@ class Simulator:
         self.data = mujoco.MjData(self.model)
         self.handler = WingHandler(self.model, spec, aerodynamics, backend)
         REGISTRY.register(self.model, self.handler)
-        weakref.finalize(self, forget_model, id(self.model), self.model._address)
+        # on the model, not on this object: a caller may keep the model after the Simulator
+        weakref.finalize(self.model, forget_model, id(self.model), self.model._address)
         self.period = self.handler.period
         self.timestep = float(self.model.opt.timestep)
         self.steps_per_wingbeat = spec.simulation.steps_per_wingbeat

@@ -142,6 +142,50 @@ def test_a_handler_only_sees_its_own_model(specs, monkeypatch):
     assert seen and all(own for own, _ in seen)
 
 
+@pytest.mark.parametrize("backend", ["numpy", "c"])
+def test_a_model_stays_driven_while_it_exists(specs, trims, backend):
+    """A caller may keep the MjModel and drop the Simulator: the model still gets its air
+    loads and its drive (the same steps as with the Simulator alive); once the model is gone,
+    so is its registration."""
+    import gc
+
+    from mjhover import native
+
+    if backend == "c" and native.library() is None:
+        pytest.skip("compiled backend not built")
+    kin = trims["hawkmoth"].kinematics
+    kept = Simulator(specs["hawkmoth"], backend=backend)
+    twin = Simulator(specs["hawkmoth"], backend=backend)
+    for sim in (kept, twin):
+        sim.set_kinematics(kin)
+        sim.reset({"u": 0.01})
+    model, data, key = kept.model, kept.data, id(kept.model)
+    del kept
+    gc.collect()
+    with REGISTRY.installed():
+        for _ in range(20):
+            mujoco.mj_step(model, data)
+    twin.step(20)
+    assert np.array_equal(data.qpos, twin.data.qpos)
+    assert np.array_equal(data.ctrl, twin.data.ctrl)
+    del model, data
+    gc.collect()
+    assert key not in REGISTRY._handlers
+
+
+def test_a_model_without_the_wing_joints_is_refused(specs):
+    """A custom model missing a wing joint gets an error naming it, not a wrong drive."""
+    from mjhover.model import model_xml
+    from mjhover.sim import WingHandler
+
+    xml = model_xml(specs["hawkmoth"], "free")
+    start = xml.index('<joint name="right_pitch"')
+    xml = xml[:start] + xml[xml.index(">", start) + 1:]
+    broken = compile_xml(xml.replace('joint="right_pitch"', 'joint="right_stroke"'))
+    with pytest.raises(ValueError, match="joint right_pitch"):
+        WingHandler(broken, specs["hawkmoth"], backend="numpy")
+
+
 def test_divergence_stops_with_time_and_state(specs, trims):
     sim = Simulator(specs["hawkmoth"])
     with pytest.raises(DivergenceError) as err:
