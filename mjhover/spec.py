@@ -119,9 +119,12 @@ class AeroSpec:
         0, 1, hi_open=True, doc="point of action of translational and rotational forces")
     rotational_force: bool = _field(kind=bool, doc="include the Sane & Dickinson term")
     added_mass: str = _field(kind=str, choices=ADDED_MASS_MODELS, doc="added-mass model")
-    lift_sign_eps: float = _field(0, 1, doc="tanh width on cos/sin of the angle of attack")
+    # below 1e-6 a regularised sign is a step, and 1/eps overflows near 1e-308
+    lift_sign_eps: float = _field(1e-6, 1, lo_open=False,
+                                  doc="tanh width on cos/sin of the angle of attack")
     rotation_sign_eps_over_U: float = _field(
-        0, 1, doc="tanh width on the chordwise velocity, in units of U = 2 Phi n r2")
+        1e-6, 1, lo_open=False,
+        doc="tanh width on the chordwise velocity, in units of U = 2 Phi n r2")
 
 
 @dataclass(frozen=True, kw_only=True)

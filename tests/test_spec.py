@@ -94,6 +94,7 @@ def broken(change, name="hawkmoth"):
         (lambda d: d["aero"].update(coefficients="xfoil"), "aero.coefficients", "dickinson1999"),
         (lambda d: d["body"].update(mass_mg="heavy"), "body.mass_mg", "number"),
         (lambda d: d["wing"].update(n_strips=2.5), "wing.n_strips", "integer"),
+        (lambda d: d["aero"].update(lift_sign_eps=1e-320), "aero.lift_sign_eps", "[1e-06, 1]"),
         (lambda d: d["body"].update(mass_mg={"value": 1.0, "tag": "guess"}), "body.mass_mg.tag",
          "one of"),
     ],
