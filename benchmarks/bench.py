@@ -68,47 +68,50 @@ def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
     fastest of each counts; the numpy step, whose callbacks are Python, from a Python loop.
     """
     spec = load_spec(name)
-    out: dict[str, float | None] = {}
     kin = trim(Simulator(spec)).kinematics
-    gc.collect()
-    flags = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    out: dict[str, float | None] = {"c_aero_step_us": None}
     for backend in ("numpy", "c"):
         if backend == "c" and native.library() is None:
-            out["c_aero_step_us"] = None
             continue
-        sim = Simulator(spec, "free", backend=backend)
-        sim.set_kinematics(kin)
-        sim.reset()
-        m, d = sim.model, sim.data
-        states = np.zeros((steps, mujoco.mj_stateSize(m, flags)))
-        with REGISTRY.installed():
-            for row in states:
-                mujoco.mj_getState(m, d, row, flags)
-                mujoco.mj_step(m, d)
-        if backend == "numpy":
-            few = states[:max(10, steps // 10)]
-
-            def run_numpy(states=few, m=m, d=d):
-                with REGISTRY.installed():
-                    for row in states:
-                        mujoco.mj_setState(m, d, row, flags)
-                        mujoco.mj_step(m, d)
-
-            out["numpy_aero_step_us"] = median_time(run_numpy, repeats) / len(few) * 1e6
-        else:
-            def run_c(installed: bool, m=m, d=d, states=states):
-                with REGISTRY.installed() if installed else contextlib.nullcontext():
-                    rollout.rollout(m, d, states, nstep=1)
-
-            on, off = interleaved_minimum(lambda: run_c(True), lambda: run_c(False), 10 * repeats)
-            out["c_aero_step_us"] = on / steps * 1e6
-            out["bare_step_us"] = off / steps * 1e6
-        del sim
-        gc.collect()   # a numpy handler left registered would force Python dispatch
+        out.update(_backend_step_costs(spec, kin, backend, steps, repeats))
+        gc.collect()   # frees the model: a numpy handler left registered forces Python dispatch
     if out["c_aero_step_us"] is not None:
         out["c_over_bare"] = out["c_aero_step_us"] / out["bare_step_us"]
         out["numpy_over_c"] = out["numpy_aero_step_us"] / out["c_aero_step_us"]
     return out
+
+
+def _backend_step_costs(spec, kin, backend: str, steps: int, repeats: int) -> dict[str, float]:
+    sim = Simulator(spec, "free", backend=backend)
+    sim.set_kinematics(kin)
+    sim.reset()
+    m, d = sim.model, sim.data
+    flags = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states = np.zeros((steps, mujoco.mj_stateSize(m, flags)))
+    with REGISTRY.installed():
+        for row in states:
+            mujoco.mj_getState(m, d, row, flags)
+            mujoco.mj_step(m, d)
+    if backend == "numpy":
+        few = states[:max(10, steps // 10)]
+
+        def run_numpy() -> None:
+            with REGISTRY.installed():
+                for row in few:
+                    mujoco.mj_setState(m, d, row, flags)
+                    mujoco.mj_step(m, d)
+
+        return {"numpy_aero_step_us": median_time(run_numpy, repeats) / len(few) * 1e6}
+    if not REGISTRY.dispatches_natively():
+        raise RuntimeError("a numpy handler is still registered: the compiled step would be "
+                           "timed through Python dispatch")
+
+    def run_c(installed: bool) -> None:
+        with REGISTRY.installed() if installed else contextlib.nullcontext():
+            rollout.rollout(m, d, states, nstep=1)
+
+    on, off = interleaved_minimum(lambda: run_c(True), lambda: run_c(False), 40 * repeats)
+    return {"c_aero_step_us": on / steps * 1e6, "bare_step_us": off / steps * 1e6}
 
 
 def stability_seconds(name: str, repeats: int) -> float:
@@ -118,7 +121,9 @@ def stability_seconds(name: str, repeats: int) -> float:
     return median_time(lambda: analyse(spec, options), repeats)
 
 
-def env_wingbeats_per_s(name: str, wingbeats: int) -> float | None:
+def env_wingbeats_per_s(name: str, wingbeats: int, blocks: int = 3) -> float | None:
+    """Simulated wingbeats per second of the Gymnasium env in this process, zero action: the
+    fastest of ``blocks`` runs of ``wingbeats`` env steps (after one warm-up step)."""
     try:
         import gymnasium as gym
 
@@ -128,17 +133,18 @@ def env_wingbeats_per_s(name: str, wingbeats: int) -> float | None:
     env = gym.make(f"mjhover/{name.capitalize()}Hover-v0")
     env.reset(seed=0)
     action = env.action_space.sample() * 0
-    t0 = time.perf_counter()
-    done = 0
-    for _ in range(wingbeats):
-        _, _, terminated, truncated, _ = env.step(action)
-        done += 1
-        if terminated or truncated:
-            env.reset()
-    elapsed = time.perf_counter() - t0
+    env.step(action)
     per_step = env.unwrapped.wingbeats_per_step
+    best = 0.0
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for _ in range(wingbeats):
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        best = max(best, wingbeats * per_step / (time.perf_counter() - t0))
     env.close()
-    return done * per_step / elapsed
+    return best
 
 
 def hopper_steps_per_s(steps: int) -> float | None:
@@ -174,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     result.update(step_costs("hawkmoth", 200, 4 * args.repeats))   # the headline figures
     result["dronefly_step"] = step_costs("dronefly", 200, 4 * args.repeats)
     result["stability_s"] = {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS}
-    result["env_wingbeats_per_s"] = {n: env_wingbeats_per_s(n, 200) for n in BUILTIN_INSECTS}
+    result["env_wingbeats_per_s"] = {n: env_wingbeats_per_s(n, 100) for n in BUILTIN_INSECTS}
     result["hopper_v5_steps_per_s"] = hopper_steps_per_s(5000)
     if args.json:
         print(json.dumps(result, indent=2))

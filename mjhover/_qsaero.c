@@ -77,7 +77,9 @@ typedef struct {
 } Entry;
 
 static Entry table[MAXENTRY];
-static volatile int used[MAXENTRY];
+/* the model of each slot in use (NULL when free), apart from the 20 kB entries, so that a
+ * lookup scans one short array */
+static const mjModel* volatile slot_model[MAXENTRY];
 static volatile int nslots = 0;   /* one past the highest slot ever used */
 static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
 
@@ -97,7 +99,7 @@ static void axis_rotation(const double a[3], double c, double s, double R[9]) {
 static const Entry* lookup(const mjModel* m) {
   int n = nslots;
   for (int i = 0; i < n; i++) {
-    if (used[i] && table[i].m == m) return &table[i];
+    if (slot_model[i] == m) return &table[i];
   }
   return NULL;
 }
@@ -213,16 +215,17 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   e.generation = ++registrations;
   int slot = -1;
   for (int i = 0; i < MAXENTRY; i++) {        /* re-registering a model replaces it */
-    if (used[i] && table[i].m == m) { slot = i; break; }
+    if (slot_model[i] == m) { slot = i; break; }
   }
   for (int i = 0; slot < 0 && i < MAXENTRY; i++) {
-    if (!used[i]) slot = i;
+    if (!slot_model[i]) slot = i;
   }
   if (slot >= 0) {
-    used[slot] = 0;
+    slot_model[slot] = NULL;
+    __sync_synchronize();
     table[slot] = e;
     __sync_synchronize();
-    used[slot] = 1;
+    slot_model[slot] = m;
     if (slot >= nslots) nslots = slot + 1;
   }
   pthread_mutex_unlock(&lock);
@@ -232,7 +235,7 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
 void mjh_unregister(const mjModel* m) {
   pthread_mutex_lock(&lock);
   for (int i = 0; i < MAXENTRY; i++) {
-    if (used[i] && table[i].m == m) used[i] = 0;
+    if (slot_model[i] == m) slot_model[i] = NULL;
   }
   pthread_mutex_unlock(&lock);
 }
