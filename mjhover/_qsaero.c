@@ -62,7 +62,6 @@ typedef struct {
    * their row and column index in wing_dofs. Registration checks this layout. */
   int bb_row[6], bw_row[6];
   int n_ww, ww_k[21], ww_i[21], ww_j[21];
-  double span_y[2][MAXSTRIP], chord[MAXSTRIP], x_cp[MAXSTRIP], x_half[MAXSTRIP];
   double width, rho, ct, cd0, cd90, c_rot, eps_lift, eps_rot, period, beta, bandwidth;
   double stroke_plane[9];      /* rotation by beta about the body y axis */
   /* strip added mass m_a = pi/4 rho c^2 width and its moments over the half-chord points
@@ -182,29 +181,22 @@ int mjh_register(const mjModel* m, const int* ints, const double* reals) {
   e.width = reals[r++]; e.rho = reals[r++]; e.ct = reals[r++]; e.cd0 = reals[r++];
   e.cd90 = reals[r++]; e.c_rot = reals[r++]; e.eps_lift = reals[r++]; e.eps_rot = reals[r++];
   e.period = reals[r++]; e.beta = reals[r++]; e.bandwidth = reals[r++];
+  /* the strip geometry, read straight into what the callbacks use */
   int n = e.nstrip;
-  for (int i = 0; i < n; i++) e.span_y[0][i] = reals[r++];
-  for (int i = 0; i < n; i++) e.span_y[1][i] = reals[r++];
-  for (int i = 0; i < n; i++) e.chord[i] = reals[r++];
-  for (int i = 0; i < n; i++) e.x_cp[i] = reals[r++];
-  for (int i = 0; i < n; i++) e.x_half[i] = reals[r++];
+  const double* span_y[2] = {reals + r, reals + r + n};
+  const double *chord = reals + r + 2 * n, *x_cp = reals + r + 3 * n, *x_half = reals + r + 4 * n;
   static const double yaxis[3] = {0, 1, 0};
   axis_rotation(yaxis, cos(e.beta), sin(e.beta), e.stroke_plane);
-  for (int side = 0; side < 2; side++) {
-    for (int i = 0; i < n; i++) {
-      double m_a = 0.25 * M_PI * e.rho * e.chord[i] * e.chord[i] * e.width;
-      double x = e.x_half[i], y = e.span_y[side][i];
-      e.am_x[side] += m_a * x; e.am_y[side] += m_a * y;
-      e.am_xx[side] += m_a * x * x; e.am_xy[side] += m_a * x * y; e.am_yy[side] += m_a * y * y;
-    }
-  }
   e.stride = (n + 3) / 4 * 4;
   for (int side = 0; side < 2; side++) {
     for (int i = 0; i < n; i++) {
-      double c = e.chord[i];
+      double c = chord[i], x = x_half[i], y = span_y[side][i];
+      double m_a = 0.25 * M_PI * e.rho * c * c * e.width;
+      e.am_x[side] += m_a * x; e.am_y[side] += m_a * y;
+      e.am_xx[side] += m_a * x * x; e.am_xy[side] += m_a * x * y; e.am_yy[side] += m_a * y * y;
       int j = side * e.stride + i;
-      e.strip_y[j] = e.span_y[side][i];
-      e.strip_x_cp[j] = e.x_cp[i];
+      e.strip_y[j] = y;
+      e.strip_x_cp[j] = x_cp[i];
       e.q_coeff[j] = 0.5 * e.rho * c * e.width;
       e.rot_coeff[j] = e.c_rot * e.rho * c * c * e.width;
     }
@@ -945,12 +937,11 @@ int mjh_cycle_mean(const mjModel* m, mjData* d, int n, double out[15]) {
   for (int k = 0; k < n; k++) {
     double t = k * e->period / n;
     d->time = t;
+    const PrescribedMotion* c = prescribed_motion(e, d);   /* wing_wrenches reuses it */
     for (int side = 0; side < 2; side++) {
-      double q[3], qd[3], qdd[3];
-      joint_state(d->userdata, side, t, e->period, q, qd, qdd);
       for (int j = 0; j < 3; j++) {
-        d->qpos[e->wing_qpos[side][j]] = q[j];
-        d->qvel[e->wing_dof[side][j]] = qd[j];
+        d->qpos[e->wing_qpos[side][j]] = c->q[side][j];
+        d->qvel[e->wing_dof[side][j]] = c->qd[side][j];
       }
     }
     mj_kinematics(m, d);

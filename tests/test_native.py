@@ -30,6 +30,21 @@ def pairs(specs):
     return out
 
 
+def assert_wrenches_agree(slow, quick) -> None:
+    """Per wing, force and moment of the numpy reference and the compiled backend to 1e-12."""
+    for side in ("left", "right"):
+        for a, b in ((slow[side].force, quick[side].force),
+                     (slow[side].moment, quick[side].moment)):
+            assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(a)))
+
+
+def assert_trajectories_agree(ref, fast) -> None:
+    """qpos, qvel and ctrl of a numpy and a compiled Simulator to 1e-10."""
+    for a, b in ((ref.data.qpos, fast.data.qpos), (ref.data.qvel, fast.data.qvel),
+                 (ref.data.ctrl, fast.data.ctrl)):
+        assert np.allclose(a, b, rtol=1e-10, atol=1e-10 * np.max(np.abs(a)))
+
+
 @settings(max_examples=60, deadline=None)
 @given(name=st.sampled_from(["dronefly", "hawkmoth"]), phase=st.floats(0, 1),
        body=st.lists(finite, min_size=8, max_size=8),
@@ -59,10 +74,7 @@ def test_forces_agree_on_random_states(pairs, trims, name, phase, body, wings, p
     mujoco.mj_comVel(ref.model, d)
     slow = ref.handler.numpy_wing_wrenches(ref.model, d)
     quick = fast.handler.wing_wrenches(fast.model, d)   # same layout: fast.model twin
-    for side in ("left", "right"):
-        for a, b in ((slow[side].force, quick[side].force),
-                     (slow[side].moment, quick[side].moment)):
-            assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(a)))
+    assert_wrenches_agree(slow, quick)
 
 
 def test_registration_refuses_what_the_drive_cannot_drive(specs):
@@ -100,10 +112,7 @@ def test_forces_agree_for_strip_counts_that_need_padding(specs, n_strips):
             mujoco.mj_forward(ref.model, d)
             slow = ref.handler.numpy_wing_wrenches(ref.model, d)
             quick = fast.handler.wing_wrenches(fast.model, d)
-            for side in ("left", "right"):
-                for a, b in ((slow[side].force, quick[side].force),
-                             (slow[side].moment, quick[side].moment)):
-                    assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(a)))
+            assert_wrenches_agree(slow, quick)
 
 
 @pytest.mark.parametrize("build", ["mjh_kernels", "mjh_kernels_baseline"])
@@ -143,9 +152,7 @@ def test_full_period_trajectories_agree(pairs, trims, name):
         sim.set_kinematics(trims[name].kinematics)
         sim.reset({"u": 0.2, "q": 0.003, "theta": 0.05, "p": 0.01, "v": 0.05})
         sim.step(sim.steps_per_wingbeat)
-    for a, b in ((ref.data.qpos, fast.data.qpos), (ref.data.qvel, fast.data.qvel),
-                 (ref.data.ctrl, fast.data.ctrl)):
-        assert np.allclose(a, b, rtol=1e-10, atol=1e-10 * np.max(np.abs(a)))
+    assert_trajectories_agree(ref, fast)
 
 
 def test_numpy_fallback_warns_once_and_runs(tmp_path):
@@ -188,7 +195,5 @@ def test_asymmetric_and_blending_trajectories_agree(pairs, trims):
         sim.schedule_kinematics(kin.with_changes(stroke_amplitude=kin.stroke_amplitude + 0.1),
                                 kin, t_switch=0.3 * sim.period)
         sim.step(sim.steps_per_wingbeat)
-    for a, b in ((ref.data.qpos, fast.data.qpos), (ref.data.qvel, fast.data.qvel),
-                 (ref.data.ctrl, fast.data.ctrl)):
-        assert np.allclose(a, b, rtol=1e-10, atol=1e-10 * np.max(np.abs(a)))
+    assert_trajectories_agree(ref, fast)
     assert abs(fast.body_state()["phi"]) > 1e-6   # the asymmetry did roll the body
