@@ -29,7 +29,7 @@ from mujoco import rollout
 
 from mjhover import native
 from mjhover.callbacks import REGISTRY
-from mjhover.sim import Simulator
+from mjhover.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec
 from mjhover.stability import Options, analyse
 from mjhover.trim import trim
@@ -127,7 +127,7 @@ def env_wingbeats_per_s(name: str, wingbeats: int, blocks: int = 3) -> float | N
     try:
         import gymnasium as gym
 
-        import mjhover.envs  # noqa: F401  (registers the ids)
+        import mjhover  # noqa: F401  (registers the ids)
     except ImportError:
         return None
     env = gym.make(f"mjhover/{name.capitalize()}Hover-v0")

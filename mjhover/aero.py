@@ -1,6 +1,8 @@
-"""Quasi-steady blade-element aerodynamics (SCIENCE.md section 5): pure array maths.
+"""Quasi-steady blade-element aerodynamics: pure array maths.
 
-Nothing here touches MuJoCo; :mod:`mjhover.callbacks` feeds it the simulated wing motion.
+The model: docs/reference-model.md#2-quasi-steady-aerodynamics.
+
+Nothing here touches MuJoCo; :mod:`mjhover.handler` feeds it the simulated wing motion.
 Units: mm, mg, ms (forces in mN). Frames: the *wing frame* of :mod:`mjhover.planform`
 (x chord towards the leading edge, y span, z upper normal, origin at the root on the pitch
 axis). Each wing function takes the wing's motion in some frame F (world for the translational
@@ -34,9 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjhover.bodystate import reference_velocity
 from mjhover.planform import Planform
 from mjhover.spec import InsectSpec
-from mjhover.units import HZ_TO_PER_MS, KG_PER_M3_TO_MG_PER_MM3
+from mjhover.units import KG_PER_M3_TO_MG_PER_MM3
 
 # Berman & Wang 2007 sets: (C_T, C_D0, C_D90)
 BERMAN_WANG = {
@@ -74,20 +77,10 @@ class AeroModel:
     eps_rot_velocity: float     # tanh width on v_c, mm/ms
     added_mass: bool
 
-    def with_side(self, span_sign: int) -> AeroModel:
-        from dataclasses import replace
-
-        return replace(self, span_y=span_sign * np.abs(self.span_y))
-
-
-def reference_velocity(spec: InsectSpec) -> float:
-    """U = 2 Phi n r2 in mm/ms (= m/s), Sun's reference velocity."""
-    k = spec.kinematics
-    r2 = spec.wing.r2_over_R * spec.wing.length_mm
-    return 2 * np.radians(k.stroke_amplitude_deg) * k.frequency_hz * HZ_TO_PER_MS * r2
 
 
 def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroModel:
+    """The aerodynamics of one wing (``span_sign`` +1 left, -1 right) from its spec."""
     a = spec.aero
     x0 = spec.wing.pitch_axis_chord
     c = planform_.chord_mm

@@ -1,4 +1,4 @@
-"""The classical averaged model of hover stability (SCIENCE.md section 3).
+"""The classical averaged model of hover stability (docs/equations.md#3-the-averaged-model).
 
 (a) Sun's procedure: the body is held fixed at the hover reference with the body-fixed trim
 kinematics and given a small constant extra velocity u, w or pitch rate q, one at a time; the
@@ -22,11 +22,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from mjhover.aero import reference_velocity
+from mjhover.bodystate import LONGITUDINAL, reference_velocity, state_scales
 from mjhover.callbacks import REGISTRY
 from mjhover.kinematics import SIDES, WingKinematics
-from mjhover.orbit import POSITIONS, Orbit, state_scales
-from mjhover.sim import LONGITUDINAL, Simulator
+from mjhover.orbit import OrbitResult
+from mjhover.simulator import Simulator
 from mjhover.trim import cycle_mean
 from mjhover.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
 
@@ -71,7 +71,7 @@ def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, fl
     """(body alone, body + stroke-averaged wings) pitch inertia about the body CoM."""
     m, d = sim.model, mujoco.MjData(sim.model)
     sim.set_kinematics(kinematics, data=d)
-    body = sim.handler.body_id
+    body = sim.handler.indices.body_id
     y_axis = np.array([0.0, 1.0, 0.0])
 
     def inertia_about_centre(b: int) -> float:
@@ -85,13 +85,14 @@ def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, fl
     for k in range(n):
         sim.place_wings(k * sim.period / n, data=d)
         mujoco.mj_kinematics(m, d)
-        total += sum(inertia_about_centre(sim.handler.wing_id[s]) for s in SIDES)
+        total += sum(inertia_about_centre(sim.handler.indices.wing_id[s]) for s in SIDES)
     mujoco.mj_kinematics(m, d)
     body_only = inertia_about_centre(body)
     return body_only, body_only + total / n
 
 
 def reference_scales(sim: Simulator, kinematics: WingKinematics) -> ReferenceScales:
+    """Sun's reference quantities of an insect flying ``kinematics`` (see ReferenceScales)."""
     spec = sim.spec
     U, T, c = reference_velocity(spec), sim.period, spec.wing.mean_chord_mm
     rho = spec.aero.air_density_kg_m3 * KG_PER_M3_TO_MG_PER_MM3
@@ -145,10 +146,10 @@ def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
     s_now = sim.body_state(d)
     rates = np.array([ax * c + az * s - q * s_now["w"], ax * s - az * c + q * s_now["u"],
                       d.qacc[2], q])
-    return rates * sim.period / state_scales(sim, LONGITUDINAL)
+    return rates * sim.period / state_scales(sim.spec, LONGITUDINAL)
 
 
-def along_orbit_matrix(orbit: Orbit, eps: float = 1e-6) -> np.ndarray:
+def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     """Cycle average of the Floquet system matrix A(t) along the orbit (per wingbeat)."""
     sim = orbit.sim
     if sim.body_joints != "planar":
@@ -156,7 +157,7 @@ def along_orbit_matrix(orbit: Orbit, eps: float = 1e-6) -> np.ndarray:
     d = mujoco.MjData(sim.model)
     sim.set_kinematics(orbit.kinematics, data=d)
     names = orbit.period_run.names
-    scales = state_scales(sim, LONGITUDINAL)
+    scales = state_scales(sim.spec, LONGITUDINAL)
     n = sim.steps_per_wingbeat
     total = np.zeros((4, 4))
     for k in range(n):
@@ -170,6 +171,3 @@ def along_orbit_matrix(orbit: Orbit, eps: float = 1e-6) -> np.ndarray:
                 2 * eps)
     return total / n
 
-
-__all__ = ["POSITIONS", "along_orbit_matrix", "reference_scales", "sun_derivatives",
-           "system_matrix"]

@@ -10,11 +10,12 @@ model and installs two dispatchers:
 * ``mjcb_control`` -> ``handler.control(m, d)``: the wing drive, writing the wing motors'
   ``ctrl``.
 
-Rules (DESIGN.md): the dispatchers are installed only inside ``with REGISTRY.installed():``
-and the previous callbacks are restored afterwards; a model must never be compiled while a
-Python callback is installed, so :func:`compile_xml` suspends them; handlers are pure,
-re-entrant functions of ``(m, d)`` (all their state lives in ``d``, e.g. ``d.userdata``), and a
-model with no handler falls through to whatever callback was installed before.
+Rules (docs/design.md#1-callbacks): the dispatchers are installed only inside ``with
+REGISTRY.installed():`` and the previous callbacks are restored afterwards; a model must never
+be compiled while a Python callback is installed, so :func:`compile_xml` suspends them;
+handlers are pure, re-entrant functions of ``(m, d)`` (all their state lives in ``d``, e.g.
+``d.userdata``), and a model with no handler falls through to whatever callback was installed
+before.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from contextlib import contextmanager
 from typing import Protocol
 
 import mujoco
+
+from mjhover import native
 
 
 class Handler(Protocol):
@@ -95,8 +98,6 @@ class CallbackRegistry:
     def _dispatchers(self) -> tuple[object, object]:
         """The C functions themselves when every handler is compiled and nothing is chained
         (full speed, no GIL: threaded rollouts work); otherwise the Python dispatchers."""
-        from mjhover import native
-
         lib = native.library()
         if lib is not None and self._all_native() and self._previous == (None, None):
             return lib.passive_callback, lib.control_callback
@@ -108,8 +109,6 @@ class CallbackRegistry:
     def dispatches_natively(self) -> bool:
         """Whether stepping inside :meth:`installed` runs no Python (threads are safe: an
         exception in a Python callback under a threaded rollout would kill the process)."""
-        from mjhover import native
-
         lib = native.library()
         if lib is None:
             return False

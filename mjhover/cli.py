@@ -11,10 +11,22 @@ import argparse
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
+import mujoco
 import numpy as np
 
+from mjhover import __version__, native, plots
+from mjhover.bodystate import state_scales
 from mjhover.errors import MjhoverError, SpecError
+from mjhover.flight import make_simulator, simulate
+from mjhover.io import dumps
+from mjhover.model import write_assets
+from mjhover.render import render_flight
+from mjhover.spec import BUILTIN_INSECTS, load_spec
+from mjhover.stability import Options, analyse
+from mjhover.text import format_stability, table
+from mjhover.trim import resolve_stroke_amplitude, trim
 
 
 class _Parser(argparse.ArgumentParser):
@@ -59,9 +71,6 @@ def parse_assignments(text: str) -> dict[str, float]:
 
 
 def _cmd_trim(args: argparse.Namespace) -> int:
-    from mjhover.report import dumps, table
-    from mjhover.spec import load_spec
-    from mjhover.trim import resolve_stroke_amplitude, trim
 
     spec = load_spec(args.insect)
     if args.resolve_stroke_amplitude:
@@ -77,19 +86,17 @@ def _cmd_trim(args: argparse.Namespace) -> int:
         rows = [[name, f"{value:.6g}"] for name, value in k.items()]
         rows += [[name, f"{value:.3e}"] for name, value in result.residual.items()]
         print(f"{spec.name}: body-fixed hover trim "
-              f"({'converged' if result.converged else 'NOT converged'}, "
-              f"{result.iterations} evaluations)")
+              f"({'converged' if result.success else 'NOT converged'}, "
+              f"{result.nfev} evaluations)")
         print(table(rows, ["quantity", "value"]))
-    if not result.converged:
-        print(f"mjhover: error: trim did not converge (residual {result.max_residual:.3e})",
+    if not result.success:
+        print(f"mjhover: error: {result.message} (residual {result.max_residual:.3e})",
               file=sys.stderr)
         return 1
     return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from mjhover.simulate import make_simulator, simulate
-
     sim = make_simulator(args.insect, args.body)
     if args.out is not None and not args.out.endswith((".npz", ".csv")):
         raise SpecError(f"--out: {args.out!r} must end in .npz or .csv")
@@ -105,31 +112,22 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from mjhover.report import dumps, format_stability
-    from mjhover.spec import load_spec
-    from mjhover.stability import Options, analyse
-
     spec = load_spec(args.insect)
     options = Options(validate=args.validate, checks=not args.skip_checks,
                       lateral=not args.no_lateral)
-    report = analyse(spec, options, keep_orbit=bool(args.plot))
-    orbit = report.pop("_orbit", None)
+    result = analyse(spec, options)
+    report = result.to_dict()
     if args.json:
         sys.stdout.write(dumps(report))
     else:
         print(format_stability(report))
     if args.plot:
-        from mjhover import plots
-        from mjhover.orbit import state_scales
-
         folder = Path(args.plot)
         written = [plots.exponent_plane(report, folder / f"{spec.name}_exponents.png")]
-        run = orbit.period_run
+        run = result.orbit.period_run
         written.append(plots.orbit_period(report, run.samples, run.names,
                                           folder / f"{spec.name}_orbit.png",
-                                          state_scales(orbit.sim, run.names)))
+                                          state_scales(spec, run.names)))
         if "validation" in report:
             written.append(plots.validation_history(report, folder / f"{spec.name}_validation.png"))
         for path in written:
@@ -138,9 +136,6 @@ def _cmd_stability(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from mjhover.render import render_flight
-    from mjhover.spec import load_spec
-
     if not args.out.endswith((".mp4", ".gif")):
         raise SpecError(f"--out: {args.out!r} must end in .mp4 or .gif")
     path = render_flight(load_spec(args.insect), args.cycles, args.out, perturb=args.perturb,
@@ -150,13 +145,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    import mujoco
-
-    import mjhover
-    from mjhover import native
-    from mjhover.spec import BUILTIN_INSECTS
-
-    print(f"mjhover {mjhover.__version__}, MuJoCo {mujoco.__version__}")
+    print(f"mjhover {__version__}, MuJoCo {mujoco.__version__}")
     if native.library() is not None:
         print("aerodynamics backend: c (compiled mjcb_passive/mjcb_control, mjhover/_qsaero.c; "
               f"{native.instruction_set()})")
@@ -168,22 +157,19 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_build_assets(args: argparse.Namespace) -> int:
-    from mjhover.model import write_assets
-
     for path in write_assets():
         print(f"wrote {path}")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    import mjhover
-
+    """The ``mjhover`` argument parser, one subcommand per job."""
     parser = _Parser(prog="mjhover",
                      description="Flight dynamics of hovering insects in MuJoCo: hover trim, "
                                  "limit cycle, Floquet and averaged-model stability, flight "
                                  "simulation and video. Exit codes: 0 success, 1 a solver or "
                                  "simulation failed, 2 bad input.")
-    parser.add_argument("--version", action="version", version=f"mjhover {mjhover.__version__}")
+    parser.add_argument("--version", action="version", version=f"mjhover {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("trim", help="body-fixed hover trim (alpha_d, alpha_u, phi_bar)")
@@ -242,22 +228,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"mjhover: warning: {message}\n"
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"mjhover: warning: {message}", file=sys.stderr if file is None else file)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    warnings.formatwarning = _one_line_warning
+    """Run the command line; returns the exit code (the warning state is left as found)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except MjhoverError as exc:
-        print(f"mjhover: error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print("mjhover: interrupted", file=sys.stderr)
-        return 130
+    with warnings.catch_warnings():   # restores showwarning and the filters on exit
+        warnings.showwarning = _one_line_warning
+        try:
+            return int(args.func(args))
+        except MjhoverError as exc:
+            print(f"mjhover: error: {exc}", file=sys.stderr)
+            return exc.exit_code
+        except KeyboardInterrupt:
+            print("mjhover: interrupted", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":

@@ -15,14 +15,15 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg
 
-from mjhover.envs.hover import HoverEnv, action_to_kinematics
 from mjhover.floquet import monodromy
+from mjhover.hover_env import HoverEnv
 from mjhover.kinematics import pack_userdata
-from mjhover.orbit import PeriodMap, run_periods
+from mjhover.periods import PeriodMap, run_periods
+from mjhover.task import action_to_kinematics
 
 
 class PeriodicLQR:
-    """LQR policy for a :class:`~mjhover.envs.hover.HoverEnv` stepping one wingbeat at a time.
+    """LQR policy for a :class:`~mjhover.hover_env.HoverEnv` stepping one wingbeat at a time.
 
     ``policy = PeriodicLQR(env)``; then ``action = policy(env)`` before every ``env.step``.
     ``state_weight`` and ``action_weight`` scale the identity LQR weights; ``eps`` is the

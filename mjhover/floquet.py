@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PeriodMap = Callable[[np.ndarray], np.ndarray]
+StateMap = Callable[[np.ndarray], np.ndarray]   # a period map: state (n,) -> state (n,)
 
 
-def monodromy(period_map: PeriodMap | None, x0: np.ndarray, eps: float = 1e-6,
+def monodromy(period_map: StateMap | None, x0: np.ndarray, eps: float = 1e-6,
               scale: np.ndarray | None = None,
               batch_map: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
     """Central finite-difference monodromy matrix of ``period_map`` at ``x0``."""
@@ -45,6 +45,15 @@ def monodromy(period_map: PeriodMap | None, x0: np.ndarray, eps: float = 1e-6,
 def sort_order(values: np.ndarray) -> np.ndarray:
     """Indices sorting by real part descending, the positive imaginary part first in a pair."""
     return np.lexsort((-np.imag(values), -np.round(np.real(values), 12)))
+
+
+def display_order(values: np.ndarray) -> np.ndarray:
+    """Complex pairs first (positive imaginary part), then real values ascending (fast first),
+    the order of Wu & Sun's Table 1."""
+    v = np.asarray(values, dtype=complex)
+    pairs = sorted([x for x in v if x.imag > 1e-12], key=lambda x: -x.real)
+    real = sorted([x for x in v if abs(x.imag) <= 1e-12], key=lambda x: x.real)
+    return np.array([p for x in pairs for p in (x, np.conj(x))] + real)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,6 @@
-"""Prescribed wing kinematics (SCIENCE.md section 4), pure maths with exact derivatives.
+"""Prescribed wing kinematics, pure maths with exact derivatives.
+
+The kinematics: docs/reference-model.md#1-wing-kinematics.
 
 Angles in rad, time in ms (the package's unit system, see :mod:`mjhover.units`).
 
@@ -22,6 +24,8 @@ import math
 from dataclasses import astuple, dataclass, fields, replace
 
 import numpy as np
+
+from mjhover.spec import InsectSpec
 
 TWO_PI = 2.0 * np.pi
 
@@ -57,6 +61,19 @@ class WingKinematics:
 
 
 N_PARAMS = len(fields(WingKinematics))
+
+
+def spec_kinematics(spec: InsectSpec) -> WingKinematics:
+    """The spec's kinematics (its alpha and phi_bar are the trim's initial guesses)."""
+    k = spec.kinematics
+    return WingKinematics(
+        stroke_amplitude=np.radians(k.stroke_amplitude_deg),
+        mean_stroke=np.radians(k.mean_stroke_angle_deg),
+        alpha_down=np.radians(k.alpha_down_deg),
+        alpha_up=np.radians(k.alpha_up_deg),
+        rotation_fraction=k.rotation_fraction,
+        rotation_timing=k.rotation_timing,
+    )
 JointState = tuple[np.ndarray, np.ndarray, np.ndarray]   # angles, rates, accelerations (3,)
 WingMotion = tuple[np.ndarray, np.ndarray, np.ndarray]   # R (3, 3), omega (3,), omega_dot (3,)
 

@@ -14,13 +14,20 @@ same name. The body has planar sagittal joints (``x``, ``z`` slides and a ``pitc
 
 from __future__ import annotations
 
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from dm_control import mjcf
 
+with warnings.catch_warnings():
+    # dm_control picks an OpenGL backend when mjcf is imported; with MUJOCO_GL unset on a
+    # machine without a display, GLFW warns that it has none. Nothing here renders.
+    warnings.filterwarnings("ignore", module="glfw")
+    from dm_control import mjcf
+
+from mjhover.io import write_text_atomic
 from mjhover.kinematics import JOINT_AXES, SIDES, SPAN_SIGN, USERDATA_SIZE
 from mjhover.planform import WING_THICKNESS_OVER_R, planform, wing_inertia
 from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec
@@ -53,7 +60,7 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
                integrator: str = "RK4") -> mjcf.RootElement:
     """The insect as an mjcf.RootElement (not yet compiled).
 
-    ``integrator`` other than RK4 is for numerical checks only (see mjhover.sim).
+    ``integrator`` other than RK4 is for numerical checks only (see mjhover.simulator).
     """
     if body_joints not in ("planar", "free"):
         raise ValueError(f"body_joints: {body_joints!r} is not one of planar, free")
@@ -135,8 +142,6 @@ def asset_path(name: str, body_joints: BodyJoints, directory: Path | None = None
 
 def write_assets(directory: Path | None = None) -> list[Path]:
     """Regenerate the committed MJCF files of the built-in insects (a developer step)."""
-    from mjhover.report import write_text_atomic
-
     written = []
     for name in BUILTIN_INSECTS:
         spec = load_spec(name)

@@ -17,7 +17,11 @@ import importlib.util
 import os
 import warnings
 
+import mujoco
 import numpy as np
+
+from mjhover.aero import BERMAN_WANG
+from mjhover.drive import DRIVE_BANDWIDTH_STEPS
 
 BACKEND_ENV = "MJHOVER_BACKEND"
 COEFFICIENT_KIND = {"dickinson1999": 0}   # Berman & Wang sets: 1
@@ -31,8 +35,6 @@ def _load() -> ctypes.CDLL:
     spec = importlib.util.find_spec("mjhover._qsaero")
     if spec is None or not spec.origin:
         raise OSError("the compiled extension mjhover._qsaero was not built")
-    import mujoco
-
     folder = os.path.dirname(mujoco.__file__)
     candidates = sorted(glob.glob(os.path.join(folder, "libmujoco*.so*")) +
                         glob.glob(os.path.join(folder, "libmujoco*.dylib")))
@@ -100,24 +102,21 @@ def register(handler) -> bool:
     if lib is None:
         return False
     sides = ("left", "right")
+    ix = handler.indices
     aero = handler.aero
     left = aero["left"]
-    body_dofs = list(handler.body_dofs)
-    wing_dofs = list(handler.wing_dofs)
-    from mjhover.aero import BERMAN_WANG
-
+    body_dofs = list(ix.body_dofs)
+    wing_dofs = list(ix.wing_dofs)
     if left.coefficients not in COEFFICIENT_KIND and left.coefficients not in BERMAN_WANG:
         raise ValueError(f"compiled backend: no coefficient set {left.coefficients!r}")
     coeff = COEFFICIENT_KIND.get(left.coefficients, 1)
     ct, cd0, cd90 = BERMAN_WANG.get(left.coefficients, (0.0, 0.0, 0.0))
-    ints = [handler.body_id, *(handler.wing_id[s] for s in sides)]
-    for table in (handler.wing_qpos, handler.wing_dof, handler.wing_act):
+    ints = [ix.body_id, *(ix.wing_id[s] for s in sides)]
+    for table in (ix.wing_qpos, ix.wing_dof, ix.wing_act):
         for s in sides:
             ints += [int(v) for v in table[s]]
     ints += [len(body_dofs), *body_dofs, len(wing_dofs), *wing_dofs, len(left.chord), coeff,
              int(left.rotational_force), int(left.added_mass), int(handler.aerodynamics)]
-    from mjhover.sim import DRIVE_BANDWIDTH_STEPS
-
     reals = [left.width, left.rho, ct, cd0, cd90, left.c_rot, left.eps_lift,
              left.eps_rot_velocity, handler.period, handler.stroke_plane_angle,
              DRIVE_BANDWIDTH_STEPS]

@@ -10,7 +10,7 @@ equal-width strips; each strip carries the exact area of its slice (its mean cho
 strips reproduce the wing area S = R c_mean.
 
 Mass: linear density along the span putting the centre at ``mass_centre_over_R * R``, uniform
-along the chord from the leading to the trailing edge (SCIENCE.md section 6).
+along the chord from the leading to the trailing edge (docs/reference-model.md#62-wing-mass).
 """
 
 from __future__ import annotations

@@ -1,30 +1,31 @@
-"""Stability plots (matplotlib, headless Agg backend), written atomically as PNG files."""
+"""Stability plots, written atomically as PNG files.
+
+Figures are matplotlib's object-oriented :class:`~matplotlib.figure.Figure`, drawn on the Agg
+canvas without pyplot: no backend is picked, no global figure state is touched, and it works
+headless.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
-from mjhover.report import _atomic
+from mjhover.io import atomic_write
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     def write(tmp: Path) -> None:
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
 
-    out = _atomic(path, write)
-    plt.close(fig)
-    return out
+    return atomic_write(path, write)
 
 
 def exponent_plane(report: dict, path: Path) -> Path:
     """Exponents per wingbeat in the complex plane: both theories and the reference."""
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig = Figure(figsize=(6, 4.5))
+    ax = fig.subplots()
     series = [("mjhover Floquet (QS)", report["floquet"]["exponents"], "o", "C0"),
               ("mjhover averaged, Sun (QS)", report["averaged"]["eigenvalues"], "s", "C1"),
               ("mjhover averaged, mean A(t) (QS)",
@@ -50,7 +51,8 @@ def exponent_plane(report: dict, path: Path) -> Path:
 def orbit_period(report: dict, samples: np.ndarray, names: tuple[str, ...], path: Path,
                  scales: np.ndarray) -> Path:
     """The periodic orbit over one wingbeat, non-dimensional."""
-    fig, axes = plt.subplots(len(names), 1, figsize=(6, 1.6 * len(names)), sharex=True)
+    fig = Figure(figsize=(6, 1.6 * len(names)))
+    axes = fig.subplots(len(names), 1, sharex=True)
     phase = np.linspace(0, 1, len(samples))
     for ax, i, name in zip(axes, range(len(names)), names, strict=True):
         ax.plot(phase, samples[:, i] / scales[i])
@@ -63,7 +65,8 @@ def orbit_period(report: dict, samples: np.ndarray, names: tuple[str, ...], path
 def validation_history(report: dict, path: Path) -> Path:
     """Once-per-wingbeat deviation of the perturbed flight against the predicted envelopes."""
     val = report["validation"]
-    fig, axes = plt.subplots(len(val), 1, figsize=(6, 2.4 * len(val)))
+    fig = Figure(figsize=(6, 2.4 * len(val)))
+    axes = fig.subplots(len(val), 1)
     axes = np.atleast_1d(axes)
     for ax, (mode, v) in zip(axes, val.items(), strict=True):
         s = np.asarray(v["samples"])

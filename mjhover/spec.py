@@ -7,7 +7,7 @@ number/string/bool, or an inline table that also carries its provenance::
 
     mass_mg = { value = 1648.0, tag = "V", source = "Willmott & Ellington 1997" }
 
-Tags follow ../shared/SCIENCE.md: ``V`` read in a published source, ``D`` derived, ``R`` a
+Tags (docs/insects.md#1-provenance-tags): ``V`` read in a published source, ``D`` derived, ``R`` a
 recollection no source confirmed, ``A`` an assumption (with the reason in ``source``),
 ``calibrated`` a value chosen to match a result. Built-in insects: see :data:`BUILTIN_INSECTS`;
 wherever a built-in name is accepted, a path to a spec file is accepted too.
@@ -93,7 +93,8 @@ class WingSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class KinematicsSpec:
-    """Wing kinematics of SCIENCE.md section 4; alpha and phi_bar are trim initial guesses."""
+    """Wing kinematics (docs/reference-model.md#1-wing-kinematics); alpha and phi_bar are
+    trim initial guesses."""
 
     frequency_hz: float = _field(0, None, doc="wingbeat frequency n")
     stroke_amplitude_deg: float = _field(0, 180, doc="peak-to-peak stroke amplitude Phi")
@@ -111,7 +112,8 @@ class KinematicsSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class AeroSpec:
-    """Quasi-steady blade-element aerodynamics (SCIENCE.md section 5)."""
+    """Quasi-steady blade-element aerodynamics
+    (docs/reference-model.md#2-quasi-steady-aerodynamics)."""
 
     coefficients: str = _field(kind=str, choices=COEFFICIENT_SETS, doc="C_L, C_D set")
     air_density_kg_m3: float = _field(0, None, doc="air density rho")

@@ -16,13 +16,14 @@ import numpy as np
 from scipy import optimize
 
 from mjhover.averaged import along_orbit_matrix, reference_scales, sun_derivatives, system_matrix
-from mjhover.floquet import exponents, mode_labels, mode_shape, monodromy, sort_order
-from mjhover.jacobians import product_monodromy
-from mjhover.orbit import REDUCED, Orbit, PeriodMap, find_orbit
+from mjhover.bodystate import LATERAL, LONGITUDINAL, REDUCED
+from mjhover.floquet import display_order, exponents, mode_labels, mode_shape, sort_order
+from mjhover.monodromy import finite_difference_monodromy, product_monodromy
+from mjhover.orbit import OrbitResult, find_orbit
 from mjhover.reference import reference_for
-from mjhover.sim import LATERAL, LONGITUDINAL, Simulator
+from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec
-from mjhover.trim import trim
+from mjhover.trim import TrimResult, trim
 from mjhover.validation import fit_mode, fly_perturbed
 
 EPS = 1e-6
@@ -41,15 +42,6 @@ class Options:
 def sorted_values(values: np.ndarray) -> np.ndarray:
     values = np.asarray(values, dtype=complex)
     return values[sort_order(values)]
-
-
-def display_order(values: np.ndarray) -> np.ndarray:
-    """Complex pairs first (positive imaginary part), then real values ascending (fast first),
-    the order of Wu & Sun's Table 1."""
-    v = np.asarray(values, dtype=complex)
-    pairs = sorted([x for x in v if x.imag > 1e-12], key=lambda x: -x.real)
-    real = sorted([x for x in v if abs(x.imag) <= 1e-12], key=lambda x: x.real)
-    return np.array([p for x in pairs for p in (x, np.conj(x))] + real)
 
 
 def match(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -85,19 +77,50 @@ def mode_table(rho: np.ndarray, vectors: np.ndarray, names: tuple[str, ...],
     return rows
 
 
-def _floquet_of(orbit: Orbit, eps: float) -> tuple[np.ndarray, object]:
-    pm = PeriodMap.of(orbit)
-    M = monodromy(pm, pm.x0, eps, batch_map=pm.batch)
+def _floquet_of(orbit: OrbitResult, eps: float) -> tuple[np.ndarray, object]:
+    M = finite_difference_monodromy(orbit, eps)
     n = len(REDUCED[orbit.sim.body_joints])
     return M, exponents(M[:n, :n])
 
 
-def analyse(spec: InsectSpec, options: Options | None = None, keep_orbit: bool = False) -> dict:
-    """The stability report of one insect, as a JSON-ready dict (see the README).
+@dataclass
+class StabilityReport:
+    """The stability analysis of one insect (:func:`analyse`); ``to_dict()`` is the JSON.
 
-    With ``keep_orbit`` the planar :class:`~mjhover.orbit.Orbit` is returned under the key
-    ``"_orbit"`` too (for plots; not JSON).
+    ``trim`` and ``orbit`` are the body-fixed trim and the planar hover orbit as result
+    objects; the other sections are JSON-ready dicts, keyed as the README's table says.
+    Exponents are per wingbeat (t+ = t/T) unless a key says ``per_s``.
     """
+
+    insect: str
+    period_ms: float
+    steps_per_wingbeat: int
+    trim: TrimResult
+    orbit: OrbitResult
+    floquet: dict
+    averaged: dict
+    averaged_along_orbit: dict
+    diagnostics: dict
+    lateral: dict | None = None
+    reference: dict | None = None
+    ratios_to_reference: dict | None = None
+    validation: dict | None = None
+
+    def to_dict(self) -> dict:
+        out = {"insect": self.insect, "period_ms": self.period_ms,
+               "steps_per_wingbeat": self.steps_per_wingbeat,
+               "state_order": list(LONGITUDINAL), "trim": self.trim.to_dict(),
+               "orbit": self.orbit.to_dict(), "floquet": self.floquet,
+               "averaged": self.averaged, "averaged_along_orbit": self.averaged_along_orbit,
+               "diagnostics": self.diagnostics}
+        for key in ("lateral", "reference", "ratios_to_reference", "validation"):
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
+        return out
+
+
+def analyse(spec: InsectSpec, options: Options | None = None) -> StabilityReport:
+    """The stability analysis of one insect (see the module docstring and the README)."""
     options = options or Options()
     sim = Simulator(spec, "planar", backend=options.backend)
     period_s = sim.period * 1e-3
@@ -108,27 +131,19 @@ def analyse(spec: InsectSpec, options: Options | None = None, keep_orbit: bool =
     symmetry = sorted_values(np.linalg.eigvals(M[n:, n:]))
     product = product_monodromy(orbit)
 
-    report: dict = {
-        "insect": spec.name,
-        "period_ms": sim.period,
-        "steps_per_wingbeat": sim.steps_per_wingbeat,
-        "state_order": list(LONGITUDINAL),
-        "trim": fixed.to_dict(),
-        "orbit": orbit.to_dict(),
-        "floquet": {
-            "exponents": fl.exponents,
-            "multipliers": fl.multipliers,
-            "exponents_per_s": fl.exponents / period_s,
-            "modes": mode_table(fl.exponents, fl.vectors, LONGITUDINAL, period_s),
-            "monodromy": M[:n, :n],
-        },
+    floquet = {
+        "exponents": fl.exponents,
+        "multipliers": fl.multipliers,
+        "exponents_per_s": fl.exponents / period_s,
+        "modes": mode_table(fl.exponents, fl.vectors, LONGITUDINAL, period_s),
+        "monodromy": M[:n, :n],
     }
     scales = reference_scales(sim, fixed.kinematics)
     derivatives = sun_derivatives(sim, fixed.kinematics, scales)
     A = system_matrix(derivatives, scales.m_plus, scales.Iy_plus, scales.g_plus)
     eig, vec = np.linalg.eig(A)
     order = sort_order(eig)
-    report["averaged"] = {
+    averaged = {
         "eigenvalues": eig[order],
         "derivatives": derivatives,
         "m_plus": scales.m_plus, "Iy_plus": scales.Iy_plus, "g_plus": scales.g_plus,
@@ -138,8 +153,7 @@ def analyse(spec: InsectSpec, options: Options | None = None, keep_orbit: bool =
         "modes": mode_table(eig[order], vec[:, order], LONGITUDINAL, period_s),
     }
     A_orbit = along_orbit_matrix(orbit)
-    report["averaged_along_orbit"] = {"eigenvalues": sorted_values(np.linalg.eigvals(A_orbit)),
-                                      "matrix": A_orbit}
+    along_orbit = {"eigenvalues": sorted_values(np.linalg.eigvals(A_orbit)), "matrix": A_orbit}
     diagnostics = {
         "orbit_residual": orbit.residual,
         "symmetry_multipliers": symmetry,
@@ -161,17 +175,18 @@ def analyse(spec: InsectSpec, options: Options | None = None, keep_orbit: bool =
         fine_rho = _floquet_of(fine_orbit, options.eps)[1].exponents
         diagnostics["timestep_halved_exponents"] = fine_rho
         diagnostics["timestep_halving_max_rel_change"] = _rel_change(fl.exponents, fine_rho)
-    report["diagnostics"] = diagnostics
+    report = StabilityReport(insect=spec.name, period_ms=sim.period,
+                             steps_per_wingbeat=sim.steps_per_wingbeat, trim=fixed, orbit=orbit,
+                             floquet=floquet, averaged=averaged,
+                             averaged_along_orbit=along_orbit, diagnostics=diagnostics)
     if options.lateral:
-        report["lateral"] = _lateral(spec, fixed, fl.exponents, options, period_s)
+        report.lateral = _lateral(spec, fixed, fl.exponents, options, period_s)
     ref = reference_for(spec.name)
     if ref is not None:
-        report["reference"] = ref
-        report["ratios_to_reference"] = _ratios(fl.exponents, eig[order], ref)
+        report.reference = ref
+        report.ratios_to_reference = _ratios(fl.exponents, eig[order], ref)
     if options.validate:
-        report["validation"] = _validate(orbit, fl, eig[order])
-    if keep_orbit:
-        report["_orbit"] = orbit
+        report.validation = _validate(orbit, fl, eig[order])
     return report
 
 
@@ -212,7 +227,7 @@ def _ratios(floquet: np.ndarray, averaged: np.ndarray, ref: dict) -> dict:
     return out
 
 
-def _validate(orbit: Orbit, fl, averaged: np.ndarray) -> dict:
+def _validate(orbit: OrbitResult, fl, averaged: np.ndarray) -> dict:
     out = {}
     labels = mode_labels(fl.exponents)
     partner = np.asarray(averaged, dtype=complex)[match(fl.exponents, averaged)]

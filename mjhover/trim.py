@@ -1,4 +1,6 @@
-"""Hover trim with the body held fixed at the reference attitude (SCIENCE.md section 3).
+"""Hover trim with the body held fixed at the reference attitude.
+
+See docs/equations.md#41-body-fixed-trim.
 
 The body is held at the reference attitude, optionally with a constant velocity (u, w, q) as
 in Sun's derivative procedure, while the wings follow the prescribed kinematics. At
@@ -24,8 +26,8 @@ from scipy import optimize
 
 from mjhover import native
 from mjhover.errors import ConvergenceError, SpecError
-from mjhover.kinematics import SIDES, WingKinematics
-from mjhover.sim import Simulator, spec_kinematics
+from mjhover.kinematics import SIDES, WingKinematics, spec_kinematics
+from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec
 
 TRIM_TOLERANCE = 1e-10
@@ -76,7 +78,7 @@ def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> CycleMean:
     weight_moment = np.zeros(3)
     per_wing = {s: np.zeros(3) for s in SIDES}
     g = sim.model.opt.gravity
-    body = sim.handler.body_id
+    body = sim.handler.indices.body_id
     for k in range(n):
         t = k * sim.period / n
         d.time = t
@@ -86,7 +88,7 @@ def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> CycleMean:
             force += wr.force
             moment += wr.moment
             per_wing[side] += wr.force
-            wid = sim.handler.wing_id[side]
+            wid = sim.handler.indices.wing_id[side]
             arm = d.xipos[wid] - d.xpos[body]
             weight_moment += np.cross(arm, sim.model.body_mass[wid] * g)
     return CycleMean(aero_force=force / n, aero_moment=moment / n,
@@ -96,10 +98,16 @@ def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> CycleMean:
 
 @dataclass(frozen=True)
 class TrimResult:
-    """Outcome of :func:`trim` (angles in rad; see :meth:`to_dict` for the JSON form)."""
+    """Outcome of :func:`trim`, in scipy's result shape (angles in rad).
 
-    converged: bool
-    iterations: int
+    ``success`` says whether the residual is finite and below the tolerance with physical
+    angles of attack; ``nfev`` counts residual evaluations; ``history`` holds max |residual|
+    per evaluation. :meth:`to_dict` gives the JSON form (whose ``"iterations"`` key carries
+    ``nfev``, as it always has).
+    """
+
+    success: bool
+    nfev: int
     kinematics: WingKinematics
     residual: dict[str, float]
     frequency_hz: float
@@ -113,8 +121,8 @@ class TrimResult:
     def to_dict(self) -> dict:
         k = self.kinematics
         return {
-            "converged": self.converged,
-            "iterations": self.iterations,
+            "converged": self.success,
+            "iterations": self.nfev,
             "message": self.message,
             "kinematics": {
                 "stroke_amplitude_deg": np.degrees(k.stroke_amplitude),
@@ -166,12 +174,21 @@ def trim(spec_or_sim: InsectSpec | Simulator, initial: WingKinematics | None = N
     final = kin(sol.x)
     residual = trim_residual(sim, final)
     worst = max(abs(v) for v in residual.values())
-    ok = bool(np.isfinite(worst) and worst < tolerance
-              and 0 < final.alpha_down < np.pi / 2 and 0 < final.alpha_up < np.pi / 2)
-    result = TrimResult(converged=ok, iterations=int(sol.nfev), kinematics=final,
+    physical = 0 < final.alpha_down < np.pi / 2 and 0 < final.alpha_up < np.pi / 2
+    ok = bool(np.isfinite(worst) and worst < tolerance and physical)
+    if ok:
+        message = "converged"
+    elif not np.isfinite(worst):
+        message = "trim did not converge: the residual is not finite"
+    elif worst >= tolerance:
+        solver = " ".join(str(sol.message).split())   # scipy's messages carry line breaks
+        message = (f"trim did not converge: the residual is not below the tolerance "
+                   f"{tolerance:g} (solver: {solver})")
+    else:
+        message = "trim did not converge: the angles of attack left (0, 90) deg"
+    result = TrimResult(success=ok, nfev=int(sol.nfev), kinematics=final,
                         residual=residual, frequency_hz=sim.spec.kinematics.frequency_hz,
-                        message="converged" if ok else f"trim did not converge: {sol.message}",
-                        history=history)
+                        message=message, history=history)
     if not ok and raise_on_failure:
         raise ConvergenceError(
             f"{sim.spec.name}: body-fixed trim did not converge after {sol.nfev} evaluations "
@@ -183,12 +200,13 @@ def trim(spec_or_sim: InsectSpec | Simulator, initial: WingKinematics | None = N
 def resolve_stroke_amplitude(spec: InsectSpec, min_deg: float = 107.0,
                              max_alpha_deg: float = 40.0, tol_deg: float = 1e-3) -> float:
     """Smallest stroke amplitude >= ``min_deg`` whose body-fixed trim has
-    max(alpha_d, alpha_u) <= ``max_alpha_deg`` (the dronefly rule of SCIENCE.md section 6)."""
+    max(alpha_d, alpha_u) <= ``max_alpha_deg`` (the dronefly rule,
+    docs/reference-model.md#8-dronefly-stroke-amplitude)."""
 
     def excess(amplitude_deg: float) -> float:
         s = spec.with_values({"kinematics.stroke_amplitude_deg": amplitude_deg})
         result = trim(s, raise_on_failure=False)
-        if not result.converged:      # cannot lift the weight at all: far too small
+        if not result.success:      # cannot lift the weight at all: far too small
             return 90.0
         k = result.kinematics
         return float(np.degrees(max(k.alpha_down, k.alpha_up)) - max_alpha_deg)

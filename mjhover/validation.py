@@ -1,4 +1,4 @@
-"""Nonlinear validation of the linear theories (SCIENCE.md section 7, finding 5).
+"""Nonlinear validation of the linear theories (docs/checks.md#25-nonlinear-validation).
 
 From the periodic orbit the body is perturbed slightly along one mode (the real part of its
 eigenvector for a complex pair) and flown, without resetting, until the perturbation has grown
@@ -6,7 +6,7 @@ tenfold (or shrunk tenfold) or for ``max_wingbeats``. Sampled once per wingbeat,
 from the orbit is fitted jointly over all components, on one common non-dimensional scale, by
 ``x_k = Re(a lambda^k)``: ``ln|lambda|`` is the growth rate and ``arg lambda`` the frequency,
 both per wingbeat. (Normalising each component separately lets a tiny heave response
-dominate and fakes nonlinearity; SCIENCE.md section 6.)
+dominate and fakes nonlinearity; docs/checks.md#25-nonlinear-validation.)
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ import mujoco
 import numpy as np
 from scipy import optimize
 
-from mjhover.errors import DivergenceError
-from mjhover.orbit import Orbit, state_scales
+from mjhover.bodystate import state_scales
+from mjhover.guard import DivergenceGuard
+from mjhover.orbit import OrbitResult
 
 PERTURBATION = 1e-4   # largest non-dimensional component of the initial perturbation
 
@@ -32,25 +33,25 @@ class ModeFit:
     fitted: np.ndarray
 
 
-def fly_perturbed(orbit: Orbit, direction: np.ndarray, amplitude: float = PERTURBATION,
+def fly_perturbed(orbit: OrbitResult, direction: np.ndarray, amplitude: float = PERTURBATION,
                   max_wingbeats: int = 50, stop_ratio: float = 10.0) -> np.ndarray:
     """Deviations from the orbit at every wingbeat, non-dimensional, shape (K+1, n)."""
     sim = orbit.sim
     names = orbit.names
-    scales = state_scales(sim, names)
+    scales = state_scales(sim.spec, names)
     x_orbit = np.array([orbit.state[n] for n in names]) / scales
     delta = amplitude * np.real(direction) / np.max(np.abs(np.real(direction)))
     d = mujoco.MjData(sim.model)
     sim.set_kinematics(orbit.kinematics, data=d)
     sim.reset(dict(zip(names, (x_orbit + delta) * scales, strict=True)), data=d)
+    guard = DivergenceGuard(d, sim.body_joints)
     out = [delta]
     size0 = np.linalg.norm(delta)
     for _ in range(max_wingbeats):
         sim.step(sim.steps_per_wingbeat, data=d)
         state = sim.body_state(d)
+        guard.check(state)
         x = np.array([state[n] for n in names]) / scales
-        if not np.all(np.isfinite(x)):
-            raise DivergenceError("state is not finite", d.time, state)
         out.append(x - x_orbit)
         ratio = np.linalg.norm(out[-1]) / size0
         if ratio >= stop_ratio or ratio <= 1 / stop_ratio:

@@ -10,7 +10,7 @@ import mujoco
 import pytest
 
 from mjhover.callbacks import REGISTRY
-from mjhover.sim import Simulator
+from mjhover.simulator import Simulator
 from mjhover.spec import load_spec
 from mjhover.trim import trim
 

@@ -8,11 +8,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjhover.aero import added_mass_wrench, aero_model, quasi_steady_wrench, reference_velocity
+from mjhover.aero import added_mass_wrench, aero_model, quasi_steady_wrench
+from mjhover.bodystate import reference_velocity
 from mjhover.kinematics import WingKinematics, pitch_angle, stroke_angle, wing_motion
 from mjhover.model import wing_root_position
 from mjhover.planform import planform, wing_inertia
-from mjhover.sim import Simulator
+from mjhover.simulator import Simulator
 from mjhover.trim import cycle_mean
 from mjhover.units import period_ms
 
@@ -96,7 +97,8 @@ def test_cycle_mean_added_mass_force_vanishes(specs, name):
     assert np.all(np.abs(fine) < 1e-6 * one_wing_weight_share)
     # what is left is quadrature error: it vanishes as the sampling is refined (O(h^2))
     assert np.linalg.norm(fine) < np.linalg.norm(coarse) / 8
-    # the normal-only form that SCIENCE.md warns about has a spurious mean of order 0.1-0.3 W
+    # the normal-only form that docs/reference-model.md#24-added-mass warns about has a
+    # spurious mean of order 0.1-0.3 W
     wrong = _impulse_normal_only_mean(spec, kin)
     assert abs(wrong[2]) > 0.03 * one_wing_weight_share
 
@@ -209,7 +211,7 @@ def test_wings_are_mirror_images_in_symmetric_flapping(specs, trims, name):
         wr = sim.aero_wrenches()
         force = wr["left"].force + wr["right"].force
         moment = wr["left"].moment + wr["right"].moment
-        rot = sim.data.xmat[sim.handler.body_id].reshape(3, 3)
+        rot = sim.data.xmat[sim.handler.indices.body_id].reshape(3, 3)
         moment_body = rot.T @ moment
         assert abs(force[1]) < 1e-12 * W
         assert abs(moment_body[0]) < 1e-12 * W * c and abs(moment_body[2]) < 1e-12 * W * c
@@ -225,7 +227,7 @@ def test_installed_callback_applies_the_evaluated_wrench(specs, trims):
     wr = sim.aero_wrenches()
     expected = np.zeros(m.nv)
     for w in wr.values():
-        mujoco.mj_applyFT(m, d, w.force, w.moment, d.xpos[sim.handler.body_id],
-                          sim.handler.body_id, expected)
+        mujoco.mj_applyFT(m, d, w.force, w.moment, d.xpos[sim.handler.indices.body_id],
+                          sim.handler.indices.body_id, expected)
     assert np.allclose(d.qfrc_passive, expected, rtol=1e-13, atol=0)
     assert np.linalg.norm(expected) > 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mjhover import native
-from mjhover.sim import Simulator
+from mjhover.simulator import Simulator
 
 pytestmark = pytest.mark.skipif(native.library() is None,
                                 reason=f"compiled backend not built: {native.unavailable_reason()}")
@@ -21,7 +21,7 @@ def only_compiled_handlers():
 
 
 def test_threaded_rollout_is_bitwise_serial(specs, trims):
-    from mjhover.orbit import run_period, run_periods
+    from mjhover.periods import run_period, run_periods
 
     sim = Simulator(specs["hawkmoth"], "free", backend="c")
     kin = trims["hawkmoth"].kinematics
@@ -64,7 +64,7 @@ def test_mujoco_batch_runs_the_compiled_callbacks(specs, trims):
 def test_rollouts_fall_back_to_serial_when_python_would_run(specs, trims):
     """A numpy handler alive in the process forces Python dispatch: no threads then."""
     from mjhover.callbacks import REGISTRY
-    from mjhover.orbit import run_period, run_periods
+    from mjhover.periods import run_period, run_periods
 
     fast = Simulator(specs["dronefly"], backend="c")
     assert REGISTRY.dispatches_natively()
@@ -80,7 +80,7 @@ def test_rollouts_fall_back_to_serial_when_python_would_run(specs, trims):
 
 def test_a_blown_up_period_is_reported_not_finite(specs, trims):
     """MuJoCo silently resets a state that blows up; the period maps must not pass it on."""
-    from mjhover.orbit import run_period, run_periods
+    from mjhover.periods import run_period, run_periods
 
     sim = Simulator(specs["dronefly"], backend="c")
     kin = trims["dronefly"].kinematics

@@ -15,7 +15,7 @@ import mjhover
 from mjhover.cli import main
 from mjhover.control import PeriodicLQR
 
-IDS = list(mjhover.envs.IDS)
+IDS = list(mjhover.registration.IDS)
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -120,23 +120,28 @@ def test_periodic_lqr_holds_hover_that_open_loop_loses(insect):
     assert flown == 200 and pos < 1.0 and att < 10.0
 
 
-def test_dm_control_env_matches_the_gymnasium_env():
+@pytest.mark.parametrize("body", ["free", "planar"])
+def test_dm_control_env_matches_the_gymnasium_env(body):
+    """One hover task: the same observation, reward and state, bitwise, step by step."""
     import dm_env
 
     import mjhover.dmc as dmc
 
-    env = dmc.load("hawkmoth", "hover", task_kwargs={"reset_noise_scale": 0.0})
+    env = dmc.load("hawkmoth", "hover", body=body, task_kwargs={"reset_noise_scale": 0.0})
     assert isinstance(env, dm_env.Environment)
     ts = env.reset()
-    assert set(ts.observation) == {"position_error", "body_state", "phase"}
-    g = gym.make("mjhover/HawkmothHover-v0", reset_noise_scale=0.0)
-    g.reset(seed=0)
-    action = np.linspace(-0.5, 0.5, 7)
+    assert list(ts.observation) == ["position_error", "velocity", "attitude", "rates", "phase"]
+    suffix = "" if body == "free" else "Planar"
+    g = gym.make(f"mjhover/HawkmothHover{suffix}-v0", reset_noise_scale=0.0)
+    obs, _ = g.reset(seed=0)
+    assert np.array_equal(np.concatenate(list(ts.observation.values())), obs)
+    action = np.linspace(-0.5, 0.5, g.action_space.shape[0])
     for _ in range(4):
         ts = env.step(action)
-        g.step(action)
+        obs, reward, *_ = g.step(action)
+        assert np.array_equal(np.concatenate(list(ts.observation.values())), obs)
+        assert ts.reward == reward
     assert np.array_equal(env.physics.data.qpos, g.unwrapped.data.qpos)
-    assert 0.0 <= ts.reward <= 1.0
 
 
 def test_render_command_writes_a_gif(tmp_path, capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -13,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mjhover import native
-from mjhover.sim import Simulator
+from mjhover.simulator import Simulator
 
 pytestmark = pytest.mark.skipif(native.library() is None,
                                 reason=f"compiled backend not built: {native.unavailable_reason()}")
@@ -65,9 +66,9 @@ def test_forces_agree_on_random_states(pairs, trims, name, phase, body, wings, p
     scale = {"u": U, "w": U, "v": U, "q": 0.05, "p": 0.05, "r": 0.05, "theta": 0.8, "phi": 0.8}
     ref.set_body_state({k: b * scale[k] for k, b in zip(keys, body, strict=True)}, d)
     ref.place_wings(phase * ref.period, data=d)
-    wing_idx = np.concatenate([ref.handler.wing_qpos[s] for s in ("left", "right")])
+    wing_idx = np.concatenate([ref.handler.indices.wing_qpos[s] for s in ("left", "right")])
     d.qpos[wing_idx] += 0.3 * np.array(wings[:6])
-    d.qvel[ref.handler.wing_dofs] += 0.2 * np.array(wings[6:])
+    d.qvel[ref.handler.indices.wing_dofs] += 0.2 * np.array(wings[6:])
     d.time = phase * ref.period
     mujoco.mj_kinematics(ref.model, d)
     mujoco.mj_comPos(ref.model, d)
@@ -82,17 +83,17 @@ def test_registration_refuses_what_the_drive_cannot_drive(specs):
     model, say) are refused, not driven wrongly."""
     sim = Simulator(specs["hawkmoth"], "free", backend="c")
     handler = sim.handler
-    good_dofs, good_act = handler.wing_dofs.copy(), dict(handler.wing_act)
+    good = handler.indices
     try:
-        handler.wing_dofs = np.r_[good_dofs[:5], good_dofs[4]]
+        handler.indices = replace(good, wing_dofs=np.r_[good.wing_dofs[:5], good.wing_dofs[4]])
         with pytest.raises(RuntimeError, match="model rejected"):
             native.register(handler)
-        handler.wing_dofs = good_dofs
-        handler.wing_act = {**good_act, "right": np.r_[good_act["right"][:2], -1]}
+        handler.indices = replace(
+            good, wing_act={**good.wing_act, "right": np.r_[good.wing_act["right"][:2], -1]})
         with pytest.raises(RuntimeError, match="model rejected"):
             native.register(handler)
     finally:
-        handler.wing_dofs, handler.wing_act = good_dofs, good_act
+        handler.indices = good
         assert native.register(handler)   # the valid entry back in the table
 
 
@@ -158,7 +159,7 @@ def test_full_period_trajectories_agree(pairs, trims, name):
 def test_numpy_fallback_warns_once_and_runs(tmp_path):
     code = ("import warnings, mjhover.native as n;"
             "n._load = lambda: (_ for _ in ()).throw(OSError('no compiler at install'));"
-            "from mjhover.spec import load_spec; from mjhover.sim import Simulator;"
+            "from mjhover.spec import load_spec; from mjhover.simulator import Simulator;"
             "s = load_spec('dronefly');"
             "a = Simulator(s); b = Simulator(s); print(a.backend, b.backend)")
     proc = subprocess.run([sys.executable, "-W", "always", "-c", code], capture_output=True,
@@ -177,7 +178,8 @@ def test_stability_results_do_not_depend_on_the_backend(specs, name):
 
     results = {}
     for backend in ("numpy", "c"):
-        report = analyse(specs[name], Options(checks=False, lateral=False, backend=backend))
+        report = analyse(specs[name], Options(checks=False, lateral=False, backend=backend)
+                         ).to_dict()
         results[backend] = (report["floquet"]["exponents"], report["averaged"]["eigenvalues"],
                             report["averaged_along_orbit"]["eigenvalues"])
     for slow, fast in zip(results["numpy"], results["c"], strict=True):

@@ -29,7 +29,8 @@ def test_builtin_specs_load_with_a_source_for_every_value(name):
 
 
 def test_reference_model_choices_are_pinned(specs):
-    """SCIENCE.md section 6 pins these for the built-in insects."""
+    """docs/reference-model.md#7-pinned-choices-of-the-built-in-insects pins these for the
+    built-in insects."""
     for spec in specs.values():
         assert spec.kinematics.stroke_plane_angle_deg == 0.0
         assert spec.kinematics.rotation_fraction == 0.25

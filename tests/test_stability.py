@@ -1,4 +1,5 @@
-"""Findings 1-5 of SCIENCE.md section 2 and the numerical checks of section 7.
+"""Findings 1-5 (docs/checks.md#12-findings-to-reproduce) and the numerical checks
+(docs/checks.md#2-how-a-result-is-checked).
 
 The full analysis of each built-in insect runs once per session (module fixture); every test
 then asserts one physical or numerical property of it.
@@ -14,17 +15,18 @@ import pytest
 from mjhover.averaged import system_matrix
 from mjhover.cli import main
 from mjhover.errors import ConvergenceError
+from mjhover.floquet import display_order
+from mjhover.io import dumps
 from mjhover.orbit import find_orbit
-from mjhover.report import dumps
-from mjhover.sim import Simulator
-from mjhover.stability import Options, analyse, display_order
+from mjhover.simulator import Simulator
+from mjhover.stability import Options, analyse
 
 INSECTS = ("dronefly", "hawkmoth")
 
 
 @pytest.fixture(scope="module")
 def reports(specs):
-    return {name: analyse(specs[name], Options(validate=True)) for name in INSECTS}
+    return {name: analyse(specs[name], Options(validate=True)).to_dict() for name in INSECTS}
 
 
 def structure(values) -> tuple[int, int, int]:
@@ -147,12 +149,16 @@ def test_json_is_complete_and_plain(reports):
 
 @pytest.mark.slow
 def test_no_orbit_at_a_small_stroke_amplitude(specs):
-    """A fixed-body trim exists for a 110 deg hawkmoth, but no free orbit (SCIENCE.md 6)."""
+    """A fixed-body trim exists for a 110 deg hawkmoth, but no free orbit
+    (docs/checks.md#3-what-an-independent-implementation-found)."""
     spec = specs["hawkmoth"].with_values({"kinematics.stroke_amplitude_deg": 110.0})
     sim = Simulator(spec)
     with pytest.raises(ConvergenceError, match="no hover limit cycle") as err:
         find_orbit(sim, max_iterations=12)
     assert err.value.residual > 1e-10
+    failed = err.value.result   # the partial result rides on the error
+    assert not failed.success and failed.status != 0 and failed.residual == err.value.residual
+    assert failed.nit <= 12 and failed.history[-1] == failed.residual
 
 
 def test_stability_cli_json(capsys):

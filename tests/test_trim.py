@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from mjhover.errors import ConvergenceError
-from mjhover.sim import Simulator
+from mjhover.simulator import Simulator
 from mjhover.trim import cycle_mean, trim
 
 
 @pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
 def test_trim_converges_to_physical_angles(trims, name):
     result = trims[name]
-    assert result.converged
+    assert result.success
     assert result.max_residual < 1e-10
     k = result.kinematics
     for alpha in (k.alpha_down, k.alpha_up):
@@ -34,7 +34,8 @@ def test_trimmed_force_balance_holds_per_wing(specs, trims, name):
 
 
 def test_dronefly_stroke_amplitude_follows_the_rule(specs):
-    """Smallest Phi >= 107 deg whose trim has max(alpha) <= 40 deg (SCIENCE.md section 6)."""
+    """Smallest Phi >= 107 deg whose trim has max(alpha) <= 40 deg
+    (docs/reference-model.md#8-dronefly-stroke-amplitude)."""
     spec = specs["dronefly"]
     amplitude = spec.kinematics.stroke_amplitude_deg
     assert amplitude >= 107
@@ -52,4 +53,4 @@ def test_trim_failure_reports_its_residual(specs):
     with pytest.raises(ConvergenceError, match="residual"):
         trim(heavy)
     result = trim(heavy, raise_on_failure=False)
-    assert not result.converged and result.max_residual > 1e-3
+    assert not result.success and result.max_residual > 1e-3

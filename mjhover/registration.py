@@ -1,9 +1,9 @@
-"""Gymnasium environments for hover control (registered on ``import mjhover``).
+"""The Gymnasium ids of the hover environments (registered on ``import mjhover``).
 
 Ids: ``mjhover/DroneflyHover-v0`` and ``mjhover/HawkmothHover-v0`` (6 DoF), and
 ``mjhover/DroneflyHoverPlanar-v0`` and ``mjhover/HawkmothHoverPlanar-v0`` (sagittal plane).
 ``gymnasium.make("mjhover:mjhover/HawkmothHover-v0")`` works without importing mjhover first.
-See :class:`mjhover.envs.hover.HoverEnv` for the documentation.
+See :class:`mjhover.hover_env.HoverEnv` for the documentation. Registering builds no model.
 """
 
 from __future__ import annotations
@@ -20,5 +20,5 @@ MAX_EPISODE_WINGBEATS = 500
 
 for env_id, kwargs in IDS.items():
     if env_id not in registry:
-        register(id=env_id, entry_point="mjhover.envs.hover:HoverEnv", kwargs=kwargs,
+        register(id=env_id, entry_point="mjhover.hover_env:HoverEnv", kwargs=kwargs,
                  max_episode_steps=MAX_EPISODE_WINGBEATS)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from mjhover.callbacks import REGISTRY
-from mjhover.jacobians import step_jacobian
-from mjhover.sim import Simulator
+from mjhover.monodromy import step_jacobian
+from mjhover.simulator import Simulator
 
 
 @pytest.mark.parametrize("body", ["planar", "free"])
@@ -22,10 +22,10 @@ def test_step_jacobian_equals_mjd_transitionFD_on_an_euler_model(specs, trims, b
     A = np.zeros((2 * m.nv + m.na, 2 * m.nv + m.na))
     with REGISTRY.installed():
         mujoco.mjd_transitionFD(m, d, 1e-6, True, A, None, None, None)
-    body_dofs = sim.handler.body_dofs
+    body_dofs = sim.handler.indices.body_dofs
     idx = np.concatenate([body_dofs, m.nv + body_dofs])
     theirs = A[np.ix_(idx, idx)]
     assert np.linalg.norm(ours - theirs) / np.linalg.norm(theirs) < 1e-6
     # and the wing rows do not depend on the body: the drive is a kinematic constraint
-    wing = np.concatenate([sim.handler.wing_dofs, m.nv + sim.handler.wing_dofs])
+    wing = np.concatenate([sim.handler.indices.wing_dofs, m.nv + sim.handler.indices.wing_dofs])
     assert np.max(np.abs(A[np.ix_(wing, idx)])) < 1e-6

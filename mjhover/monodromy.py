@@ -1,6 +1,10 @@
-"""One-step Jacobians of MuJoCo's step along the orbit, and their product over a period.
+"""The monodromy matrix of a hover orbit, by two independent routes.
 
-This is the second, independent route to the monodromy matrix (SCIENCE.md section 7): the
+:func:`finite_difference_monodromy`: central differences of the period map (non-dimensional
+reduced + position coordinates, columns flown as one batch).
+
+:func:`product_monodromy`: the second, independent route
+(docs/checks.md#23-two-routes-to-the-monodromy): the
 product of the Jacobians of every timestep, in the body's generalized coordinates (tangent
 space for a free joint's quaternion), mapped to the non-dimensional reduced coordinates at
 phase 0. ``mjd_transitionFD`` would give these Jacobians but rejects the RK4 integrator the
@@ -17,7 +21,16 @@ import numpy as np
 from mujoco import rollout
 
 from mjhover.callbacks import REGISTRY
-from mjhover.orbit import STATE, Orbit, PeriodMap, threads
+from mjhover.floquet import monodromy
+from mjhover.orbit import OrbitResult
+from mjhover.periods import STATE, PeriodMap, threads
+
+
+def finite_difference_monodromy(orbit: OrbitResult, eps: float,
+                                names: tuple[str, ...] | None = None) -> np.ndarray:
+    """Monodromy by central differences of the period map (step ``eps``, non-dimensional)."""
+    pm = PeriodMap(orbit.sim, orbit.kinematics, orbit.state, names)
+    return monodromy(pm, pm.x0, eps, batch_map=pm.batch)
 
 
 def _perturbed(m, qpos: np.ndarray, qvel: np.ndarray, j: int, h: float, nb: int,
@@ -43,7 +56,7 @@ def _body_vector(m, qpos0: np.ndarray, qpos: np.ndarray, qvel: np.ndarray,
 def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:
     """Central-difference Jacobian of one ``mj_step`` w.r.t. the body state at ``d``."""
     m = sim.model
-    body = sim.handler.body_dofs
+    body = sim.handler.indices.body_dofs
     nb = len(body)
     qpos, qvel, time = d.qpos.copy(), d.qvel.copy(), d.time
     scratch = mujoco.MjData(m)
@@ -64,11 +77,11 @@ def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:
     return np.array(cols).T
 
 
-def product_monodromy(orbit: Orbit, h: float = 1e-7) -> np.ndarray:
+def product_monodromy(orbit: OrbitResult, h: float = 1e-7) -> np.ndarray:
     """Monodromy (reduced + position coordinates, non-dimensional) from one-step Jacobians."""
     sim = orbit.sim
     m = sim.model
-    nb = len(sim.handler.body_dofs)
+    nb = len(sim.handler.indices.body_dofs)
     d = mujoco.MjData(m)
     sim.set_kinematics(orbit.kinematics, data=d)
     sim.reset(orbit.state, time=0.0, data=d)
@@ -91,7 +104,7 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
     """Every one-step Jacobian of a period in two threaded rollouts: the nominal period,
     then one step from each perturbed state along it."""
     m = sim.model
-    body = sim.handler.body_dofs
+    body = sim.handler.indices.body_dofs
     nb = len(body)
     n = sim.steps_per_wingbeat
     spec = STATE
@@ -132,14 +145,14 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
     return out
 
 
-def _reduced_jacobian(orbit: Orbit, qpos0: np.ndarray, qvel0: np.ndarray,
+def _reduced_jacobian(orbit: OrbitResult, qpos0: np.ndarray, qvel0: np.ndarray,
                       h: float = 1e-7) -> np.ndarray:
     """d(non-dimensional reduced + position state) / d(body tangent state) at phase 0."""
     sim = orbit.sim
     m = sim.model
-    body = sim.handler.body_dofs
+    body = sim.handler.indices.body_dofs
     nb = len(body)
-    pm = PeriodMap.of(orbit)
+    pm = PeriodMap(orbit.sim, orbit.kinematics, orbit.state)
     d = mujoco.MjData(m)
     cols = []
     for j in range(2 * nb):

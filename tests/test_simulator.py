@@ -8,8 +8,8 @@ import pytest
 
 from mjhover.callbacks import REGISTRY, compile_xml
 from mjhover.errors import DivergenceError
-from mjhover.sim import Simulator
-from mjhover.simulate import simulate
+from mjhover.flight import simulate
+from mjhover.simulator import Simulator
 
 
 @pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
@@ -37,7 +37,8 @@ def test_the_drive_does_not_feel_the_body(specs, trims):
         rows = []
         for _ in range(sim.steps_per_wingbeat // 2):
             sim.step()
-            rows.append(np.concatenate([sim.wing_angles(), sim.data.qvel[sim.handler.wing_dofs]]))
+            wing_rates = sim.data.qvel[sim.handler.indices.wing_dofs]
+            rows.append(np.concatenate([sim.wing_angles(), wing_rates]))
         runs.append(np.array(rows))
     assert np.max(np.abs(runs[0] - runs[1])) < 1e-12
 
@@ -49,7 +50,7 @@ def test_prescribed_wings_conserve_momentum_without_air_and_gravity(specs, trims
     sim.set_kinematics(trims[name].kinematics)
     sim.reset()
     m, d = sim.model, sim.data
-    body = sim.handler.body_id
+    body = sim.handler.indices.body_id
 
     def momentum():
         mujoco.mj_forward(m, d)
@@ -175,15 +176,15 @@ def test_a_model_stays_driven_while_it_exists(specs, trims, backend):
 
 def test_a_model_without_the_wing_joints_is_refused(specs):
     """A custom model missing a wing joint gets an error naming it, not a wrong drive."""
+    from mjhover.handler import attach
     from mjhover.model import model_xml
-    from mjhover.sim import WingHandler
 
     xml = model_xml(specs["hawkmoth"], "free")
     start = xml.index('<joint name="right_pitch"')
     xml = xml[:start] + xml[xml.index(">", start) + 1:]
     broken = compile_xml(xml.replace('joint="right_pitch"', 'joint="right_stroke"'))
     with pytest.raises(ValueError, match="joint right_pitch"):
-        WingHandler(broken, specs["hawkmoth"], backend="numpy")
+        attach(broken, specs["hawkmoth"], backend="numpy")
 
 
 def test_divergence_stops_with_time_and_state(specs, trims):

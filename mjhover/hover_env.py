@@ -1,4 +1,4 @@
-"""The hover environment: Gymnasium's MujocoEnv on mjhover's physics."""
+"""The hover environment: Gymnasium's MujocoEnv on mjhover's physics and hover task."""
 
 from __future__ import annotations
 
@@ -11,51 +11,14 @@ import numpy as np
 from gymnasium import spaces, utils
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
-from mjhover.aero import reference_velocity
 from mjhover.callbacks import REGISTRY
 from mjhover.errors import SpecError
-from mjhover.kinematics import WingKinematics
+from mjhover.guard import DivergenceGuard
 from mjhover.model import asset_path
-from mjhover.orbit import REDUCED, Hover, hover_cycle, state_scales
-from mjhover.sim import Simulator
+from mjhover.orbit import hover_cycle
+from mjhover.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec, resolve_insect
-
-ACTIONS = {
-    "planar": ("stroke_amplitude", "mean_stroke", "alpha_symmetric", "alpha_differential"),
-    "free": ("stroke_amplitude", "mean_stroke", "alpha_symmetric", "alpha_differential",
-             "stroke_amplitude_asymmetric", "mean_stroke_asymmetric", "alpha_asymmetric"),
-}
-
-
-def noisy_start(sim: Simulator, hover: Hover, noise: float, rng: Any) -> dict[str, float]:
-    """The hover state at phase 0 plus uniform noise of +-``noise`` (non-dimensional) on every
-    reduced state, drawn from ``rng`` (a numpy Generator or RandomState) in a fixed order."""
-    names = REDUCED[sim.body_joints]
-    start = dict(hover.state)
-    for name, scale in zip(names, state_scales(sim, names), strict=True):
-        start[name] = start.get(name, 0.0) + scale * rng.uniform(-noise, noise)
-    return start
-
-
-def action_to_kinematics(hover: WingKinematics, action: np.ndarray,
-                         scale: float) -> tuple[WingKinematics, WingKinematics]:
-    """(left, right) kinematics for a normalised action (see the HoverEnv table)."""
-    a = np.zeros(7)
-    a[:len(action)] = np.clip(action, -1.0, 1.0)
-    common = {
-        "stroke_amplitude": hover.stroke_amplitude + scale * a[0],
-        "mean_stroke": hover.mean_stroke + scale * a[1],
-        "alpha_down": hover.alpha_down + scale * (a[2] + a[3]),
-        "alpha_up": hover.alpha_up + scale * (a[2] - a[3]),
-    }
-    sides = []
-    for sign in (1.0, -1.0):   # left, right
-        sides.append(hover.with_changes(
-            stroke_amplitude=common["stroke_amplitude"] + sign * 0.5 * scale * a[4],
-            mean_stroke=common["mean_stroke"] + sign * 0.5 * scale * a[5],
-            alpha_down=common["alpha_down"] + sign * 0.5 * scale * a[6],
-            alpha_up=common["alpha_up"] + sign * 0.5 * scale * a[6]))
-    return sides[0], sides[1]
+from mjhover.task import HoverTask
 
 
 def display_available() -> bool:
@@ -101,9 +64,10 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     ``reward_alive``, ``reward_position``, ``reward_attitude``, ``reward_ctrl``.
 
     ## Episode End
-    Terminates when |pitch| or |roll| exceeds ``max_attitude_deg`` (default 90) or the
-    position error exceeds ``max_position_error_body_lengths`` (default 3). Truncation is left
-    to TimeLimit (500 steps for the registered ids).
+    Terminates when |pitch| or |roll| exceeds ``max_attitude_deg`` (default 90), the
+    position error exceeds ``max_position_error_body_lengths`` (default 3), the state is not
+    finite, or MuJoCo flagged the flight (:mod:`mjhover.guard`). Truncation is left to
+    TimeLimit (500 steps for the registered ids).
 
     ## Starting State
     The hover limit cycle at phase 0 plus uniform noise of ``reset_noise_scale`` (in the
@@ -126,10 +90,15 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     | ``render_mode``, ``width``, ``height`` | | as MujocoEnv |
     | ``camera_name`` | ``"track"`` | the model's camera following the insect |
 
-    Rendering works headless with ``MUJOCO_GL=egl`` (set by ``import mjhover`` unless the user
-    chose another backend); ``human`` is offered only where a display exists (on a headless
-    machine GLFW would abort the process). Each environment owns its model, and the callback
-    registry dispatches on it, so environments in one process never see each other's forces.
+    The observation, action mapping, reward and episode end are those of
+    :class:`mjhover.task.HoverTask`, shared with the dm_control task. An action of the wrong
+    shape, or one that is not finite, is a ValueError.
+
+    Rendering works headless: with ``MUJOCO_GL`` unset Gymnasium's renderer tries GLFW, then
+    EGL, then OSMesa; set ``MUJOCO_GL=egl`` to choose EGL directly. ``human`` is offered only
+    where a display exists (on a headless machine GLFW would abort the process). Each
+    environment owns its model, and the callback registry dispatches on it, so environments
+    in one process never see each other's forces.
     """
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "depth_array"]
@@ -147,7 +116,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
                                 attitude_weight, ctrl_weight, max_attitude_deg,
                                 max_position_error_body_lengths, render_mode, width, height,
                                 camera_name, **kwargs)
-        if body not in ACTIONS:
+        if body not in ("free", "planar"):
             raise SpecError(f"body: {body!r} is not one of free, planar")
         if int(wingbeats_per_step) != wingbeats_per_step or wingbeats_per_step < 1:
             raise SpecError(f"wingbeats_per_step: must be a whole number >= 1, "
@@ -155,28 +124,25 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         self.spec = load_spec(insect)
         self.body = body
         self.sim = Simulator(self.spec, body)
-        self.hover = hover_cycle(self.spec, body)
+        self.hover = hover_cycle(self.spec, body, self.sim.backend)
+        self.task = HoverTask(self.spec, body, self.hover, action_scale_deg, reset_noise_scale,
+                              alive_reward, position_weight, attitude_weight, ctrl_weight,
+                              max_attitude_deg, max_position_error_body_lengths)
         self.wingbeats_per_step = int(wingbeats_per_step)
-        self.action_scale = np.radians(action_scale_deg)
-        self.reset_noise_scale = reset_noise_scale
-        self.weights = {"alive": alive_reward, "position": position_weight,
-                        "attitude": attitude_weight, "ctrl": ctrl_weight}
-        self.max_attitude = np.radians(max_attitude_deg)
-        self.max_position_error = max_position_error_body_lengths
-        self.body_length = self.spec.body.length_mm
-        self.U = reference_velocity(self.spec)
+        self.action_scale = self.task.action_scale
         self.period = self.sim.period
+        self.guard = DivergenceGuard(self.sim.data, body)
         n_frames = self.wingbeats_per_step * self.sim.steps_per_wingbeat
         dt_s = self.sim.timestep * n_frames * 1e-3
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / dt_s))}
-        n_obs = 14 if body == "free" else 8
         model_path = (asset_path(self.spec.name, body)
                       if insect in BUILTIN_INSECTS else resolve_insect(insect))
         MujocoEnv.__init__(
             self, str(model_path), n_frames,
-            observation_space=spaces.Box(-np.inf, np.inf, (n_obs,), np.float64),
+            observation_space=spaces.Box(-np.inf, np.inf, (self.task.n_observations,),
+                                         np.float64),
             render_mode=render_mode, width=width, height=height, camera_name=camera_name,
-            default_camera_config={"trackbodyid": 1, "distance": 4 * self.body_length,
+            default_camera_config={"trackbodyid": 1, "distance": 4 * self.spec.body.length_mm,
                                    "elevation": -10.0, "azimuth": 90.0}, **kwargs)
 
     # -- MujocoEnv hooks ----------------------------------------------------------------
@@ -187,7 +153,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         return model, self.sim.data
 
     def _set_action_space(self) -> spaces.Box:
-        n = len(ACTIONS[self.body])
+        n = len(self.task.action_names)
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
         return self.action_space
 
@@ -197,60 +163,29 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         return self.model.opt.timestep * self.frame_skip * 1e-3
 
     def reset_model(self) -> np.ndarray:
-        start = noisy_start(self.sim, self.hover, self.reset_noise_scale, self.np_random)
+        start = self.task.initial_state(self.np_random)
         self.sim.set_kinematics(self.hover.kinematics)
         self.sim.reset(start, time=0.0)
+        self.guard = DivergenceGuard(self.data, self.body)   # reset cleared the counters
         return self._get_obs()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        action = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-        left, right = action_to_kinematics(self.hover.kinematics, action, self.action_scale)
+        action = self.task.check_action(action)
+        left, right = self.task.kinematics(action)
         self.sim.schedule_kinematics(left, right, t_switch=self.data.time)
         with REGISTRY.installed():
             mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         state = self.sim.body_state()
-        obs = self._get_obs(state)
-        pos_err = self._position_error(state)
-        att = self._attitude(state)
-        terms = {
-            "reward_alive": self.weights["alive"],
-            "reward_position": -self.weights["position"] * float(pos_err @ pos_err),
-            "reward_attitude": -self.weights["attitude"] * float(att @ att),
-            "reward_ctrl": -self.weights["ctrl"] * float(action @ action),
-        }
-        finite = bool(np.all(np.isfinite(obs)))
-        terminated = bool(not finite or np.max(np.abs(att[:2] if self.body == "free" else att))
-                          > self.max_attitude or np.linalg.norm(pos_err) > self.max_position_error)
-        info = {**terms, "position_error_body_lengths": float(np.linalg.norm(pos_err)),
-                "attitude_error_deg": float(np.degrees(np.max(np.abs(att)))),
-                "wingbeats": self.data.time / self.period}
+        obs = self.task.observation(state, self.data.time)
+        terms = self.task.reward_terms(state, action)
+        terminated = self.task.terminated(state, obs) or self.guard.warned() is not None
+        info = {**terms, **self.task.info(state, self.data.time)}
         if self.render_mode == "human":
             self.render()
         return obs, sum(terms.values()), terminated, False, info
 
-    # -- observation --------------------------------------------------------------------
-    def _position_error(self, state: dict[str, float]) -> np.ndarray:
-        keys = ("x", "y", "z") if self.body == "free" else ("x", "z")
-        return np.array([state[k] - self.hover.state.get(k, 0.0) for k in keys]) / (
-            self.body_length)
-
-    def _attitude(self, state: dict[str, float]) -> np.ndarray:
-        if self.body == "free":
-            return np.array([state["phi"], state["theta"], state["psi"]])
-        return np.array([state["theta"]])
-
-    def _get_obs(self, state: dict[str, float] | None = None) -> np.ndarray:
-        state = self.sim.body_state() if state is None else state
-        T, U = self.period, self.U
-        if self.body == "free":
-            vel = np.array([state["u"], state["v"], state["w"]]) / U
-            rates = np.array([state["p"], state["q"], state["r"]]) * T
-        else:
-            vel = np.array([state["u"], state["w"]]) / U
-            rates = np.array([state["q"]]) * T
-        phase = 2 * np.pi * (self.data.time / T)
-        return np.concatenate([self._position_error(state), vel, self._attitude(state), rates,
-                               [np.sin(phase), np.cos(phase)]])
+    def _get_obs(self) -> np.ndarray:
+        return self.task.observation(self.sim.body_state(), self.data.time)
 
     def _get_reset_info(self) -> dict[str, float]:
         return {"wingbeats": 0.0}

@@ -18,34 +18,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from mjhover.errors import DivergenceError, SpecError
+from mjhover.bodystate import perturbation
+from mjhover.errors import SpecError
+from mjhover.guard import DivergenceGuard
+from mjhover.io import write_csv_atomic, write_npz_atomic
 from mjhover.kinematics import SIDES, WingKinematics
 from mjhover.model import WING_JOINTS, BodyJoints
-from mjhover.orbit import REDUCED, hover_cycle, state_scales
-from mjhover.report import write_csv_atomic, write_npz_atomic
-from mjhover.sim import Simulator
+from mjhover.orbit import hover_cycle
+from mjhover.simulator import Simulator
+from mjhover.spec import load_spec
 from mjhover.trim import trim
 
 MAX_ATTITUDE_DEG = 90.0
-
-
-def dimensional_state(sim: Simulator, nondim: dict[str, float]) -> dict[str, float]:
-    """Sun's non-dimensional state (u+, q+, angles) in simulation units (mm/ms, rad/ms)."""
-    allowed = REDUCED[sim.body_joints]
-    out = {}
-    for key, value in nondim.items():
-        if key not in allowed:
-            raise SpecError(f"perturb: unknown state {key!r} for a {sim.body_joints} body; "
-                            f"allowed {', '.join(allowed)}")
-        value = float(value)
-        if not np.isfinite(value):
-            raise SpecError(f"perturb.{key}: must be finite, got {value}")
-        out[key] = value * float(state_scales(sim, (key,))[0])
-    return out
 
 
 @dataclass
@@ -80,19 +67,6 @@ class SimulationResult:
         return "\n".join(lines)
 
 
-def _check(sim: Simulator, d: mujoco.MjData, max_attitude: float, bad_acc0: int) -> None:
-    state = sim.body_state(d)
-    finite = np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
-    if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > bad_acc0:
-        raise DivergenceError("MuJoCo reported a bad acceleration", d.time, state)
-    if not finite:
-        raise DivergenceError("state is not finite", d.time, state)
-    for key in ("theta", "phi"):
-        if key in state and abs(state[key]) > max_attitude:
-            raise DivergenceError(
-                f"|{key}| exceeded {np.degrees(max_attitude):g} deg", d.time, state)
-
-
 def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None = None,
              perturb: dict[str, float] | None = None, initial: dict[str, float] | None = None,
              samples_per_wingbeat: int = 50, max_attitude_deg: float = MAX_ATTITUDE_DEG,
@@ -110,21 +84,20 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
     if start not in ("orbit", "trim"):
         raise SpecError(f"start: {start!r} is not one of orbit, trim")
     if kinematics is None and start == "orbit":
-        hover = hover_cycle(sim.spec, sim.body_joints)
+        hover = hover_cycle(sim.spec, sim.body_joints, sim.backend)
         kinematics = hover.kinematics
         initial = hover.state if initial is None else initial
     elif kinematics is None:
         kinematics = trim(sim).kinematics
     sim.set_kinematics(kinematics)
     start = dict(initial or {})
-    for key, value in dimensional_state(sim, perturb or {}).items():
+    for key, value in perturbation(sim.spec, sim.body_joints, perturb or {}).items():
         start[key] = start.get(key, 0.0) + value
     sim.reset(start)
     d = sim.data
     n_steps = round(wingbeats * sim.steps_per_wingbeat)
     every = max(1, sim.steps_per_wingbeat // samples_per_wingbeat)
-    max_attitude = np.radians(max_attitude_deg)
-    bad_acc0 = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+    guard = DivergenceGuard(d, sim.body_joints, max_attitude_deg)
     rows: list[np.ndarray] = []
     names = _column_names(sim)
     rows.append(_record(sim))
@@ -134,7 +107,7 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
         for k in range(1, n_steps + 1):
             sim.step()
             if k % every == 0 or k == n_steps:
-                _check(sim, d, max_attitude, bad_acc0)
+                guard.check()
                 rows.append(_record(sim))
                 bar.update(every)
     finally:
@@ -164,13 +137,11 @@ def _record(sim: Simulator) -> np.ndarray:
     wrenches = sim.aero_wrenches(d)
     force = sum(w.force for w in wrenches.values())
     moment = sum(w.moment for w in wrenches.values())
-    rot = d.xmat[sim.handler.body_id].reshape(3, 3)
+    rot = d.xmat[sim.handler.indices.body_id].reshape(3, 3)
     row += [*force, -(rot.T @ moment)[1]]
     return np.array(row, dtype=float)
 
 
 def make_simulator(insect: str, body_joints: BodyJoints = "planar") -> Simulator:
     """A simulator for a built-in insect name or a spec path."""
-    from mjhover.spec import load_spec
-
     return Simulator(load_spec(insect), body_joints)

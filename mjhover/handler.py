@@ -1,0 +1,146 @@
+"""A model's wing handler: its aerodynamics (mjcb_passive) and wing drive (mjcb_control).
+
+:func:`attach` is the one way to give an insect model its physics, for the
+:class:`~mjhover.simulator.Simulator` and the dm_control physics alike: it builds the
+:class:`WingHandler`, enters the model in the compiled backend's table when that backend runs,
+registers the handler with the callback :data:`~mjhover.callbacks.REGISTRY`, and ties both
+entries to the model's lifetime (they go when the model is freed, and act on no other model).
+
+The numpy path here is the readable reference of the compiled callbacks (:mod:`mjhover.native`):
+the strip forces of :mod:`mjhover.aero` on the wing motion MuJoCo computed, and the drive of
+:mod:`mjhover.drive`. Units mm, mg, ms; wrenches in world axes.
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mjhover import native
+from mjhover.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_wrench
+from mjhover.callbacks import REGISTRY
+from mjhover.drive import ModelIndices, apply_drive
+from mjhover.kinematics import SIDES, SPAN_SIGN, cross, joint_motion, joint_state
+from mjhover.planform import planform
+from mjhover.spec import InsectSpec
+from mjhover.units import period_ms
+
+BACKENDS = ("auto", "c", "numpy")
+
+
+@dataclass(frozen=True)
+class WingWrench:
+    """Aerodynamic force (mN) and moment about the body CoM (mN mm) of one wing, world axes."""
+
+    force: np.ndarray
+    moment: np.ndarray
+
+
+class WingHandler:
+    """Aerodynamics and wing drive of one insect model (numpy, or the compiled backend).
+
+    Build it with :func:`attach`. The handler refers to its model weakly: the callback
+    registry keeps handlers, and must not keep their models alive.
+    """
+
+    def __init__(self, model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True):
+        self._model = weakref.ref(model)
+        self.aerodynamics = aerodynamics
+        self.period = period_ms(spec.kinematics.frequency_hz)
+        self.stroke_plane_angle = np.radians(spec.kinematics.stroke_plane_angle_deg)
+        strips = planform(spec)
+        self.aero: dict[str, AeroModel] = {
+            side: aero_model(spec, strips, SPAN_SIGN[side]) for side in SIDES}
+        self.indices = ModelIndices.of(model)
+        self.native = False   # set by attach once the compiled backend has the model
+
+    @property
+    def model(self) -> mujoco.MjModel | None:
+        """The handler's model, or None once it no longer exists."""
+        return self._model()
+
+    @property
+    def backend(self) -> str:
+        return "c" if self.native else "numpy"
+
+    # -- aerodynamics -------------------------------------------------------------------
+    def wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
+        """Per-wing aerodynamic wrench for the current state (needs positions and cvel)."""
+        if self.native:
+            out = native.wrenches(m, d)
+            return {s: WingWrench(force=out[i, 0], moment=out[i, 1]) for i, s in enumerate(SIDES)}
+        return self.numpy_wing_wrenches(m, d)
+
+    def numpy_wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
+        """The numpy reference of :meth:`wing_wrenches` (whatever the backend)."""
+        ix = self.indices
+        body_rot = d.xmat[ix.body_id].reshape(3, 3)
+        centre = d.xpos[ix.body_id]
+        out = {}
+        vel = np.zeros(6)
+        for side in SIDES:
+            wid = ix.wing_id[side]
+            rot = d.xmat[wid].reshape(3, 3)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, wid, vel, 0)
+            force, torque = quasi_steady_wrench(self.aero[side], rot, vel[3:], vel[:3])
+            if self.aero[side].added_mass:
+                r_rel, w_rel, wd_rel = joint_motion(
+                    *joint_state(d.userdata, side, d.time, self.period), side,
+                    self.stroke_plane_angle)
+                f_am, t_am = added_mass_wrench(self.aero[side], r_rel, w_rel, wd_rel)
+                force = force + body_rot @ f_am
+                torque = torque + body_rot @ t_am
+            arm = d.xpos[wid] - centre
+            out[side] = WingWrench(force=force, moment=torque + cross(arm, force))
+        return out
+
+    def passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """mjcb_passive: add the aerodynamic wrenches to ``qfrc_passive``."""
+        if self.native:
+            native.passive(m, d)
+            return
+        if not self.aerodynamics:
+            return
+        body = self.indices.body_id
+        for wrench in self.wing_wrenches(m, d).values():
+            mujoco.mj_applyFT(m, d, wrench.force, wrench.moment, d.xpos[body], body,
+                              d.qfrc_passive)
+
+    # -- wing drive ---------------------------------------------------------------------
+    def control(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """mjcb_control: the wing motors' torques (:mod:`mjhover.drive`)."""
+        if self.native:
+            native.control(m, d)
+            return
+        apply_drive(self.indices, m, d, self.period)
+
+
+def attach(model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True,
+           backend: str = "auto") -> WingHandler:
+    """Give an insect model its aerodynamics and wing drive, for as long as the model lives.
+
+    ``backend`` is ``"auto"`` (compiled if built, else numpy with one warning), ``"c"``
+    (RuntimeError if unavailable) or ``"numpy"``. With ``aerodynamics=False`` the passive
+    callback applies no air loads (for conservation checks).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: {backend!r} is not one of {', '.join(BACKENDS)}")
+    handler = WingHandler(model, spec, aerodynamics)
+    handler.native = backend != "numpy" and native.register(handler)
+    if backend == "c" and not handler.native:
+        raise RuntimeError(f"compiled backend unavailable: {native.unavailable_reason()}")
+    if backend == "auto" and not handler.native:
+        native.warn_numpy_fallback()
+    REGISTRY.register(model, handler)
+    # on the model, not on a simulator: a caller may keep the model after the simulator
+    weakref.finalize(model, forget_model, id(model), model._address)
+    return handler
+
+
+def forget_model(model_id: int, model_address: int) -> None:
+    """Remove a model from the callback registry and the compiled backend's table."""
+    REGISTRY.unregister(model_id)
+    native.unregister(model_address)

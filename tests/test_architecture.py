@@ -1,0 +1,167 @@
+"""The package's shape: one-way imports, no import-time side effects, self-contained docs."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import grimp
+import numpy as np
+import pytest
+
+from mjhover.shooting import CONVERGED, ITERATION_LIMIT, NOT_FINITE, newton_broyden
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC_REFERENCE = re.compile(r"docs/([A-Za-z0-9_.-]+\.md)(?:#([a-z0-9-]+))?")
+
+
+def test_no_import_cycle_counting_imports_inside_functions():
+    """grimp reads every import statement, those inside functions too."""
+    graph = grimp.build_graph("mjhover")
+    cycles = []
+    for importer in sorted(graph.modules):
+        for imported in graph.find_modules_directly_imported_by(importer):
+            if graph.chain_exists(importer=imported, imported=importer):
+                cycles.append(f"{importer} <-> {imported}")
+    assert not cycles, cycles
+
+
+def test_the_layers_contract_names_every_module():
+    """import-linter's `exhaustive` option is on, so a new module must be given a layer."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    (contract,) = config["contracts"]
+    assert contract["type"] == "layers" and contract["exhaustive"] is True
+    listed = {name.strip() for layer in contract["layers"] for name in layer.split("|")}
+    modules = {p.stem for p in (ROOT / "mjhover").glob("*.py") if p.stem != "__init__"}
+    assert listed == modules
+
+
+def run_python(code: str, **env: str | None) -> subprocess.CompletedProcess:
+    environ = {k: v for k, v in os.environ.items() if k not in env}
+    environ.update({k: v for k, v in env.items() if v is not None})
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, env=environ)
+
+
+def test_importing_mjhover_sets_nothing_global():
+    code = ("import os, sys, mjhover, mjhover.cli, mjhover.plots, mjhover.render; "
+            "print(os.environ.get('MUJOCO_GL')); print('matplotlib.pyplot' in sys.modules)")
+    proc = run_python(code, MUJOCO_GL=None)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["None", "False"]
+
+
+def test_headless_rendering_picks_egl_when_the_user_chose_nothing(tmp_path):
+    out = tmp_path / "hover.gif"
+    code = ("import sys; from mjhover.cli import main; "
+            f"sys.exit(main(['render', 'dronefly', '--cycles', '1', '--out', {str(out)!r}, "
+            "'--frames-per-wingbeat', '4']))")
+    proc = run_python(code, MUJOCO_GL=None, DISPLAY=None, WAYLAND_DISPLAY=None)
+    assert proc.returncode == 0, proc.stderr
+    import imageio
+
+    frames = np.asarray(imageio.mimread(out))
+    assert frames.std() > 5.0   # a picture, not a blank frame
+
+
+def test_the_cli_leaves_the_warning_state_as_it_found_it(capsys):
+    from mjhover.cli import main
+
+    before = (warnings.showwarning, warnings.formatwarning, list(warnings.filters))
+    assert main(["info"]) == 0
+    assert (warnings.showwarning, warnings.formatwarning, list(warnings.filters)) == before
+
+
+def test_the_hover_cache_is_bounded_and_clearable(specs):
+    from mjhover.orbit import HOVER_CACHE_SIZE, _hover_cycle, clear_hover_cache, hover_cycle
+
+    first = hover_cycle(specs["dronefly"], "planar")
+    assert _hover_cycle.cache_info().maxsize == HOVER_CACHE_SIZE
+    clear_hover_cache()
+    assert _hover_cycle.cache_info().currsize == 0
+    again = hover_cycle(specs["dronefly"], "planar")
+    assert again == first and again is not first   # recomputed, bitwise the same
+
+
+# -- the generic Newton-Broyden solver, on problems with known answers ------------------
+
+def circle_and_line(x: np.ndarray) -> np.ndarray:
+    return np.array([x[0] ** 2 + x[1] ** 2 - 4.0, x[0] - x[1]])
+
+
+def circle_and_line_jacobian(x: np.ndarray) -> np.ndarray:
+    return np.array([[2 * x[0], 2 * x[1]], [1.0, -1.0]])
+
+
+def test_newton_broyden_finds_a_known_root():
+    sol = newton_broyden(circle_and_line, [1.0, 2.0], circle_and_line_jacobian, 1e-12)
+    assert sol.success and sol.status == CONVERGED
+    assert np.allclose(sol.x, np.sqrt(2.0), atol=1e-11, rtol=0)
+    assert sol.history[-1] < 1e-12 and sol.nit == len(sol.history) - 1
+
+
+def test_newton_broyden_reports_an_iteration_limit():
+    sol = newton_broyden(circle_and_line, [1.0, 2.0], circle_and_line_jacobian, 1e-12,
+                         max_iterations=1)
+    assert not sol.success and sol.status == ITERATION_LIMIT and sol.nit == 1
+
+
+def test_a_nan_residual_never_converges():
+    sol = newton_broyden(lambda x: np.full(2, np.nan), [0.0, 0.0], lambda x: np.eye(2), 1e-8)
+    assert not sol.success and sol.status == NOT_FINITE and np.isnan(sol.history[-1])
+
+
+def test_newton_broyden_finds_no_root_where_there_is_none():
+    sol = newton_broyden(lambda x: np.array([x[0] ** 2 + 1.0]), [0.5],
+                         lambda x: np.array([[2 * x[0]]]), 1e-10)
+    assert not sol.success and sol.status != CONVERGED
+
+
+# -- the documentation lives in the repository --------------------------------------------
+
+def tracked_text_files() -> list[Path]:
+    listed = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True)
+    if listed.returncode != 0:
+        pytest.skip("not a git checkout")
+    suffixes = {".py", ".md", ".toml", ".c", ".h", ".txt", ".cfg", ""}
+    return [ROOT / name for name in listed.stdout.split()
+            if Path(name).suffix in suffixes and (ROOT / name).is_file()]
+
+
+def github_anchor(heading: str) -> str:
+    text = heading.strip().lower()
+    text = re.sub(r"[^\w\- ]", "", text)
+    return text.replace(" ", "-")
+
+
+def test_every_docs_reference_points_to_a_file_and_section_that_exist():
+    anchors: dict[str, set[str]] = {}
+    for doc in (ROOT / "docs").glob("*.md"):
+        headings = re.findall(r"^#+\s+(.*)$", doc.read_text(encoding="utf-8"), flags=re.M)
+        anchors[doc.name] = {github_anchor(h) for h in headings}
+    broken = []
+    count = 0
+    for path in tracked_text_files():
+        text = path.read_text(encoding="utf-8", errors="replace")
+        for match in DOC_REFERENCE.finditer(text):
+            count += 1
+            name, anchor = match.groups()
+            if name not in anchors or (anchor and anchor not in anchors[name]):
+                broken.append(f"{path.relative_to(ROOT)}: {match.group(0)}")
+    assert count > 20, "the code cites its docs"
+    assert not broken, broken
+
+
+def test_no_file_refers_outside_the_repository():
+    outside = re.compile(r"\.\./shared|SCIENCE\.md|DESIGN\.md")
+    this_file = Path(__file__).resolve()
+    found = [f"{p.relative_to(ROOT)}: {m.group(0)}" for p in tracked_text_files()
+             if p.resolve() != this_file and not p.is_relative_to(ROOT / ".ci")
+             for m in outside.finditer(p.read_text(encoding="utf-8", errors="replace"))]
+    assert not found, found
