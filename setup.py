@@ -29,6 +29,7 @@ setup(
         Extension(
             "mjhover._qsaero",
             sources=["mjhover/_qsaero.c"],
+            depends=["mjhover/_qsaero.h", "mjhover/_qsaero_kernels.h"],
             include_dirs=mujoco_include(),
             extra_compile_args=["-O3", "-std=c99", "-D_GNU_SOURCE", "-fno-fast-math",
                                 "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=fast"],

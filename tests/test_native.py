@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import ctypes
+import dataclasses
 import os
+import re
 import subprocess
 import sys
-from dataclasses import replace
+import tomllib
+import types
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -13,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mjhover import native
+from mjhover import kinematics, native
 from mjhover.simulator import Simulator
 
 pytestmark = pytest.mark.skipif(native.library() is None,
@@ -85,10 +90,11 @@ def test_registration_refuses_what_the_drive_cannot_drive(specs):
     handler = sim.handler
     good = handler.indices
     try:
-        handler.indices = replace(good, wing_dofs=np.r_[good.wing_dofs[:5], good.wing_dofs[4]])
+        handler.indices = dataclasses.replace(
+            good, wing_dofs=np.r_[good.wing_dofs[:5], good.wing_dofs[4]])
         with pytest.raises(RuntimeError, match="model rejected"):
             native.register(handler)
-        handler.indices = replace(
+        handler.indices = dataclasses.replace(
             good, wing_act={**good.wing_act, "right": np.r_[good.wing_act["right"][:2], -1]})
         with pytest.raises(RuntimeError, match="model rejected"):
             native.register(handler)
@@ -120,8 +126,6 @@ def test_forces_agree_for_strip_counts_that_need_padding(specs, n_strips):
 def test_branch_free_kernels_match_libm_to_a_few_ulp(build):
     """The vectorisable tanh, atan2, sin/cos and 1/sqrt of the strip loop against numpy, as
     compiled for this CPU's instruction set and for baseline x86-64."""
-    import ctypes
-
     kernels = getattr(native.library(), build)
     ptr = ctypes.POINTER(ctypes.c_double)
     kernels.argtypes = [ptr, ptr, ctypes.c_int, ptr]
@@ -156,9 +160,14 @@ def test_full_period_trajectories_agree(pairs, trims, name):
     assert_trajectories_agree(ref, fast)
 
 
-def test_numpy_fallback_warns_once_and_runs(tmp_path):
-    code = ("import warnings, mjhover.native as n;"
-            "n._load = lambda: (_ for _ in ()).throw(OSError('no compiler at install'));"
+@pytest.mark.parametrize(("sabotage", "reason"), [
+    ("n._load = lambda: (_ for _ in ()).throw(OSError('no compiler at install'))",
+     "no compiler at install"),
+    # a library built from older or newer sources than native.py (a stale build in place)
+    ("n.INTERFACE_VERSION += 1", "stale compiled extension: interface version"),
+])
+def test_numpy_fallback_warns_once_and_runs(sabotage, reason):
+    code = (f"import warnings, mjhover.native as n; {sabotage};"
             "from mjhover.spec import load_spec; from mjhover.simulator import Simulator;"
             "s = load_spec('dronefly');"
             "a = Simulator(s); b = Simulator(s); print(a.backend, b.backend)")
@@ -167,9 +176,133 @@ def test_numpy_fallback_warns_once_and_runs(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["numpy", "numpy"]
     warnings = [line for line in proc.stderr.splitlines() if "using the numpy backend" in line]
-    assert len(warnings) == 1 and "no compiler at install" in warnings[0]
+    assert len(warnings) == 1 and reason in warnings[0]
 
 
+def test_the_library_and_native_agree_on_the_interface():
+    lib = native.library()
+    assert lib.mjh_interface_version() == native.INTERFACE_VERSION
+    assert lib.mjh_nparam() == kinematics.N_PARAMS
+    assert lib.mjh_registration_size() == ctypes.sizeof(native.Registration)
+
+
+def test_load_refuses_another_interface_version(monkeypatch):
+    native._load()   # the library as built passes
+    built = native.INTERFACE_VERSION
+    monkeypatch.setattr(native, "INTERFACE_VERSION", built + 1)
+    with pytest.raises(OSError, match=rf"^stale compiled extension: interface version {built}, "
+                                      rf"expected {built + 1}; reinstall with pip install -e \.$"):
+        native._load()
+    # a library from before the version was exported counts as version 1
+    monkeypatch.setattr(native, "INTERFACE_VERSION", built)
+    with pytest.raises(OSError, match=f"interface version 1, expected {built};"):
+        native._check_interface(types.SimpleNamespace())
+
+
+def test_load_refuses_another_nparam_or_registration_size(monkeypatch):
+    with monkeypatch.context() as patch:
+        patch.setattr(native, "N_PARAMS", kinematics.N_PARAMS + 1)
+        with pytest.raises(OSError, match=f"stale compiled extension: {kinematics.N_PARAMS} "
+                                          f"kinematic parameters per wing, expected "
+                                          f"{kinematics.N_PARAMS + 1} "):
+            native._load()
+
+    class Longer(ctypes.Structure):
+        _fields_ = [*native.Registration._fields_, ("extra", ctypes.c_int)]
+
+    monkeypatch.setattr(native, "Registration", Longer)
+    size = native.library().mjh_registration_size()
+    with pytest.raises(OSError, match=f"registration struct has {size} bytes, "
+                                      f"native.Registration {ctypes.sizeof(Longer)};"):
+        native._load()
+
+
+def test_registration_mirrors_the_header():
+    """native.Registration has mjhRegistration's fields (_qsaero.h) in order, with their types
+    and array sizes, and native's constants are the header's."""
+    header = (Path(native.__file__).parent / "_qsaero.h").read_text()
+    constants = {k: int(v) for k, v in re.findall(r"^#define (MJH_\w+) (\d+)", header, re.M)}
+    assert constants["MJH_INTERFACE_VERSION"] == native.INTERFACE_VERSION
+    assert constants["MJH_NPARAM"] == kinematics.N_PARAMS
+    assert constants["MJH_MAXSTRIP"] == native.MAXSTRIP
+    assert constants["MJH_MAXBODYDOF"] == native.MAXBODYDOF
+    assert constants["MJH_NWINGDOF"] == native.NWINGDOF
+    body = re.search(r"typedef struct \{(.*?)\} mjhRegistration;", header, re.S).group(1)
+    declared = []
+    for declaration in re.sub(r"/\*.*?\*/", "", body, flags=re.S).split(";"):
+        if declaration.strip():
+            kind, names = declaration.split(None, 1)
+            for name in names.split(","):
+                dims = [constants.get(d) or int(d) for d in re.findall(r"\[(\w+)\]", name)]
+                declared.append((name.split("[")[0].strip(), kind, dims))
+
+    def describe(t):
+        dims = []
+        while hasattr(t, "_length_"):
+            dims.append(t._length_)
+            t = t._type_
+        return {ctypes.c_int: "int", ctypes.c_double: "double"}[t], dims
+
+    assert [(name, *describe(t)) for name, t in native.Registration._fields_] == declared
+
+
+def test_registration_reads_only_the_handlers_documented_attributes(specs):
+    sim = Simulator(specs["dronefly"], "free", backend="c")
+    h = sim.handler
+    names = ("model", "indices", "aero", "aerodynamics", "period", "stroke_plane_angle")
+    bare = types.SimpleNamespace(**{name: getattr(h, name) for name in names})
+    assert bytes(native.registration(bare)) == bytes(native.registration(h))
+    assert native.register(bare)
+
+
+def test_registration_refuses_counts_beyond_its_arrays(specs):
+    """mjh_register checks every count of the struct; native passes a count past an array's
+    size on (filling what fits), so that the C refuses it."""
+    sim = Simulator(specs["dronefly"], "free", backend="c")
+    lib = native.library()
+    address = ctypes.c_void_p(sim.model._address)
+    for field, value in (("nstrip", 0), ("nstrip", native.MAXSTRIP + 1), ("nbody_dofs", 0),
+                         ("nbody_dofs", native.MAXBODYDOF + 1), ("nwing_dofs", 5),
+                         ("body_id", 0), ("body_id", sim.model.nbody)):
+        reg = native.registration(sim.handler)
+        setattr(reg, field, value)
+        assert lib.mjh_register(address, ctypes.byref(reg)) == -1, (field, value)
+    handler = sim.handler
+    aero = handler.aero
+    n = native.MAXSTRIP + 1
+    handler.aero = {s: dataclasses.replace(
+        a, span_y=np.resize(a.span_y, n), chord=np.resize(a.chord, n),
+        x_cp=np.resize(a.x_cp, n), x_half_chord=np.resize(a.x_half_chord, n))
+        for s, a in aero.items()}
+    try:
+        assert native.registration(handler).nstrip == n
+        with pytest.raises(RuntimeError, match=f"model rejected .*more than {n - 1} strips"):
+            native.register(handler)
+    finally:
+        handler.aero = aero
+        assert lib.mjh_register(address, ctypes.byref(native.registration(handler))) >= 0
+
+
+def test_the_c_files_headers_are_build_dependencies_and_shipped():
+    """Every header _qsaero.c includes (directly or not) is in setup.py's depends (a change
+    rebuilds), in the sdist (MANIFEST.in) and in the wheel (package data)."""
+    root = Path(__file__).resolve().parents[1]
+    folder = root / "mjhover"
+    headers, todo = set(), ["_qsaero.c"]
+    while todo:
+        for name in re.findall(r'^#include "([^"]+)"', (folder / todo.pop()).read_text(), re.M):
+            if name not in headers:
+                headers.add(name)
+                todo.append(name)
+    assert "_qsaero_kernels.h" in headers
+    setup_py = (root / "setup.py").read_text()
+    manifest = (root / "MANIFEST.in").read_text().split()
+    package_data = tomllib.loads((root / "pyproject.toml").read_text())[
+        "tool"]["setuptools"]["package-data"]["mjhover"]
+    for name in headers:
+        assert f'"mjhover/{name}"' in setup_py
+        assert "mjhover/*.h" in manifest and name.endswith(".h")
+        assert "*.h" in package_data
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
