@@ -12,7 +12,7 @@ model and installs two dispatchers:
 
 Rules (docs/design.md#1-callbacks): the dispatchers are installed only inside ``with
 REGISTRY.installed():`` and the previous callbacks are restored afterwards; a model must never
-be compiled while a Python callback is installed, so :func:`compile_xml` suspends them;
+be compiled while a Python callback is installed, so :func:`compile_xml` takes care of that;
 handlers are pure, re-entrant functions of ``(m, d)`` (all their state lives in ``d``, e.g.
 ``d.userdata``), and a model with no handler falls through to whatever callback was installed
 before.
@@ -20,6 +20,7 @@ before.
 
 from __future__ import annotations
 
+import ctypes
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -28,6 +29,7 @@ from typing import Protocol
 import mujoco
 
 from mjhover import native
+from mjhover.errors import MjhoverError
 
 
 class Handler(Protocol):
@@ -39,17 +41,33 @@ class Handler(Protocol):
 
 
 class CallbackRegistry:
-    """Per-model handlers behind MuJoCo's global passive and control callbacks."""
+    """Per-model handlers behind MuJoCo's global passive and control callbacks.
+
+    Thread safety: any number of threads may step inside :meth:`installed` while others
+    create and free models. Compiling (:func:`compile_xml`) never changes the callbacks a
+    stepping thread sees: with the compiled dispatchers (or none) installed MuJoCo compiles as
+    it is; with Python dispatchers installed (numpy backend, or a user's callback chained),
+    which MuJoCo cannot compile under, the compile waits until no other thread is inside
+    :meth:`installed`, and holds new ones back while it removes the callbacks.
+    """
 
     def __init__(self) -> None:
         self._handlers: dict[int, Handler] = {}
         self._lock = threading.RLock()
-        self._depth = 0
+        self._changed = threading.Condition(self._lock)
+        self._depth = 0                      # installed() blocks open, all threads
+        self._compiles_waiting = 0
+        self._thread = threading.local()     # .depth: installed() blocks open in this thread
         self._previous: tuple[object, object] | None = None
 
     def register(self, model: mujoco.MjModel, handler: Handler) -> None:
         with self._lock:
             self._handlers[id(model)] = handler
+            if self._depth > 0 and not getattr(handler, "native", False):
+                # a numpy handler joins while the compiled dispatchers run: they would not
+                # drive its model, so switch to the Python ones (which call C for the rest)
+                mujoco.set_mjcb_passive(self._passive)
+                mujoco.set_mjcb_control(self._control)
 
     def unregister(self, model_id: int) -> None:
         with self._lock:
@@ -77,23 +95,32 @@ class CallbackRegistry:
     def is_installed(self) -> bool:
         return self._depth > 0
 
+    def _thread_depth(self) -> int:
+        return getattr(self._thread, "depth", 0)
+
     @contextmanager
     def installed(self) -> Iterator[None]:
-        """Install the dispatchers for the duration of the block (nestable)."""
+        """Install the dispatchers for the duration of the block (nestable, any thread)."""
         with self._lock:
+            if self._thread_depth() == 0:
+                while self._compiles_waiting:   # a compile is removing the callbacks
+                    self._changed.wait()
             if self._depth == 0:
                 self._previous = (mujoco.get_mjcb_passive(), mujoco.get_mjcb_control())
                 passive, control = self._dispatchers()
                 mujoco.set_mjcb_passive(passive)
                 mujoco.set_mjcb_control(control)
             self._depth += 1
+            self._thread.depth = self._thread_depth() + 1
         try:
             yield
         finally:
             with self._lock:
                 self._depth -= 1
+                self._thread.depth -= 1
                 if self._depth == 0:
                     self._restore()
+                self._changed.notify_all()
 
     def _dispatchers(self) -> tuple[object, object]:
         """The C functions themselves when every handler is compiled and nothing is chained
@@ -124,24 +151,45 @@ class CallbackRegistry:
         mujoco.set_mjcb_control(control)
         self._previous = None
 
-    @contextmanager
-    def suspended(self) -> Iterator[None]:
-        """Remove every Python callback for the block (MuJoCo cannot compile with one)."""
+    def compile(self, xml: str) -> mujoco.MjModel:
+        """Compile MJCF text without changing the callbacks another thread steps with."""
         with self._lock:
-            current = (mujoco.get_mjcb_passive(), mujoco.get_mjcb_control())
-            mujoco.set_mjcb_passive(None)
-            mujoco.set_mjcb_control(None)
+            mine = self._thread_depth()
+            if mine and self._depth > mine and self._python_installed():
+                raise MjhoverError(
+                    "cannot compile a model inside REGISTRY.installed() while another thread "
+                    "steps with Python callbacks installed; compile before stepping")
+            self._compiles_waiting += 1
             try:
-                yield
+                while self._python_installed() and self._depth > mine:
+                    self._changed.wait()
+                current = (mujoco.get_mjcb_passive(), mujoco.get_mjcb_control())
+                if not any(_is_python(cb) for cb in current):
+                    return mujoco.MjModel.from_xml_string(xml)   # C callbacks or none: as is
+                mujoco.set_mjcb_passive(None)   # only this thread steps, and it is here
+                mujoco.set_mjcb_control(None)
+                try:
+                    return mujoco.MjModel.from_xml_string(xml)
+                finally:
+                    mujoco.set_mjcb_passive(current[0])
+                    mujoco.set_mjcb_control(current[1])
             finally:
-                mujoco.set_mjcb_passive(current[0])
-                mujoco.set_mjcb_control(current[1])
+                self._compiles_waiting -= 1
+                self._changed.notify_all()
+
+    def _python_installed(self) -> bool:
+        return any(_is_python(cb) for cb in (mujoco.get_mjcb_passive(),
+                                            mujoco.get_mjcb_control()))
+
+
+def _is_python(callback: object) -> bool:
+    """Whether a MuJoCo callback is a Python callable (not None, not a C function pointer)."""
+    return callback is not None and not isinstance(callback, ctypes._CFuncPtr)
 
 
 REGISTRY = CallbackRegistry()
 
 
 def compile_xml(xml: str) -> mujoco.MjModel:
-    """Compile MJCF text with no Python callback installed (MuJoCo fails otherwise)."""
-    with REGISTRY.suspended():
-        return mujoco.MjModel.from_xml_string(xml)
+    """Compile MJCF text; safe while other threads step (see :class:`CallbackRegistry`)."""
+    return REGISTRY.compile(xml)
