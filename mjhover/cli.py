@@ -1,16 +1,28 @@
 """The ``mjhover`` command line.
 
-Exit codes: 0 success; 1 a solver or simulation failed (the message gives the residual, or
-the time and state of a divergence); 2 bad input (unknown insect, missing or malformed spec
-file, invalid field value, bad option value), reported as one line on stderr.
+Exit codes, each failure reported as one line on stderr:
+
+* 0 success;
+* 1 a solver did not converge (the message gives the residual), a simulation diverged (the
+  time and the state), or an output could not be written (a full disk, a closed pipe);
+* 2 bad input: unknown insect, missing or malformed spec file, invalid field value, bad
+  option value, or an output path that cannot be written, found before any work starts;
+* 130 interrupted (SIGINT); 128 + N terminated by signal N (SIGTERM, SIGHUP).
+
+Outputs are written atomically (:mod:`mjhover.io`): an interrupted or terminated run leaves
+no partial file and no temporary one.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import mujoco
@@ -18,12 +30,13 @@ import numpy as np
 
 from mjhover import __version__, native, plots
 from mjhover.bodystate import state_scales
-from mjhover.errors import MjhoverError, SpecError
-from mjhover.flight import make_simulator, simulate
-from mjhover.io import dumps
+from mjhover.errors import MjhoverError
+from mjhover.flight import simulate
+from mjhover.io import check_output_file, check_output_folder, dumps, safe_file_stem
 from mjhover.model import write_assets
 from mjhover.render import render_flight
-from mjhover.spec import BUILTIN_INSECTS, load_spec
+from mjhover.simulator import Simulator
+from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec
 from mjhover.stability import Options, analyse
 from mjhover.text import format_stability, table
 from mjhover.trim import resolve_stroke_amplitude, trim
@@ -56,6 +69,10 @@ def _positive_int(text: str) -> int:
     return value
 
 
+TERMINATING_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
+                            if hasattr(signal, name))
+
+
 def parse_assignments(text: str) -> dict[str, float]:
     """``"u=0.01,theta=0.02"`` -> ``{"u": 0.01, "theta": 0.02}``."""
     out: dict[str, float] = {}
@@ -63,15 +80,22 @@ def parse_assignments(text: str) -> dict[str, float]:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise argparse.ArgumentTypeError(f"{item!r} is not of the form name=value")
+        key = key.strip()
+        if key in out:
+            raise argparse.ArgumentTypeError(f"{key!r} is given twice")
         try:
-            out[key.strip()] = float(value)
+            out[key] = float(value)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{item!r}: {value!r} is not a number") from None
     return out
 
 
-def _cmd_trim(args: argparse.Namespace) -> int:
+def _inputs(spec: InsectSpec) -> tuple[Path, ...]:
+    """The files a command reads, which no output may overwrite."""
+    return () if spec.path is None else (spec.path,)
 
+
+def _cmd_trim(args: argparse.Namespace) -> int:
     spec = load_spec(args.insect)
     if args.resolve_stroke_amplitude:
         amplitude = resolve_stroke_amplitude(spec)
@@ -97,9 +121,10 @@ def _cmd_trim(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    sim = make_simulator(args.insect, args.body)
-    if args.out is not None and not args.out.endswith((".npz", ".csv")):
-        raise SpecError(f"--out: {args.out!r} must end in .npz or .csv")
+    spec = load_spec(args.insect)
+    if args.out is not None:
+        check_output_file("--out", args.out, (".npz", ".csv"), _inputs(spec))
+    sim = Simulator(spec, args.body)
     result = simulate(sim, args.cycles, perturb=args.perturb,
                       samples_per_wingbeat=args.samples_per_wingbeat,
                       max_attitude_deg=args.max_attitude_deg, start=args.start,
@@ -113,6 +138,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_stability(args: argparse.Namespace) -> int:
     spec = load_spec(args.insect)
+    folder = None if args.plot is None else check_output_folder("--plot", args.plot)
     options = Options(validate=args.validate, checks=not args.skip_checks,
                       lateral=not args.no_lateral)
     result = analyse(spec, options)
@@ -121,24 +147,24 @@ def _cmd_stability(args: argparse.Namespace) -> int:
         sys.stdout.write(dumps(report))
     else:
         print(format_stability(report))
-    if args.plot:
-        folder = Path(args.plot)
-        written = [plots.exponent_plane(report, folder / f"{spec.name}_exponents.png")]
+    if folder is not None:
+        stem = safe_file_stem(spec.name)
+        written = [plots.exponent_plane(report, folder / f"{stem}_exponents.png")]
         run = result.orbit.period_run
         written.append(plots.orbit_period(report, run.samples, run.names,
-                                          folder / f"{spec.name}_orbit.png",
+                                          folder / f"{stem}_orbit.png",
                                           state_scales(spec, run.names)))
         if "validation" in report:
-            written.append(plots.validation_history(report, folder / f"{spec.name}_validation.png"))
+            written.append(plots.validation_history(report, folder / f"{stem}_validation.png"))
         for path in written:
             print(f"wrote {path}", file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    if not args.out.endswith((".mp4", ".gif")):
-        raise SpecError(f"--out: {args.out!r} must end in .mp4 or .gif")
-    path = render_flight(load_spec(args.insect), args.cycles, args.out, perturb=args.perturb,
+    spec = load_spec(args.insect)
+    check_output_file("--out", args.out, (".mp4", ".gif"), _inputs(spec))
+    path = render_flight(spec, args.cycles, args.out, perturb=args.perturb,
                          frames_per_wingbeat=args.frames_per_wingbeat, fps=args.fps)
     print(f"wrote {path}")
     return 0
@@ -232,20 +258,71 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     print(f"mjhover: warning: {message}", file=sys.stderr if file is None else file)
 
 
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived: unwind (removing temporary files) and exit 128 + signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated(signum)
+
+
+@contextmanager
+def _termination_unwinds() -> Iterator[None]:
+    """SIGTERM and SIGHUP raise :class:`Terminated` for the block (main thread only); the
+    previous handlers come back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, _terminate) for sig in TERMINATING_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (the warning state is left as found)."""
+    """Run the command line; returns the exit code (see the module docstring).
+
+    The warning state and the signal handlers are left as they were found.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
-    with warnings.catch_warnings():   # restores showwarning and the filters on exit
-        warnings.showwarning = _one_line_warning
+    with warnings.catch_warnings(), _termination_unwinds():
+        warnings.showwarning = _one_line_warning   # catch_warnings restores it
         try:
-            return int(args.func(args))
+            code = int(args.func(args))
+            sys.stdout.flush()
+            return code
         except MjhoverError as exc:
             print(f"mjhover: error: {exc}", file=sys.stderr)
             return exc.exit_code
         except KeyboardInterrupt:
             print("mjhover: interrupted", file=sys.stderr)
             return 130
+        except Terminated as exc:
+            print(f"mjhover: terminated by {signal.Signals(exc.signum).name}", file=sys.stderr)
+            return 128 + exc.signum
+        except OSError as exc:   # an output could not be written: a full disk, a closed pipe
+            _silence_stdout()
+            where = f" ({exc.filename})" if exc.filename else ""
+            print(f"mjhover: error: cannot write the output{where}: "
+                  f"{exc.strerror or exc}", file=sys.stderr)
+            return 1
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's final flush of what could not be
+    written raises nothing more."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -6,6 +6,8 @@ stderr and an exit code (2 for bad input, 1 for a solver or simulation that fail
 
 from __future__ import annotations
 
+import math
+
 
 class MjhoverError(Exception):
     """Base class of all errors that mjhover reports to a user."""
@@ -41,3 +43,30 @@ class DivergenceError(MjhoverError, RuntimeError):
         super().__init__(f"simulation diverged at t = {time_ms:.4f} ms: {reason} [{shown}]")
         self.time_ms = time_ms
         self.state = state
+
+
+def require_positive(name: str, value: float) -> float:
+    """``value`` as a float; :class:`SpecError` naming ``name`` unless finite and > 0."""
+    number = _number(name, value)
+    if not number > 0:
+        raise SpecError(f"{name}: must be a positive finite number, got {value!r}; "
+                        "allowed (0, inf)")
+    return number
+
+
+def require_non_negative(name: str, value: float) -> float:
+    """``value`` as a float; :class:`SpecError` naming ``name`` unless finite and >= 0."""
+    number = _number(name, value)
+    if not number >= 0:
+        raise SpecError(f"{name}: must be a finite number >= 0, got {value!r}; allowed [0, inf)")
+    return number
+
+
+def _number(name: str, value: float) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise SpecError(f"{name}: must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise SpecError(f"{name}: must be finite, got {value!r}")
+    return number

@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mjhover.bodystate import perturbation
-from mjhover.errors import SpecError
+from mjhover.errors import SpecError, require_positive
 from mjhover.guard import DivergenceGuard
 from mjhover.io import write_csv_atomic, write_npz_atomic
 from mjhover.kinematics import SIDES, WingKinematics
@@ -83,6 +83,11 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
         raise SpecError(f"samples_per_wingbeat: must be >= 1, got {samples_per_wingbeat}")
     if start not in ("orbit", "trim"):
         raise SpecError(f"start: {start!r} is not one of orbit, trim")
+    n_steps = round(wingbeats * sim.steps_per_wingbeat)
+    if n_steps < 1:
+        raise SpecError(f"cycles: {wingbeats:g} wingbeats is less than one timestep; at least "
+                        f"{1 / sim.steps_per_wingbeat:g}")
+    require_positive("max_attitude_deg", max_attitude_deg)
     if kinematics is None and start == "orbit":
         hover = hover_cycle(sim.spec, sim.body_joints, sim.backend)
         kinematics = hover.kinematics
@@ -95,9 +100,8 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
         start[key] = start.get(key, 0.0) + value
     sim.reset(start)
     d = sim.data
-    n_steps = round(wingbeats * sim.steps_per_wingbeat)
     every = max(1, sim.steps_per_wingbeat // samples_per_wingbeat)
-    guard = DivergenceGuard(d, sim.body_joints, max_attitude_deg)
+    guard = DivergenceGuard(d, sim.body_joints, max_attitude_deg)   # counters since reset
     rows: list[np.ndarray] = []
     names = _column_names(sim)
     rows.append(_record(sim))

@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from mjhover.bodystate import BodyJoints, body_state
-from mjhover.errors import DivergenceError
+from mjhover.errors import DivergenceError, require_positive
 
 WATCHED_WARNINGS = {
     mujoco.mjtWarning.mjWARN_BADQACC: "MuJoCo reported a bad acceleration",
@@ -46,7 +46,8 @@ class DivergenceGuard:
                  max_attitude_deg: float | None = None):
         self.data = d
         self.body_joints = body_joints
-        self.max_attitude = None if max_attitude_deg is None else np.radians(max_attitude_deg)
+        self.max_attitude = (None if max_attitude_deg is None else
+                             np.radians(require_positive("max_attitude_deg", max_attitude_deg)))
         self.start = warning_counts(d)
 
     def warned(self) -> str | None:

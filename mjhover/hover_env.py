@@ -135,8 +135,10 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         n_frames = self.wingbeats_per_step * self.sim.steps_per_wingbeat
         dt_s = self.sim.timestep * n_frames * 1e-3
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / dt_s))}
+        # MujocoEnv only checks the file exists (the model is ours, see _initialize_simulation),
+        # and would look for a relative path in Gymnasium's own assets: give it an absolute one
         model_path = (asset_path(self.spec.name, body)
-                      if insect in BUILTIN_INSECTS else resolve_insect(insect))
+                      if insect in BUILTIN_INSECTS else resolve_insect(insect).resolve())
         MujocoEnv.__init__(
             self, str(model_path), n_frames,
             observation_space=spaces.Box(-np.inf, np.inf, (self.task.n_observations,),

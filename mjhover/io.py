@@ -8,13 +8,20 @@ half-written file and an interrupted write leaves the old file (or none) in plac
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from mjhover.errors import SpecError
+
+NAME_MAX = 255     # bytes in one file name (Linux, macOS)
+PATH_MAX = 4096    # bytes in a whole path
 
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
@@ -35,6 +42,73 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def safe_file_stem(name: str) -> str:
+    """A name fit to start a file name: letters, digits, '_', '-' and '.' kept, anything else
+    (a path separator, say) replaced by '_', no leading dot."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", name).lstrip(".")
+    return stem[:100] or "insect"
+
+
+def check_output_file(option: str, path: str | Path, suffixes: tuple[str, ...] = (),
+                      inputs: tuple[Path, ...] = ()) -> Path:
+    """Check, before any work, that ``path`` can be written as a file; return it.
+
+    Raises :class:`~mjhover.errors.SpecError` naming ``option`` when the suffix is not one of
+    ``suffixes``, the path is a directory, a parent is not a directory or not writable, a name
+    is too long, or the path is one of ``inputs``.
+    """
+    text = str(path)
+    if not text or "\0" in text:
+        raise SpecError(f"{option}: {text!r} is not a file name")
+    out = Path(text)
+    if suffixes and out.suffix not in suffixes:
+        raise SpecError(f"{option}: {out.name!r} must end in {' or '.join(suffixes)}")
+    if out.is_dir():
+        raise SpecError(f"{option}: {text} is a directory; give a file name")
+    _check_writable_folder(option, out.parent, text)
+    _check_name_lengths(option, out)
+    for source in inputs:
+        if (out.exists() and source.exists() and out.samefile(source)) or (
+                out.resolve() == source.resolve()):
+            raise SpecError(f"{option}: {text} is the input spec file; choose another name")
+    return out
+
+
+def check_output_folder(option: str, path: str | Path) -> Path:
+    """Check, before any work, that ``path`` is or can become a writable folder."""
+    text = str(path)
+    if not text or "\0" in text:
+        raise SpecError(f"{option}: {text!r} is not a folder name")
+    out = Path(text)
+    if out.exists() and not out.is_dir():
+        raise SpecError(f"{option}: {text} exists and is not a folder")
+    _check_name_lengths(option, out)
+    _check_writable_folder(option, out, text)
+    return out
+
+
+def _check_writable_folder(option: str, folder: Path, text: str) -> None:
+    """The first existing ancestor of ``folder`` (itself included) is a writable folder."""
+    ancestor = folder if str(folder) else Path(".")
+    while not ancestor.exists():
+        if ancestor.is_symlink():
+            raise SpecError(f"{option}: {text}: {ancestor} is a broken link")
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise SpecError(f"{option}: {text}: {ancestor} is a file, not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise SpecError(f"{option}: {text}: the folder {ancestor} is not writable")
+
+
+def _check_name_lengths(option: str, path: Path) -> None:
+    longest_name = max((len(part.encode()) for part in path.parts), default=0)
+    if longest_name > NAME_MAX:
+        raise SpecError(f"{option}: a name in {str(path)[:60]}... is longer than {NAME_MAX} "
+                        "bytes")
+    if len(str(path.absolute()).encode()) > PATH_MAX:
+        raise SpecError(f"{option}: the path is longer than {PATH_MAX} bytes")
 
 
 def write_text_atomic(path: Path, text: str) -> Path:
@@ -63,7 +137,11 @@ def write_csv_atomic(path: Path, columns: dict[str, np.ndarray]) -> Path:
 
 
 def to_jsonable(value: Any) -> Any:
-    """Numpy scalars/arrays and complex numbers to plain JSON types."""
+    """Numpy scalars/arrays and complex numbers to plain JSON types.
+
+    JSON has no NaN or infinity: a non-finite number becomes ``null`` (a failed solver's
+    residual, say; its result says it did not converge).
+    """
     if isinstance(value, dict):
         return {str(k): to_jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
@@ -71,18 +149,18 @@ def to_jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return to_jsonable(value.tolist())
     if isinstance(value, complex | np.complexfloating):
-        return {"re": float(value.real), "im": float(value.imag)}
-    if isinstance(value, np.bool_):
+        return {"re": to_jsonable(float(value.real)), "im": to_jsonable(float(value.imag))}
+    if isinstance(value, bool | np.bool_):
         return bool(value)
     if isinstance(value, np.integer):
         return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
     return value
 
 
 def dumps(value: Any) -> str:
-    """Indented JSON of a result (NaN and infinity refused)."""
+    """Indented JSON of a result (non-finite numbers as null, see :func:`to_jsonable`)."""
     return json.dumps(to_jsonable(value), indent=2, allow_nan=False) + "\n"
 
 

@@ -104,6 +104,12 @@ def render_flight(spec: InsectSpec, wingbeats: float, out: str | Path,
     out = Path(out)
     if out.suffix not in FORMATS:
         raise SpecError(f"--out: {out.name!r} must end in .mp4 or .gif")
+    per_wingbeat = spec.simulation.steps_per_wingbeat
+    steps = max(1, per_wingbeat // frames_per_wingbeat)
+    if round(wingbeats * per_wingbeat / steps) < 1:
+        raise SpecError(f"cycles: {wingbeats:g} wingbeats give no frame at "
+                        f"{frames_per_wingbeat} frames per wingbeat; at least "
+                        f"{steps / per_wingbeat:g}")
     sim = Simulator(spec, "free")
     hover = hover_cycle(spec, "free", sim.backend)
     start = dict(hover.state)
@@ -115,7 +121,6 @@ def render_flight(spec: InsectSpec, wingbeats: float, out: str | Path,
     model = sim.model
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
-    steps = max(1, sim.steps_per_wingbeat // frames_per_wingbeat)
     n_frames = round(wingbeats * sim.steps_per_wingbeat / steps)
     frames = []
     with OffscreenRenderer(model, height, width) as renderer:

@@ -18,6 +18,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import OptimizeResult
 
+from mjhover.errors import require_positive
+
 CONVERGED, ITERATION_LIMIT, NO_DESCENT, NOT_FINITE = 0, 1, 2, 3
 MESSAGES = {
     CONVERGED: "converged: max |F| below the tolerance",
@@ -37,8 +39,7 @@ def newton_broyden(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     (the whole step is scaled down to fit); the line search halves the step down to
     ``min_line_step``.
     """
-    if not (np.isfinite(tolerance) and tolerance > 0):
-        raise ValueError(f"tolerance: must be a positive finite number, got {tolerance}")
+    tolerance = require_positive("tolerance", tolerance)
     x = np.array(x0, dtype=float)
     bound = np.full(x.size, np.inf) if max_step is None else np.asarray(max_step, dtype=float)
     nfev, njev = 1, 1

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from mjhover.bodystate import REDUCED, reference_velocity, state_scales
-from mjhover.errors import SpecError
+from mjhover.errors import SpecError, require_non_negative, require_positive
 from mjhover.kinematics import WingKinematics
 from mjhover.model import BodyJoints
 from mjhover.orbit import HoverCycle
@@ -62,20 +62,6 @@ def action_to_kinematics(hover: WingKinematics, action: np.ndarray,
     return sides[0], sides[1]
 
 
-def _finite_positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value > 0):
-        raise SpecError(f"{name}: must be a positive finite number, got {value}")
-    return value
-
-
-def _finite_non_negative(name: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value >= 0):
-        raise SpecError(f"{name}: must be a finite number >= 0, got {value}")
-    return value
-
-
 class HoverTask:
     """Hold a flapping insect at the hover point of its limit cycle (see the module docstring).
 
@@ -97,12 +83,12 @@ class HoverTask:
         self.body = body
         self.hover = hover
         self.action_names = ACTIONS[body]
-        self.action_scale = np.radians(_finite_positive("action_scale_deg", action_scale_deg))
-        self.reset_noise_scale = _finite_non_negative("reset_noise_scale", reset_noise_scale)
+        self.action_scale = np.radians(require_positive("action_scale_deg", action_scale_deg))
+        self.reset_noise_scale = require_non_negative("reset_noise_scale", reset_noise_scale)
         self.weights = {"alive": float(alive_reward), "position": float(position_weight),
                         "attitude": float(attitude_weight), "ctrl": float(ctrl_weight)}
-        self.max_attitude = np.radians(_finite_positive("max_attitude_deg", max_attitude_deg))
-        self.max_position_error = _finite_positive("max_position_error_body_lengths",
+        self.max_attitude = np.radians(require_positive("max_attitude_deg", max_attitude_deg))
+        self.max_position_error = require_positive("max_position_error_body_lengths",
                                                    max_position_error_body_lengths)
         self.body_length = spec.body.length_mm
         self.U = reference_velocity(spec)

@@ -25,7 +25,7 @@ import numpy as np
 from scipy import optimize
 
 from mjhover import native
-from mjhover.errors import ConvergenceError, SpecError
+from mjhover.errors import ConvergenceError, require_positive
 from mjhover.kinematics import SIDES, WingKinematics, spec_kinematics
 from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec
@@ -157,6 +157,7 @@ def trim(spec_or_sim: InsectSpec | Simulator, initial: WingKinematics | None = N
     Raises :class:`ConvergenceError` (with the residual) if the solver fails or the residual
     stays above ``tolerance``, unless ``raise_on_failure`` is False.
     """
+    tolerance = require_positive("tolerance", tolerance)
     sim = spec_or_sim if isinstance(spec_or_sim, Simulator) else Simulator(spec_or_sim)
     base = initial or spec_kinematics(sim.spec)
     history: list[float] = []
@@ -216,7 +217,9 @@ def resolve_stroke_amplitude(spec: InsectSpec, min_deg: float = 107.0,
     upper = min(180.0, min_deg + 10.0)
     while excess(upper) > 0:
         if upper >= 180.0:
-            raise SpecError(f"kinematics.stroke_amplitude_deg: no amplitude in [{min_deg:g}, "
-                            f"180] trims with alpha <= {max_alpha_deg:g} deg")
+            raise ConvergenceError(
+                f"{spec.name}: no stroke amplitude in [{min_deg:g}, 180] deg trims with "
+                f"max(alpha_d, alpha_u) <= {max_alpha_deg:g} deg; at 180 deg the excess over "
+                f"{max_alpha_deg:g} deg is the residual", excess(upper))
         upper = min(180.0, upper + 10.0)
     return float(optimize.brentq(excess, min_deg, upper, xtol=tol_deg))
