@@ -63,16 +63,17 @@ def check_output_file(option: str, path: str | Path, suffixes: tuple[str, ...] =
     if not text or "\0" in text:
         raise SpecError(f"{option}: {text!r} is not a file name")
     out = Path(text)
-    if suffixes and out.suffix not in suffixes:
-        raise SpecError(f"{option}: {out.name!r} must end in {' or '.join(suffixes)}")
-    if out.is_dir():
-        raise SpecError(f"{option}: {text} is a directory; give a file name")
-    _check_writable_folder(option, out.parent, text)
+    shown = _shown(text)
     _check_name_lengths(option, out)
+    if suffixes and out.suffix not in suffixes:
+        raise SpecError(f"{option}: {_shown(out.name)!r} must end in {' or '.join(suffixes)}")
+    if out.is_dir():
+        raise SpecError(f"{option}: {shown} is a directory; give a file name")
+    _check_writable_folder(option, out.parent, shown)
     for source in inputs:
         if (out.exists() and source.exists() and out.samefile(source)) or (
                 out.resolve() == source.resolve()):
-            raise SpecError(f"{option}: {text} is the input spec file; choose another name")
+            raise SpecError(f"{option}: {shown} is the input spec file; choose another name")
     return out
 
 
@@ -82,11 +83,16 @@ def check_output_folder(option: str, path: str | Path) -> Path:
     if not text or "\0" in text:
         raise SpecError(f"{option}: {text!r} is not a folder name")
     out = Path(text)
-    if out.exists() and not out.is_dir():
-        raise SpecError(f"{option}: {text} exists and is not a folder")
     _check_name_lengths(option, out)
-    _check_writable_folder(option, out, text)
+    if out.exists() and not out.is_dir():
+        raise SpecError(f"{option}: {_shown(text)} exists and is not a folder")
+    _check_writable_folder(option, out, _shown(text))
     return out
+
+
+def _shown(text: str) -> str:
+    """A path as an error message shows it: long ones shortened in the middle."""
+    return text if len(text) <= 80 else f"{text[:38]}...{text[-38:]}"
 
 
 def _check_writable_folder(option: str, folder: Path, text: str) -> None:
@@ -105,7 +111,7 @@ def _check_writable_folder(option: str, folder: Path, text: str) -> None:
 def _check_name_lengths(option: str, path: Path) -> None:
     longest_name = max((len(part.encode()) for part in path.parts), default=0)
     if longest_name > NAME_MAX:
-        raise SpecError(f"{option}: a name in {str(path)[:60]}... is longer than {NAME_MAX} "
+        raise SpecError(f"{option}: a name in {_shown(str(path))} is longer than {NAME_MAX} "
                         "bytes")
     if len(str(path.absolute()).encode()) > PATH_MAX:
         raise SpecError(f"{option}: the path is longer than {PATH_MAX} bytes")

@@ -110,7 +110,10 @@ class HoverTask:
     def check_action(self, action: Any) -> np.ndarray:
         """The action as a float array, clipped to [-1, 1]; ValueError if it has the wrong
         shape or is not finite."""
-        a = np.asarray(action, dtype=float)
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"action: must be an array of numbers, got {action!r}") from None
         n = len(self.action_names)
         if a.shape != (n,):
             raise ValueError(f"action: expected shape ({n},) for a {self.body} body "

@@ -139,15 +139,17 @@ class TrimResult:
 
 
 def trim_residual(sim: Simulator, kinematics: WingKinematics) -> dict[str, float]:
-    """Non-dimensional trim residuals of the body-fixed cycle mean."""
+    """Non-dimensional trim residuals of the body-fixed cycle mean (not finite where the
+    weight is zero or overflows: :func:`trim` then reports no convergence)."""
     mean = cycle_mean(sim, kinematics)
-    weight = sim.weight
-    return {
-        "vertical_force_over_weight": float(mean.aero_force[2] / weight - 1.0),
-        "horizontal_force_over_weight": float(mean.aero_force[0] / weight),
-        "pitch_moment_over_weight_chord": float(
-            mean.pitch_moment / (weight * sim.spec.wing.mean_chord_mm)),
-    }
+    weight = np.float64(sim.weight)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return {
+            "vertical_force_over_weight": float(mean.aero_force[2] / weight - 1.0),
+            "horizontal_force_over_weight": float(mean.aero_force[0] / weight),
+            "pitch_moment_over_weight_chord": float(
+                mean.pitch_moment / (weight * sim.spec.wing.mean_chord_mm)),
+        }
 
 
 def trim(spec_or_sim: InsectSpec | Simulator, initial: WingKinematics | None = None,
