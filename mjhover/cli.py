@@ -25,21 +25,15 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
-from mjhover import __version__, native, plots
-from mjhover.bodystate import state_scales
+from mjhover import __version__
 from mjhover.errors import MjhoverError
-from mjhover.flight import simulate
 from mjhover.io import check_output_file, check_output_folder, dumps, safe_file_stem
-from mjhover.model import write_assets
-from mjhover.render import render_flight
-from mjhover.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec
-from mjhover.stability import Options, analyse
-from mjhover.text import format_stability, table
-from mjhover.trim import resolve_stroke_amplitude, trim
+
+# Each command imports the layers it needs when it runs, so that `mjhover --help` and
+# `mjhover info` start without MuJoCo's simulation stack, SciPy, matplotlib or imageio.
 
 
 class _Parser(argparse.ArgumentParser):
@@ -96,6 +90,9 @@ def _inputs(spec: InsectSpec) -> tuple[Path, ...]:
 
 
 def _cmd_trim(args: argparse.Namespace) -> int:
+    from mjhover.text import table
+    from mjhover.trim import resolve_stroke_amplitude, trim
+
     spec = load_spec(args.insect)
     if args.resolve_stroke_amplitude:
         amplitude = resolve_stroke_amplitude(spec)
@@ -121,6 +118,9 @@ def _cmd_trim(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from mjhover.flight import simulate
+    from mjhover.simulator import Simulator
+
     spec = load_spec(args.insect)
     if args.out is not None:
         check_output_file("--out", args.out, (".npz", ".csv"), _inputs(spec))
@@ -137,6 +137,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:
+    from mjhover.stability import Options, analyse
+    from mjhover.text import format_stability
+
     spec = load_spec(args.insect)
     folder = None if args.plot is None else check_output_folder("--plot", args.plot)
     options = Options(validate=args.validate, checks=not args.skip_checks,
@@ -148,6 +151,9 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     else:
         print(format_stability(report))
     if folder is not None:
+        from mjhover import plots
+        from mjhover.bodystate import state_scales
+
         stem = safe_file_stem(spec.name)
         written = [plots.exponent_plane(report, folder / f"{stem}_exponents.png")]
         run = result.orbit.period_run
@@ -162,6 +168,8 @@ def _cmd_stability(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
+    from mjhover.render import render_flight
+
     spec = load_spec(args.insect)
     check_output_file("--out", args.out, (".mp4", ".gif"), _inputs(spec))
     path = render_flight(spec, args.cycles, args.out, perturb=args.perturb,
@@ -171,6 +179,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
+    import mujoco
+
+    from mjhover import native
+
     print(f"mjhover {__version__}, MuJoCo {mujoco.__version__}")
     if native.library() is not None:
         print("aerodynamics backend: c (compiled mjcb_passive/mjcb_control, mjhover/_qsaero.c; "
@@ -183,6 +195,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_build_assets(args: argparse.Namespace) -> int:
+    from mjhover.model import write_assets
+
     for path in write_assets():
         print(f"wrote {path}")
     return 0
@@ -292,6 +306,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        import mujoco  # noqa: F401  (MuJoCo reads MUJOCO_GL when imported, and may refuse it)
+    except RuntimeError as exc:
+        if "MUJOCO_GL" not in str(exc):
+            raise
+        print(f"mjhover: error: MUJOCO_GL: {os.environ.get('MUJOCO_GL', '')!r} is not an "
+              "OpenGL backend MuJoCo knows; allowed egl, osmesa, glfw (Linux), cgl (macOS), "
+              "wgl (Windows), or unset", file=sys.stderr)
+        return 2
     with warnings.catch_warnings(), _termination_unwinds():
         warnings.showwarning = _one_line_warning   # catch_warnings restores it
         try:

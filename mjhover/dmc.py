@@ -12,6 +12,11 @@ rules the Gymnasium environment uses too: the same action mapping, start, non-di
 observation (here by part, as an OrderedDict), reward and episode end. One control step is
 one wingbeat; the action has the meaning of :class:`mjhover.hover_env.HoverEnv`'s and is
 applied phase-continuously.
+
+A flight MuJoCo flags (a bad acceleration or control: :mod:`mjhover.guard`) ends the episode
+as it does in Gymnasium, instead of raising dm_control's ``PhysicsError``. dm_control chooses
+its OpenGL backend once, on its first import, from ``MUJOCO_GL``: to render headless, set
+``MUJOCO_GL=egl`` before importing it.
 """
 
 from __future__ import annotations
@@ -19,11 +24,15 @@ from __future__ import annotations
 import collections
 
 import numpy as np
-from dm_control import mujoco
-from dm_control.mujoco import wrapper
-from dm_control.rl import control
-from dm_control.suite import base
 from dm_env import specs
+
+from mjhover.gl import quiet_backend_probe
+
+with quiet_backend_probe():   # dm_control picks its GL backend on its first import
+    from dm_control import mujoco
+    from dm_control.mujoco import wrapper
+    from dm_control.rl import control
+    from dm_control.suite import base
 
 from mjhover.callbacks import REGISTRY, compile_xml
 from mjhover.guard import DivergenceGuard
@@ -54,7 +63,8 @@ class Physics(mujoco.Physics):
         return physics
 
     def step(self, nstep: int = 1) -> None:
-        with REGISTRY.installed():
+        # the task's divergence guard ends a flagged episode, as the Gymnasium env does
+        with REGISTRY.installed(), self.suppress_physics_errors():
             super().step(nstep)
 
     def forward(self) -> None:
@@ -76,7 +86,7 @@ class HoverSuiteTask(base.Task):
     def __init__(self, spec: InsectSpec, body: BodyJoints, random=None, **task_kwargs):
         super().__init__(random=random)
         self.rules = HoverTask(spec, body, hover_cycle(spec, body), **task_kwargs)
-        self._guard: DivergenceGuard | None = None
+        self._guard: DivergenceGuard | None = None   # made by initialize_episode
         self._action = np.zeros(len(self.rules.action_names))   # the last action applied
 
     def initialize_episode(self, physics: Physics) -> None:
@@ -84,7 +94,7 @@ class HoverSuiteTask(base.Task):
         start = self.rules.initial_state(self.random)
         sim.set_kinematics(self.rules.hover.kinematics)
         sim.reset(start, time=0.0)
-        self._guard = DivergenceGuard(sim.data, sim.body_joints)
+        self._guard = self.rules.guard(sim.data)
         self._action = np.zeros(len(self.rules.action_names))
         super().initialize_episode(physics)
 
@@ -107,10 +117,7 @@ class HoverSuiteTask(base.Task):
         return float(sum(terms.values()))
 
     def get_termination(self, physics: Physics) -> float | None:
-        state = physics.body_state()
-        obs = self.rules.observation(state, physics.data.time)
-        diverged = self._guard is not None and self._guard.warned() is not None
-        return 0.0 if self.rules.terminated(state, obs) or diverged else None
+        return 0.0 if self.rules.terminated(physics.body_state(), self._guard) else None
 
 
 def load(insect: str, task: str = "hover", body: BodyJoints = "free",

@@ -101,7 +101,7 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
     sim.reset(start)
     d = sim.data
     every = max(1, sim.steps_per_wingbeat // samples_per_wingbeat)
-    guard = DivergenceGuard(d, sim.body_joints, max_attitude_deg)   # counters since reset
+    guard = DivergenceGuard(d, sim.body_joints, max_attitude_deg, from_reset=True)
     rows: list[np.ndarray] = []
     names = _column_names(sim)
     rows.append(_record(sim))

@@ -36,19 +36,22 @@ def warning_counts(d: mujoco.MjData) -> np.ndarray:
 
 
 class DivergenceGuard:
-    """Watches one MjData from now on (see the module docstring).
+    """Watches one MjData from now on, or since its last reset (see the module docstring).
 
     ``reason()`` says why the flight is no longer admissible, or None; ``check()`` raises
     :class:`~mjhover.errors.DivergenceError` with the time and the body state.
     """
 
     def __init__(self, d: mujoco.MjData, body_joints: BodyJoints,
-                 max_attitude_deg: float | None = None):
+                 max_attitude_deg: float | None = None, from_reset: bool = False):
         self.data = d
         self.body_joints = body_joints
         self.max_attitude = (None if max_attitude_deg is None else
                              np.radians(require_positive("max_attitude_deg", max_attitude_deg)))
-        self.start = warning_counts(d)
+        # from_reset: count every warning since the last mj_resetData (which zeroes the
+        # counters), those of the reset's own forward pass too
+        self.start = np.zeros(len(WATCHED_WARNINGS), dtype=int) if from_reset else (
+            warning_counts(d))
 
     def warned(self) -> str | None:
         """The first MuJoCo warning raised since the guard started, or None."""

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import sys
 from typing import Any, ClassVar
 
 import mujoco
@@ -13,19 +11,12 @@ from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 from mjhover.callbacks import REGISTRY
 from mjhover.errors import SpecError
-from mjhover.guard import DivergenceGuard
+from mjhover.gl import default_backend_chosen, display_available
 from mjhover.model import asset_path
 from mjhover.orbit import hover_cycle
 from mjhover.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec, resolve_insect
 from mjhover.task import HoverTask
-
-
-def display_available() -> bool:
-    """Whether an on-screen window can open (human rendering); False on a headless machine."""
-    if sys.platform in ("darwin", "win32"):
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 class HoverEnv(MujocoEnv, utils.EzPickle):
@@ -94,9 +85,10 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     :class:`mjhover.task.HoverTask`, shared with the dm_control task. An action of the wrong
     shape, or one that is not finite, is a ValueError.
 
-    Rendering works headless: with ``MUJOCO_GL`` unset Gymnasium's renderer tries GLFW, then
-    EGL, then OSMesa; set ``MUJOCO_GL=egl`` to choose EGL directly. ``human`` is offered only
-    where a display exists (on a headless machine GLFW would abort the process). Each
+    Rendering works headless: with ``MUJOCO_GL`` unset on Linux without a display, the first
+    frame is made with EGL (:mod:`mjhover.gl`); a ``MUJOCO_GL`` of the user's wins. ``human``
+    is offered only where a display exists (on a headless machine GLFW would abort the
+    process). Each
     environment owns its model, and the callback registry dispatches on it, so environments
     in one process never see each other's forces.
     """
@@ -131,7 +123,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         self.wingbeats_per_step = int(wingbeats_per_step)
         self.action_scale = self.task.action_scale
         self.period = self.sim.period
-        self.guard = DivergenceGuard(self.sim.data, body)
+        self.guard = self.task.guard(self.sim.data)
         n_frames = self.wingbeats_per_step * self.sim.steps_per_wingbeat
         dt_s = self.sim.timestep * n_frames * 1e-3
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / dt_s))}
@@ -168,7 +160,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         start = self.task.initial_state(self.np_random)
         self.sim.set_kinematics(self.hover.kinematics)
         self.sim.reset(start, time=0.0)
-        self.guard = DivergenceGuard(self.data, self.body)   # reset cleared the counters
+        self.guard = self.task.guard(self.data)
         return self._get_obs()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -180,7 +172,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         state = self.sim.body_state()
         obs = self.task.observation(state, self.data.time)
         terms = self.task.reward_terms(state, action)
-        terminated = self.task.terminated(state, obs) or self.guard.warned() is not None
+        terminated = self.task.terminated(state, self.guard)
         info = {**terms, **self.task.info(state, self.data.time)}
         if self.render_mode == "human":
             self.render()
@@ -188,6 +180,12 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
 
     def _get_obs(self) -> np.ndarray:
         return self.task.observation(self.sim.body_state(), self.data.time)
+
+    def render(self) -> np.ndarray | None:
+        """Gymnasium's rendering, with the GL backend of :mod:`mjhover.gl` for the first
+        frame (Gymnasium reads ``MUJOCO_GL`` when it makes its context)."""
+        with default_backend_chosen():
+            return super().render()
 
     def _get_reset_info(self) -> dict[str, float]:
         return {"wingbeats": 0.0}

@@ -14,17 +14,15 @@ same name. The body has planar sagittal joints (``x``, ``z`` slides and a ``pitc
 
 from __future__ import annotations
 
-import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-with warnings.catch_warnings():
-    # dm_control picks an OpenGL backend when mjcf is imported; with MUJOCO_GL unset on a
-    # machine without a display, GLFW warns that it has none. Nothing here renders.
-    warnings.filterwarnings("ignore", module="glfw")
+from mjhover.gl import quiet_backend_probe
+
+with quiet_backend_probe():   # dm_control picks its GL backend on import; nothing renders here
     from dm_control import mjcf
 
 from mjhover.io import write_text_atomic

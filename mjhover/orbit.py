@@ -17,12 +17,21 @@ keeps the lateral state at zero and checks it stays there.
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import numpy as np
 
 from mjhover import native
-from mjhover.bodystate import LATERAL, LONGITUDINAL, REDUCED, reference_velocity, state_scales
+from mjhover.bodystate import (
+    LATERAL,
+    LONGITUDINAL,
+    REDUCED,
+    nondimensional,
+    reference_velocity,
+    state_scales,
+)
 from mjhover.errors import ConvergenceError
 from mjhover.kinematics import WingKinematics
 from mjhover.model import BodyJoints
@@ -67,7 +76,10 @@ class OrbitResult:
         return REDUCED[self.sim.body_joints]
 
     def amplitudes(self) -> dict[str, float]:
-        """Half peak-to-peak oscillation of each body state over the cycle (sim. units)."""
+        """Half peak-to-peak oscillation of each body state over the cycle (sim. units); empty
+        for a failed result, which has no recorded period."""
+        if self.period_run is None:
+            return {}
         s = self.period_run.samples
         return {n: float(0.5 * (s[:, i].max() - s[:, i].min()))
                 for i, n in enumerate(self.period_run.names)}
@@ -77,6 +89,12 @@ class OrbitResult:
         k, f = self.kinematics, self.fixed_body_trim.kinematics
         amp = self.amplitudes()
         U, T = reference_velocity(self.sim.spec), self.sim.period
+        chord = self.sim.spec.wing.mean_chord_mm
+        amplitudes = {} if not amp else {
+            "u_over_U": amp["u"] / U, "w_over_U": amp["w"] / U, "q_times_T": amp["q"] * T,
+            "theta_deg": np.degrees(amp["theta"]), "x_mm": amp["x"], "z_mm": amp["z"],
+            "x_over_chord": amp["x"] / chord, "z_over_chord": amp["z"] / chord,
+        }
         return {
             "converged": self.success,
             "residual": self.residual,
@@ -86,12 +104,7 @@ class OrbitResult:
             "state_at_phase_0": {n: self.state[n] / s for n, s in
                                  zip(self.names, state_scales(self.sim.spec, self.names),
                                      strict=True)},
-            "amplitudes": {
-                "u_over_U": amp["u"] / U, "w_over_U": amp["w"] / U, "q_times_T": amp["q"] * T,
-                "theta_deg": np.degrees(amp["theta"]), "x_mm": amp["x"], "z_mm": amp["z"],
-                "x_over_chord": amp["x"] / self.sim.spec.wing.mean_chord_mm,
-                "z_over_chord": amp["z"] / self.sim.spec.wing.mean_chord_mm,
-            },
+            "amplitudes": amplitudes,
             "trim": {
                 "free_flight": {"alpha_down_deg": np.degrees(k.alpha_down),
                                 "alpha_up_deg": np.degrees(k.alpha_up),
@@ -118,10 +131,8 @@ def _residuals(sim: Simulator, zs: list[np.ndarray], base: WingKinematics,
 
 
 def _residual_of(sim: Simulator, z: np.ndarray, run: PeriodRun, lateral: bool) -> np.ndarray:
-    scales = state_scales(sim.spec, LONGITUDINAL)
-    end = np.array([run.end[n] for n in LONGITUDINAL]) / scales
-    U, T = reference_velocity(sim.spec), sim.period
-    drift = [run.end["x"] / (U * T), run.end["z"] / (U * T)]
+    end = nondimensional(run.end, LONGITUDINAL, state_scales(sim.spec, LONGITUDINAL))
+    drift = nondimensional(run.end, ("x", "z"), state_scales(sim.spec, ("x", "z")))
     res = np.concatenate([end - z[:4], drift, [run.mean_theta]])
     if lateral:   # 6 DoF: the symmetric orbit must not leave the sagittal plane
         lat = np.array([run.end[n] for n in LATERAL]) / state_scales(sim.spec, LATERAL)
@@ -173,10 +184,11 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
 
 @dataclass(frozen=True)
 class HoverCycle:
-    """A hover limit cycle: its kinematics and its body state at phase 0 (simulation units)."""
+    """A hover limit cycle: its kinematics and its body state at phase 0 (simulation units,
+    read-only: the cache shares it)."""
 
     kinematics: WingKinematics
-    state: dict[str, float]
+    state: Mapping[str, float]
     residual: float
 
 
@@ -193,7 +205,7 @@ def hover_cycle(spec: InsectSpec, body: BodyJoints, backend: str = "auto") -> Ho
 @functools.lru_cache(maxsize=HOVER_CACHE_SIZE)
 def _hover_cycle(spec: InsectSpec, body: BodyJoints, backend: str) -> HoverCycle:
     orbit = find_orbit(Simulator(spec, body, backend=backend))
-    return HoverCycle(kinematics=orbit.kinematics, state=dict(orbit.state),
+    return HoverCycle(kinematics=orbit.kinematics, state=MappingProxyType(dict(orbit.state)),
                       residual=orbit.residual)
 
 

@@ -62,7 +62,7 @@ def run_period(sim: Simulator, start: dict[str, float],
     d = sim.data if data is None else data
     apply_kinematics(sim, kinematics, d)
     sim.reset(start, time=0.0, data=d)
-    guard = DivergenceGuard(d, sim.body_joints)   # reset() cleared the warning counters
+    guard = DivergenceGuard(d, sim.body_joints, from_reset=True)
     n = sim.steps_per_wingbeat
     names = REDUCED[sim.body_joints] + POSITIONS[sim.body_joints]
     rows = []

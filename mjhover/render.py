@@ -1,14 +1,12 @@
 """Videos of hover flight from the tracking camera, rendered offscreen.
 
-The OpenGL backend is chosen when the first frame is requested, never at import: the user's
-``MUJOCO_GL`` wins; with none set, EGL on Linux without a display (``DISPLAY`` and
-``WAYLAND_DISPLAY`` unset), and MuJoCo's own default (GLFW, CGL on macOS) elsewhere.
+The OpenGL backend is chosen when the first frame is requested, never at import
+(:func:`mjhover.gl.gl_backend`): the user's ``MUJOCO_GL`` wins; with none set, EGL on Linux
+without a display, and MuJoCo's own default (GLFW, CGL on macOS) elsewhere.
 """
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 
 import imageio
@@ -18,6 +16,7 @@ import numpy as np
 from mjhover.bodystate import perturbation
 from mjhover.callbacks import REGISTRY
 from mjhover.errors import SpecError
+from mjhover.gl import gl_backend
 from mjhover.guard import DivergenceGuard
 from mjhover.io import atomic_write
 from mjhover.orbit import hover_cycle
@@ -25,16 +24,6 @@ from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec
 
 FORMATS = {".mp4": "FFMPEG", ".gif": "GIF"}
-
-
-def gl_backend() -> str:
-    """The OpenGL backend offscreen rendering uses: ``MUJOCO_GL`` if set, else ``"egl"`` on
-    Linux without a display, else ``"default"`` (MuJoCo's own choice)."""
-    chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if chosen:
-        return chosen
-    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    return "egl" if sys.platform.startswith("linux") and headless else "default"
 
 
 def _gl_context(width: int, height: int):
@@ -58,12 +47,16 @@ class OffscreenRenderer:
     def __init__(self, model: mujoco.MjModel, height: int, width: int):
         self.model = model
         self._gl = _gl_context(width, height)
-        self._gl.make_current()
-        self._scene = mujoco.MjvScene(model, maxgeom=10000)
-        self._option = mujoco.MjvOption()
-        self._camera = mujoco.MjvCamera()
-        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        try:
+            self._gl.make_current()
+            self._scene = mujoco.MjvScene(model, maxgeom=10000)
+            self._option = mujoco.MjvOption()
+            self._camera = mujoco.MjvCamera()
+            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        except BaseException:
+            self._gl.free()
+            raise
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._pixels = np.empty((height, width, 3), dtype=np.uint8)
 
@@ -117,7 +110,7 @@ def render_flight(spec: InsectSpec, wingbeats: float, out: str | Path,
         start[key] = start.get(key, 0.0) + value
     sim.set_kinematics(hover.kinematics)
     sim.reset(start)
-    guard = DivergenceGuard(sim.data, "free")
+    guard = DivergenceGuard(sim.data, "free", from_reset=True)
     model = sim.model
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)

@@ -69,6 +69,10 @@ class Simulator:
         self.model = compile_xml(model_xml(spec, body_joints, integrator)) if model is None \
             else model
         self.data = mujoco.MjData(self.model) if data is None else data
+        free = self.model.njnt > 0 and self.model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
+        if free != (body_joints == "free"):
+            raise ValueError(f"body_joints: {body_joints!r} does not match the model, whose "
+                             f"body has {'a free joint' if free else 'planar joints'}")
         self.handler = attach(self.model, spec, aerodynamics, backend)
         self.period = self.handler.period
         self.timestep = float(self.model.opt.timestep)

@@ -15,10 +15,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from mjhover.bodystate import REDUCED, reference_velocity, state_scales
 from mjhover.errors import SpecError, require_non_negative, require_positive
+from mjhover.guard import DivergenceGuard
 from mjhover.kinematics import WingKinematics
 from mjhover.model import BodyJoints
 from mjhover.orbit import HoverCycle
@@ -37,7 +39,6 @@ OBSERVATION_PARTS = {
     "planar": {"position_error": ("x", "z"), "velocity": ("u", "w"), "attitude": ("theta",),
                "rates": ("q",), "phase": ("sin", "cos")},
 }
-REWARD_TERMS = ("reward_alive", "reward_position", "reward_attitude", "reward_ctrl")
 
 
 def action_to_kinematics(hover: WingKinematics, action: np.ndarray,
@@ -87,7 +88,7 @@ class HoverTask:
         self.reset_noise_scale = require_non_negative("reset_noise_scale", reset_noise_scale)
         self.weights = {"alive": float(alive_reward), "position": float(position_weight),
                         "attitude": float(attitude_weight), "ctrl": float(ctrl_weight)}
-        self.max_attitude = np.radians(require_positive("max_attitude_deg", max_attitude_deg))
+        self.max_attitude_deg = require_positive("max_attitude_deg", max_attitude_deg)
         self.max_position_error = require_positive("max_position_error_body_lengths",
                                                    max_position_error_body_lengths)
         self.body_length = spec.body.length_mm
@@ -165,12 +166,14 @@ class HoverTask:
             "reward_ctrl": -self.weights["ctrl"] * float(action @ action),
         }
 
-    def terminated(self, state: dict[str, float], observation: np.ndarray) -> bool:
-        """Whether the episode ends: non-finite state, attitude or position beyond limits."""
-        att = self.attitude(state)
-        tilt = att[:2] if self.body == "free" else att   # roll and pitch, not heading
-        return bool(not np.all(np.isfinite(observation))
-                    or np.max(np.abs(tilt)) > self.max_attitude
+    def guard(self, d: mujoco.MjData) -> DivergenceGuard:
+        """The divergence guard of an episode on ``d``, counting from its reset: MuJoCo's
+        warnings, a state that is not finite, |pitch| or |roll| beyond ``max_attitude_deg``."""
+        return DivergenceGuard(d, self.body, self.max_attitude_deg, from_reset=True)
+
+    def terminated(self, state: dict[str, float], guard: DivergenceGuard) -> bool:
+        """Whether the episode ends: the guard objects, or the position left its limit."""
+        return bool(guard.reason(state) is not None
                     or np.linalg.norm(self.position_error(state)) > self.max_position_error)
 
     def info(self, state: dict[str, float], time_ms: float) -> dict[str, float]:

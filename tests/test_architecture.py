@@ -50,11 +50,24 @@ def run_python(code: str, **env: str | None) -> subprocess.CompletedProcess:
 
 
 def test_importing_mjhover_sets_nothing_global():
-    code = ("import os, sys, mjhover, mjhover.cli, mjhover.plots, mjhover.render; "
+    """No environment variable (Gymnasium's own, set when it is imported, aside), no pyplot."""
+    code = ("import os, sys, gymnasium; before = dict(os.environ); "
+            "import mjhover, mjhover.cli, mjhover.plots, mjhover.render, mjhover.dmc; "
+            "print(sorted(set(os.environ.items()) ^ set(before.items()))); "
             "print(os.environ.get('MUJOCO_GL')); print('matplotlib.pyplot' in sys.modules)")
     proc = run_python(code, MUJOCO_GL=None)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["None", "False"]
+    assert proc.stdout.split() == ["[]", "None", "False"]
+
+
+def test_the_gymnasium_env_renders_headless_when_the_user_chose_nothing():
+    code = ("import gymnasium as gym, mjhover, os; "
+            "env = gym.make('mjhover/DroneflyHoverPlanar-v0', render_mode='rgb_array'); "
+            "env.reset(seed=0); frame = env.render(); "
+            "print(frame.shape, round(float(frame.std()), 1) > 5, os.environ.get('MUJOCO_GL'))")
+    proc = run_python(code, MUJOCO_GL=None, DISPLAY=None, WAYLAND_DISPLAY=None)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["(480,", "480,", "3)", "True", "None"]
 
 
 def test_headless_rendering_picks_egl_when_the_user_chose_nothing(tmp_path):
@@ -165,3 +178,11 @@ def test_no_file_refers_outside_the_repository():
              if p.resolve() != this_file and not p.is_relative_to(ROOT / ".ci")
              for m in outside.finditer(p.read_text(encoding="utf-8", errors="replace"))]
     assert not found, found
+
+
+def test_the_dm_control_physics_flies_its_own_model(specs):
+    import mjhover.dmc as dmc
+
+    env = dmc.load("dronefly", "hover", body="planar")
+    physics = env.physics
+    assert physics.sim.model is physics.model.ptr and physics.sim.data is physics.data.ptr

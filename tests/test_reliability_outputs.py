@@ -7,6 +7,7 @@ stdout is one line; a MUJOCO_GL MuJoCo refuses is one line.
 
 from __future__ import annotations
 
+import importlib
 import os
 import shutil
 import signal
@@ -31,8 +32,9 @@ def no_work(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("the work started before the output was checked")
 
-    for name in ("simulate", "analyse", "render_flight", "Simulator"):
-        monkeypatch.setattr(cli, name, forbidden)
+    for module, name in (("flight", "simulate"), ("stability", "analyse"),
+                         ("render", "render_flight"), ("simulator", "Simulator")):
+        monkeypatch.setattr(importlib.import_module(f"mjhover.{module}"), name, forbidden)
 
 
 def one_error_line(capsys) -> str:
