@@ -42,6 +42,26 @@ def test_the_layers_contract_names_every_module():
     assert listed == modules
 
 
+def test_the_readme_architecture_is_the_contract():
+    """The README lists the layers of pyproject.toml's contract, in order, as they are."""
+    import tomllib
+
+    (contract,) = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"][
+        "contracts"]
+    expected = [" | ".join(n.strip() for n in layer.split("|")) for layer in contract["layers"]]
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index("    presentation  "):text.index("Each line is one layer")]
+    layers, pending = [], ""
+    for line in block.splitlines():
+        names = line[18:47].strip()
+        if names:
+            pending = f"{pending} {names}"
+            if not names.endswith("|"):
+                layers.append(" ".join(pending.split()))
+                pending = ""
+    assert layers == expected
+
+
 def run_python(code: str, **env: str | None) -> subprocess.CompletedProcess:
     environ = {k: v for k, v in os.environ.items() if k not in env}
     environ.update({k: v for k, v in env.items() if v is not None})
