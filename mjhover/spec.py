@@ -16,6 +16,8 @@ wherever a built-in name is accepted, a path to a spec file is accepted too.
 from __future__ import annotations
 
 import math
+import os
+import re
 import tomllib
 from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
@@ -35,60 +37,121 @@ COEFFICIENT_SETS = (
 ADDED_MASS_MODELS = ("body_fixed", "none")
 
 
+# MuJoCo's compiler (user_objects.cc) refuses a <inertial fullinertia> whose smallest
+# eigenvalue is below mjEPS = 1e-14 and a moving body whose mass or principal inertia is below
+# mjMINVAL = 1e-15, in the model's units: mg and mg mm^2 here.
+MUJOCO_MIN_FULLINERTIA = 1e-14
+#: The smallest wing inertia a spec may give, with a factor 2 margin on MuJoCo's limit.
+MIN_WING_INERTIA_MG_MM2 = 2 * MUJOCO_MIN_FULLINERTIA
+#: The wing is a plate of this thickness (fraction of R); its inertia about the chord and the
+#: span is at least m_wing (WING_THICKNESS_OVER_R R)^2 / 12 (docs/reference-model.md#62-wing-mass).
+WING_THICKNESS_OVER_R = 0.005
+#: Beta planform shape parameters (p, q) a spec may give (docs/reference-model.md#61-planform).
+BETA_SHAPE_RANGE = (0.5, 20.0)
+#: Mean chord over wing length a spec may give.
+CHORD_OVER_LENGTH_RANGE = (0.02, 1.5)
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
+MAX_PATH_CHARS = 4096
+MAX_SPEC_BYTES = 1 << 20
+
+
 def _field(
     lo: float | None = None,
     hi: float | None = None,
     *,
-    lo_open: bool = True,
+    lo_open: bool = False,
     hi_open: bool = False,
     kind: type = float,
     choices: tuple[str, ...] | None = None,
     default: Any = MISSING,
+    unit: str = "",
     doc: str = "",
+    why: str = "",
+    max_len: int = 200,
+    pattern: re.Pattern[str] | None = None,
+    multiline: bool = False,
 ) -> Any:
-    """Dataclass field carrying its validation range (``lo``/``hi``; open or closed ends)."""
+    """Dataclass field carrying its validation range (``lo``/``hi``; open or closed ends),
+    its unit, what it is (``doc``) and why the range is what it is (``why``)."""
     meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "kind": kind,
-            "choices": choices, "doc": doc}
+            "choices": choices, "unit": unit, "doc": doc, "why": why, "max_len": max_len,
+            "pattern": pattern, "multiline": multiline}
     return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True, kw_only=True)
 class InsectInfo:
-    name: str = _field(kind=str, doc="short name")
-    species: str = _field(kind=str, default="", doc="Latin name")
-    description: str = _field(kind=str, default="", doc="free text")
+    name: str = _field(kind=str, max_len=64, pattern=NAME_PATTERN, doc="short name",
+                       why="used in file names (plots, models): letters, digits, _ and -, "
+                           "starting with a letter or digit, 1 to 64 characters")
+    species: str = _field(kind=str, default="", doc="Latin name",
+                          why="free text without control characters, at most 200 characters")
+    description: str = _field(kind=str, default="", max_len=2000, multiline=True,
+                              doc="free text",
+                              why="no control characters but tab and newline, at most 2000 "
+                                  "characters")
 
 
 @dataclass(frozen=True, kw_only=True)
 class BodySpec:
     """Body (thorax + abdomen) as one solid ellipsoid, in mg and mm."""
 
-    mass_mg: float = _field(0, None, doc="total mass of the insect, wings included")
-    length_mm: float = _field(0, None, doc="body length (ellipsoid major axis)")
-    diameter_mm: float = _field(0, None, doc="body diameter (ellipsoid minor axes)")
+    mass_mg: float = _field(
+        1e-4, 1e5, unit="mg", doc="total mass of the insect, wings included",
+        why="the smallest flyers (fairyflies, about 1e-3 mg) to the heaviest (goliath "
+            "beetles, about 50 g), a factor 2 to 10 beyond")
+    length_mm: float = _field(
+        0.05, 500, unit="mm", doc="body length (ellipsoid major axis)",
+        why="fairyflies (0.15 mm) to the longest flyers (stick insects, about 300 mm) with "
+            "margins")
+    diameter_mm: float = _field(
+        0.01, 200, unit="mm", doc="body diameter (ellipsoid minor axes)",
+        why="a slender abdomen of the smallest insects to a broad beetle; at most "
+            "body.length_mm (checked)")
     wing_root_offset_body_lengths: float = _field(
-        0, 1, lo_open=False, hi_open=True,
-        doc="distance l1 from the body CoM to the wing roots along the body axis")
+        -0.5, 0.5, lo_open=True, hi_open=True, unit="body lengths",
+        doc="distance l1 from the body CoM to the wing roots along the body axis "
+            "(positive forward)",
+        why="the roots sit on the body, ahead of or behind the centre of mass: |l1| < L/2")
     wing_root_separation_mm: float = _field(
-        0, None, lo_open=False, doc="lateral distance between the two wing roots")
+        0, 500, unit="mm", doc="lateral distance between the two wing roots",
+        why="0 (roots on the axis) up to the longest body; no effect on longitudinal motion")
 
 
 @dataclass(frozen=True, kw_only=True)
 class WingSpec:
     """One wing: planform (Ellington beta distribution) and mass distribution."""
 
-    length_mm: float = _field(0, None, doc="wing length R")
-    mean_chord_mm: float = _field(0, None, doc="mean chord c; area of one wing S = R c")
-    mass_mg: float = _field(0, None, doc="mass of one wing")
-    r2_over_R: float = _field(0, 1, hi_open=True, doc="radius of the 2nd moment of area")
+    length_mm: float = _field(
+        0.05, 300, unit="mm", doc="wing length R",
+        why="fairyflies (about 0.1 mm) to the largest wingspans (about 300 mm, R 150 mm), "
+            "with margins")
+    mean_chord_mm: float = _field(
+        0.001, 450, unit="mm", doc="mean chord c; area of one wing S = R c",
+        why="bristled fairyfly blades to broad butterfly wings; c/R in [0.02, 1.5] (checked)")
+    mass_mg: float = _field(
+        1e-8, 3.3e4, unit="mg", doc="mass of one wing",
+        why="fairyfly wings (about 1e-6 mg) to a third of the heaviest insect; less than the "
+            "body without wings and above MuJoCo's inertia floor (checked)")
+    r2_over_R: float = _field(
+        0.3, 0.78, unit="R", doc="radius of the 2nd moment of area",
+        why="real wings lie near 0.5 to 0.6; every value here has a beta planform with p, q "
+            "in [0.5, 20] for some r1/R (checked for the r1/R given)")
     r1_over_R: float = _field(
-        0, 1, hi_open=True, default=None,
-        doc="radius of the 1st moment of area; default r2/R = 0.929 (r1/R)^0.732")
+        0.25, 0.75, default=None, unit="R",
+        doc="radius of the 1st moment of area; default r2/R = 0.929 (r1/R)^0.732",
+        why="real wings lie near 0.4 to 0.55; every value here has a beta planform with p, q "
+            "in [0.5, 20] for some r2/R (checked)")
     mass_centre_over_R: float = _field(
-        1 / 3, 2 / 3, lo_open=False, doc="spanwise wing mass centre (linear density)")
+        1 / 3, 2 / 3, unit="R", doc="spanwise wing mass centre (linear density)",
+        why="a linear density that stays non-negative puts its centre within [R/3, 2R/3]")
     pitch_axis_chord: float = _field(
-        0, 1, hi_open=True, doc="pitch axis behind the leading edge, fraction of chord")
-    n_strips: int = _field(1, 200, lo_open=False, kind=int, doc="blade-element strips")
+        0, 1, lo_open=True, hi_open=True, unit="chord",
+        doc="pitch axis behind the leading edge, fraction of chord",
+        why="the axis lies inside the chord")
+    n_strips: int = _field(1, 200, kind=int, unit="", doc="blade-element strips",
+                           why="at least one strip; beyond 200 the sums no longer change "
+                               "and the model grows")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -96,18 +159,34 @@ class KinematicsSpec:
     """Wing kinematics (docs/reference-model.md#1-wing-kinematics); alpha and phi_bar are
     trim initial guesses."""
 
-    frequency_hz: float = _field(0, None, doc="wingbeat frequency n")
-    stroke_amplitude_deg: float = _field(0, 180, doc="peak-to-peak stroke amplitude Phi")
+    frequency_hz: float = _field(
+        0.5, 5000, unit="Hz", doc="wingbeat frequency n",
+        why="large butterflies and moths (about 5 Hz) to midges (about 1000 Hz), with margins")
+    stroke_amplitude_deg: float = _field(
+        10, 180, unit="deg", doc="peak-to-peak stroke amplitude Phi",
+        why="mosquitoes (about 40 deg) to wings clapping at both reversals (180 deg)")
     stroke_plane_angle_deg: float = _field(
-        -90, 90, lo_open=False, doc="stroke plane tilt from horizontal at the reference attitude")
-    body_angle_deg: float = _field(-90, 90, lo_open=False, doc="body axis angle chi")
-    rotation_fraction: float = _field(0, 0.5, doc="wing flip duration, fraction of a period")
+        -90, 90, unit="deg", doc="stroke plane tilt from horizontal at the reference attitude",
+        why="a tilt beyond 90 deg is the same plane flipped")
+    body_angle_deg: float = _field(-90, 90, unit="deg", doc="body axis angle chi",
+                                   why="nose up or down, at most vertical")
+    rotation_fraction: float = _field(
+        0.05, 0.5, unit="period", doc="wing flip duration, fraction of a period",
+        why="insects flip over 10 to 40 % of a period; two flips fill the period at 0.5")
     rotation_timing: float = _field(
-        -0.25, 0.25, hi_open=True, default=0.0,
-        doc="flip centre after the reversal, fraction of a period (0: symmetric)")
-    alpha_down_deg: float = _field(0, 90, hi_open=True, doc="initial mid-downstroke alpha")
-    alpha_up_deg: float = _field(0, 90, hi_open=True, doc="initial mid-upstroke alpha")
-    mean_stroke_angle_deg: float = _field(-90, 90, hi_open=True, doc="initial phi_bar")
+        -0.25, 0.25, hi_open=True, default=0.0, unit="period",
+        doc="flip centre after the reversal, fraction of a period (0: symmetric)",
+        why="a quarter period either way puts the flip at mid-stroke")
+    alpha_down_deg: float = _field(0, 90, lo_open=True, hi_open=True, unit="deg",
+                                   doc="initial mid-downstroke alpha",
+                                   why="trim's initial guess: a positive angle of attack")
+    alpha_up_deg: float = _field(0, 90, lo_open=True, hi_open=True, unit="deg",
+                                 doc="initial mid-upstroke alpha",
+                                 why="trim's initial guess: a positive angle of attack")
+    mean_stroke_angle_deg: float = _field(-90, 90, lo_open=True, hi_open=True, unit="deg",
+                                          doc="initial phi_bar",
+                                          why="trim's initial guess: the stroke stays beside "
+                                              "the body")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,25 +194,35 @@ class AeroSpec:
     """Quasi-steady blade-element aerodynamics
     (docs/reference-model.md#2-quasi-steady-aerodynamics)."""
 
-    coefficients: str = _field(kind=str, choices=COEFFICIENT_SETS, doc="C_L, C_D set")
-    air_density_kg_m3: float = _field(0, None, doc="air density rho")
+    coefficients: str = _field(kind=str, choices=COEFFICIENT_SETS, doc="C_L, C_D set",
+                               why="the measured sets mjhover implements")
+    air_density_kg_m3: float = _field(
+        0.01, 20, unit="kg/m^3", doc="air density rho",
+        why="air at 30 km altitude (0.018) to dense gases such as SF6 (6) with margins; sea "
+            "level 1.225")
     centre_of_pressure_chord: float = _field(
-        0, 1, hi_open=True, doc="point of action of translational and rotational forces")
-    rotational_force: bool = _field(kind=bool, doc="include the Sane & Dickinson term")
-    added_mass: str = _field(kind=str, choices=ADDED_MASS_MODELS, doc="added-mass model")
-    # below 1e-6 a regularised sign is a step, and 1/eps overflows near 1e-308
-    lift_sign_eps: float = _field(1e-6, 1, lo_open=False,
-                                  doc="tanh width on cos/sin of the angle of attack")
+        0, 1, lo_open=True, hi_open=True, unit="chord",
+        doc="point of action of translational and rotational forces",
+        why="the point lies inside the chord")
+    rotational_force: bool = _field(kind=bool, doc="include the Sane & Dickinson term",
+                                    why="true or false")
+    added_mass: str = _field(kind=str, choices=ADDED_MASS_MODELS, doc="added-mass model",
+                             why="the models mjhover implements")
+    lift_sign_eps: float = _field(
+        1e-6, 1, unit="", doc="tanh width on cos/sin of the angle of attack",
+        why="below 1e-6 a regularised sign is a step (and 1/eps overflows near 1e-308)")
     rotation_sign_eps_over_U: float = _field(
-        1e-6, 1, lo_open=False,
-        doc="tanh width on the chordwise velocity, in units of U = 2 Phi n r2")
+        1e-6, 1, unit="U", doc="tanh width on the chordwise velocity, in units of U = 2 Phi n r2",
+        why="below 1e-6 a regularised sign is a step (and 1/eps overflows near 1e-308)")
 
 
 @dataclass(frozen=True, kw_only=True)
 class SimulationSpec:
-    steps_per_wingbeat: int = _field(20, 100000, lo_open=False, kind=int,
-                                     doc="MuJoCo timesteps per wingbeat")
-    gravity_m_s2: float = _field(0, None, lo_open=False, doc="gravitational acceleration")
+    steps_per_wingbeat: int = _field(
+        20, 100000, kind=int, doc="MuJoCo timesteps per wingbeat",
+        why="RK4 needs about 20 steps to follow a flip; beyond 1e5 one wingbeat takes seconds")
+    gravity_m_s2: float = _field(0, 50, unit="m/s^2", doc="gravitational acceleration",
+                                 why="weightless to about 5 g (centrifuge experiments)")
 
 
 SECTIONS: dict[str, type] = {
@@ -187,10 +276,15 @@ class InsectSpec:
         """Copy with some dotted keys replaced (``{"kinematics.stroke_amplitude_deg": 110}``),
         validated like a spec file."""
         raw = self.to_dict()
+        if not isinstance(overrides, dict):
+            raise SpecError(f"overrides: must be a dict of dotted keys, got {_show(overrides)}")
         for key, value in overrides.items():
+            if not isinstance(key, str):
+                raise SpecError(f"{_show(key)}: a key must be a string like 'wing.mass_mg'")
             section, _, name = key.partition(".")
             if section not in raw or not name:
-                raise SpecError(f"{key}: unknown key; sections are {', '.join(SECTIONS)}")
+                raise SpecError(f"{_show_key(key)}: unknown key; sections are "
+                                f"{', '.join(SECTIONS)}")
             raw[section][name] = value
         return spec_from_dict(raw, origin=str(self.path or self.name), sources=self.sources)
 
@@ -219,31 +313,94 @@ def _range_text(meta: dict[str, Any]) -> str:
     return f"{left}{lo_s}, {hi_s}{right}"
 
 
+def _show(value: Any, limit: int = 40) -> str:
+    """A short one-line text of a user value for an error message: never recurses into a
+    container (a deeply nested array has no repr) and never prints a 400-digit number."""
+    if isinstance(value, bool) or value is None:
+        return repr(value)
+    if isinstance(value, int):
+        digits = len(str(abs(value))) if abs(value) < 10 ** limit else None
+        if digits is None:
+            return f"{'-' if value < 0 else ''}<an integer of more than {limit} digits>"
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        text = repr(value[:limit])
+        return text if len(value) <= limit else f"{text[:-1]}...' ({len(value)} characters)"
+    if isinstance(value, list | tuple):
+        return f"an array of {len(value)} items"
+    if isinstance(value, dict):
+        return f"a table of {len(value)} entries"
+    return f"a {type(value).__name__}"
+
+
+def _show_key(key: Any) -> str:
+    """A key as the message names it: as is when it is a short printable name."""
+    if isinstance(key, str) and key.isprintable() and 0 < len(key) <= 80:
+        return key
+    return _show(key, 80)
+
+
+def _show_path(text: str) -> str:
+    if text.isprintable() and len(text) <= 200:
+        return text
+    return _show(text, 200)
+
+
+def _to_float(key: str, value: Any, meta: dict[str, Any]) -> float:
+    try:
+        return float(value)
+    except OverflowError:   # an integer beyond the doubles
+        raise SpecError(f"{key}: {_show(value)} is outside the allowed range "
+                        f"{_range_text(meta)}") from None
+
+
+def _check_string(key: str, value: Any, meta: dict[str, Any]) -> str:
+    if not isinstance(value, str):
+        raise SpecError(f"{key}: must be a string, got {_show(value)}")
+    choices = meta["choices"]
+    if choices is not None:
+        if value not in choices:
+            raise SpecError(f"{key}: {_show(value)} is not one of {', '.join(choices)}")
+        return value
+    if len(value) > meta["max_len"]:
+        raise SpecError(f"{key}: {len(value)} characters; allowed at most {meta['max_len']}")
+    allowed = "\t\n" if meta["multiline"] else ""
+    bad = next((ch for ch in value if not ch.isprintable() and ch not in allowed), None)
+    if bad is not None:
+        what = "a NUL character" if bad == "\0" else f"the control character {bad!r}"
+        raise SpecError(f"{key}: contains {what}; allowed printable text"
+                        + (", tab and newline" if allowed else ""))
+    pattern = meta["pattern"]
+    if pattern is not None and not pattern.fullmatch(value):
+        raise SpecError(f"{key}: {_show(value)} is not a name of 1 to 64 letters, digits, "
+                        "'_' or '-' starting with a letter or digit")
+    return value
+
+
 def _check_value(key: str, value: Any, meta: dict[str, Any]) -> Any:
     kind = meta["kind"]
     if kind is bool:
         if not isinstance(value, bool):
-            raise SpecError(f"{key}: must be true or false, got {value!r}")
+            raise SpecError(f"{key}: must be true or false, got {_show(value)}")
         return value
     if kind is str:
-        if not isinstance(value, str):
-            raise SpecError(f"{key}: must be a string, got {value!r}")
-        choices = meta["choices"]
-        if choices is not None and value not in choices:
-            raise SpecError(f"{key}: {value!r} is not one of {', '.join(choices)}")
-        return value
+        return _check_string(key, value, meta)
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise SpecError(f"{key}: must be a number, got {value!r}")
-    if kind is int and not float(value).is_integer():
-        raise SpecError(f"{key}: must be an integer, got {value!r}")
-    number = float(value)
+        raise SpecError(f"{key}: must be a number, got {_show(value)}; allowed "
+                        f"{_range_text(meta)}")
+    number = _to_float(key, value, meta)
     if not math.isfinite(number):
-        raise SpecError(f"{key}: must be finite, got {value!r}; allowed {_range_text(meta)}")
+        raise SpecError(f"{key}: must be finite, got {_show(value)}; allowed {_range_text(meta)}")
+    if kind is int and not number.is_integer():
+        raise SpecError(f"{key}: must be an integer, got {_show(value)}; allowed "
+                        f"{_range_text(meta)}")
     lo, hi = meta["lo"], meta["hi"]
     bad_lo = lo is not None and (number <= lo if meta["lo_open"] else number < lo)
     bad_hi = hi is not None and (number >= hi if meta["hi_open"] else number > hi)
     if bad_lo or bad_hi:
-        raise SpecError(f"{key}: {value!r} is outside the allowed range {_range_text(meta)}")
+        raise SpecError(f"{key}: {_show(value)} is outside the allowed range {_range_text(meta)}")
     return int(number) if kind is int else number
 
 
@@ -253,105 +410,235 @@ def _unwrap(key: str, raw: Any, sources: dict[str, Source]) -> Any:
         return raw
     unknown = set(raw) - {"value", "tag", "source"}
     if unknown:
-        raise SpecError(f"{key}: unknown entries {sorted(unknown)}; allowed value, tag, source")
+        shown = ", ".join(_show_key(k) for k in sorted(unknown, key=repr)[:5])
+        raise SpecError(f"{key}: unknown entries {shown}; allowed value, tag, source")
     if "value" not in raw:
         raise SpecError(f"{key}: an inline table needs a 'value'")
     tag = raw.get("tag", "")
-    if tag and tag not in TAGS:
-        raise SpecError(f"{key}.tag: {tag!r} is not one of {', '.join(TAGS)}")
+    if not isinstance(tag, str) or (tag and tag not in TAGS):
+        raise SpecError(f"{key}.tag: {_show(tag)} is not one of {', '.join(TAGS)}")
+    source = raw.get("source", "")
+    _check_string(f"{key}.source", source, _SOURCE_META)
     if tag:
-        sources[key] = Source(tag=tag, source=str(raw.get("source", "")))
+        sources[key] = Source(tag=tag, source=source)
     return raw["value"]
+
+
+_SOURCE_META = {"choices": None, "max_len": 2000, "multiline": False, "pattern": None}
 
 
 def spec_from_dict(
     data: dict[str, Any], origin: str = "<dict>", sources: dict[str, Source] | None = None
 ) -> InsectSpec:
-    """Validate a parsed spec (sections of key/value pairs) and build an InsectSpec."""
+    """Validate a parsed spec (sections of key/value pairs) and build an InsectSpec.
+
+    All missing sections and keys are reported at once, in one line; any other problem is
+    reported for the first field that has it.
+    """
     sources = dict(sources or {})
+    path = Path(origin) if isinstance(origin, str) and origin.endswith(".toml") else None
+    origin = _show_path(str(origin))
     if not isinstance(data, dict):
         raise SpecError(f"{origin}: a spec must be a table of sections")
     unknown = set(data) - set(SECTIONS)
     if unknown:
-        raise SpecError(f"{sorted(unknown)[0]}: unknown section; allowed {', '.join(SECTIONS)}")
-    built: dict[str, Any] = {}
+        raise SpecError(f"{_show_key(sorted(unknown, key=repr)[0])}: unknown section; "
+                        f"allowed {', '.join(SECTIONS)}")
+    missing: list[str] = []
     for section, cls in SECTIONS.items():
         table = data.get(section)
         if table is None:
-            raise SpecError(f"[{section}]: missing section in {origin}")
+            missing.append(f"[{section}]")
+            continue
         if not isinstance(table, dict):
-            raise SpecError(f"[{section}]: must be a table")
+            raise SpecError(f"[{section}]: must be a table, got {_show(table)}")
         allowed = {f.name: f for f in fields(cls)}
         extra = set(table) - set(allowed)
         if extra:
-            key = f"{section}.{sorted(extra)[0]}"
+            key = f"{section}.{_show_key(sorted(extra, key=repr)[0])}"
             raise SpecError(f"{key}: unknown key; allowed keys are {', '.join(allowed)}")
+        missing += [f"{section}.{name}" for name, f in allowed.items()
+                    if name not in table and f.default is MISSING]
+    if len(missing) == 1 and missing[0].startswith("["):
+        raise SpecError(f"{missing[0]}: missing section in {origin}")
+    if len(missing) == 1:
+        section, name = missing[0].split(".")
+        doc = {f.name: f for f in fields(SECTIONS[section])}[name].metadata["doc"]
+        raise SpecError(f"{missing[0]}: missing key ({doc}) in {origin}")
+    if missing:
+        raise SpecError(f"{len(missing)} missing sections and keys in {origin}: "
+                        f"{', '.join(missing)}")
+    built: dict[str, Any] = {}
+    for section, cls in SECTIONS.items():
+        table = data[section]
         kwargs = {}
-        for name, f in allowed.items():
-            key = f"{section}.{name}"
-            if name not in table:
-                if f.default is MISSING:
-                    raise SpecError(f"{key}: missing key ({f.metadata['doc']})")
-                kwargs[name] = f.default
+        for f in fields(cls):
+            key = f"{section}.{f.name}"
+            if f.name not in table:
+                kwargs[f.name] = f.default
                 continue
-            value = _unwrap(key, table[name], sources)
-            kwargs[name] = _check_value(key, value, f.metadata)
+            value = _unwrap(key, table[f.name], sources)
+            kwargs[f.name] = _check_value(key, value, f.metadata)
         built[section] = cls(**kwargs)
-    spec = InsectSpec(**built, sources=sources,
-                      path=Path(origin) if origin.endswith(".toml") else None)
+    spec = InsectSpec(**built, sources=sources, path=path)
     _check_consistency(spec)
     return spec
 
 
+def beta_shape(r1_over_R: float, r2_over_R: float) -> tuple[float, float]:
+    """Shape parameters (p, q) of Ellington's beta planform from r1/R and r2/R
+    (docs/reference-model.md#61-planform)."""
+    k = r1_over_R * (1 - r1_over_R) / (r2_over_R**2 - r1_over_R**2) - 1
+    return r1_over_R * k, (1 - r1_over_R) * k
+
+
+def _r2_range(r1: float, p_lo: float, p_hi: float) -> tuple[float, float]:
+    """The r2/R that give shape parameters p, q in [p_lo, p_hi] for this r1/R."""
+    k_lo = p_lo / min(r1, 1 - r1)
+    k_hi = p_hi / max(r1, 1 - r1)
+    if k_hi < k_lo:
+        return math.nan, math.nan
+    r2 = lambda k: math.sqrt(r1 * r1 + r1 * (1 - r1) / (k + 1))  # noqa: E731  (decreasing)
+    return r2(k_hi), r2(k_lo)
+
+
 def _check_consistency(spec: InsectSpec) -> None:
-    """Cross-field checks that single-field ranges cannot express."""
-    if spec.wing.mass_mg >= spec.body_mass_mg:
+    """Cross-field checks that single-field ranges cannot express (README, "Spec files")."""
+    body, wing = spec.body, spec.wing
+    if wing.mass_mg >= spec.body_mass_mg:
         raise SpecError(
-            f"wing.mass_mg: {spec.wing.mass_mg:g} mg makes a wing heavier than the body "
-            f"({spec.body_mass_mg:g} mg without wings); allowed (0, {spec.body.mass_mg / 3:g})")
-    if spec.body.diameter_mm > spec.body.length_mm:
+            f"wing.mass_mg: {wing.mass_mg:g} mg makes a wing heavier than the body "
+            f"({spec.body_mass_mg:g} mg without wings); allowed (0, {body.mass_mg / 3:g})")
+    if body.diameter_mm > body.length_mm:
         raise SpecError(
-            f"body.diameter_mm: {spec.body.diameter_mm:g} exceeds body.length_mm; "
-            f"allowed (0, {spec.body.length_mm:g}]")
-    r1, r2 = spec.r1_over_R, spec.wing.r2_over_R
-    # A beta planform needs r1 < r2 < sqrt(r1) (positive shape parameters).
-    if not (r1 < r2 < math.sqrt(r1)):
+            f"body.diameter_mm: {body.diameter_mm:g} exceeds body.length_mm; "
+            f"allowed [0.01, {body.length_mm:g}]")
+    lo, hi = CHORD_OVER_LENGTH_RANGE
+    ratio = wing.mean_chord_mm / wing.length_mm
+    if not lo <= ratio <= hi:
         raise SpecError(
-            f"wing.r2_over_R: {r2:g} with r1/R = {r1:.4g} has no beta planform; "
-            f"allowed ({r1:.4g}, {math.sqrt(r1):.4g})")
+            f"wing.mean_chord_mm: {wing.mean_chord_mm:g} mm is {ratio:.4g} wing lengths; "
+            f"allowed mean chord / wing length in [{lo:g}, {hi:g}], i.e. "
+            f"[{lo * wing.length_mm:.4g}, {hi * wing.length_mm:.4g}] mm for wing.length_mm = "
+            f"{wing.length_mm:g}")
+    r1, r2 = spec.r1_over_R, wing.r2_over_R
+    p_lo, p_hi = BETA_SHAPE_RANGE
+    p, q = beta_shape(r1, r2) if r1 < r2 < math.sqrt(r1) else (math.nan, math.nan)
+    if not (p_lo <= p <= p_hi and p_lo <= q <= p_hi):
+        r2_lo, r2_hi = _r2_range(r1, p_lo, p_hi)
+        allowed = (f"[{r2_lo:.4g}, {r2_hi:.4g}]" if r2_lo <= r2_hi
+                   else f"none (r1/R = {r1:.4g} cannot give both)")
+        raise SpecError(
+            f"wing.r2_over_R: {r2:g} with r1/R = {r1:.4g} has no beta planform with shape "
+            f"parameters p, q in [{p_lo:g}, {p_hi:g}]; allowed r2/R {allowed}")
+    # the wing's smallest principal inertia is at least that of its thickness about the
+    # chord or the span (docs/reference-model.md#62-wing-mass)
+    floor = wing.mass_mg * (WING_THICKNESS_OVER_R * wing.length_mm) ** 2 / 12
+    if floor < MIN_WING_INERTIA_MG_MM2:
+        need = 12 * MIN_WING_INERTIA_MG_MM2 / (WING_THICKNESS_OVER_R * wing.length_mm) ** 2
+        raise SpecError(
+            f"wing.mass_mg: {wing.mass_mg:g} mg is too light for a wing of "
+            f"{wing.length_mm:g} mm: MuJoCo refuses inertias below "
+            f"{MUJOCO_MIN_FULLINERTIA:g} mg mm^2; allowed [{need:.3g}, "
+            f"{body.mass_mg / 3:.3g}) mg for this wing length")
+    derived = {"period": 1000 / spec.kinematics.frequency_hz,
+               "timestep": 1000 / spec.kinematics.frequency_hz / spec.simulation.steps_per_wingbeat,
+               "U": 2 * math.radians(spec.kinematics.stroke_amplitude_deg)
+               * spec.kinematics.frequency_hz * r2 * wing.length_mm}
+    for name, value in derived.items():   # cannot fail inside the ranges; guards their edits
+        if not (math.isfinite(value) and value > 0):
+            raise SpecError(f"kinematics.frequency_hz: the derived {name} is {value!r}; "
+                            "the spec's ranges must give a positive finite value")
 
 
 def resolve_insect(name_or_path: str | Path) -> Path:
     """Path of a built-in insect's spec, or of a user spec file."""
-    text = str(name_or_path)
+    if not isinstance(name_or_path, str | os.PathLike):
+        raise SpecError(f"insect: expected a built-in name or a path, got {_show(name_or_path)}")
+    text = os.fspath(name_or_path)
+    if not isinstance(text, str):
+        raise SpecError(f"insect: expected a text path, got {_show(text)}")
     if text in BUILTIN_INSECTS:
         return Path(str(resources.files("mjhover.assets").joinpath(f"{text}.toml")))
+    if not text:
+        raise SpecError(f"insect: empty name; built-in insects are {', '.join(BUILTIN_INSECTS)}, "
+                        "or give a path to a .toml spec file")
+    if "\0" in text:
+        raise SpecError(f"spec path {_show_path(text)}: contains a NUL character")
+    if len(text) > MAX_PATH_CHARS:
+        raise SpecError(f"spec path {_show_path(text)}: allowed at most {MAX_PATH_CHARS} "
+                        "characters")
+    shown = _show_path(text)
     path = Path(text)
-    if path.suffix == ".toml" or path.exists() or "/" in text:
-        if not path.is_file():
-            raise SpecError(f"spec file not found: {text}")
+    try:
+        exists, is_file, is_dir = path.exists(), path.is_file(), path.is_dir()
+    except OSError as exc:  # a name longer than the file system allows, a loop of links
+        raise SpecError(f"spec path {shown}: {exc.strerror or exc}") from None
+    if path.suffix == ".toml" or exists or "/" in text:
+        if is_dir:
+            raise SpecError(f"spec path {shown}: is a directory, not a spec file")
+        if not exists:
+            raise SpecError(f"spec file not found: {shown}")
+        if not is_file:
+            raise SpecError(f"spec path {shown}: not a regular file")
         return path
     raise SpecError(
-        f"unknown insect {text!r}; built-in insects are {', '.join(BUILTIN_INSECTS)}, "
+        f"unknown insect {_show(text, 80)}; built-in insects are {', '.join(BUILTIN_INSECTS)}, "
         "or give a path to a .toml spec file")
 
 
 def load_spec(name_or_path: str | Path) -> InsectSpec:
     """Load and validate a built-in insect by name, or a spec file by path."""
     path = resolve_insect(name_or_path)
+    shown = _show_path(str(path))
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        size = path.stat().st_size
+        if size > MAX_SPEC_BYTES:
+            raise SpecError(f"{shown}: {size} bytes; a spec file may hold at most "
+                            f"{MAX_SPEC_BYTES} bytes")
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise SpecError(f"{shown}: cannot read spec file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"{shown}: cannot read spec file: not UTF-8 ({exc.reason} at byte "
+                        f"{exc.start})") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{path}: malformed TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{path}: cannot read spec file: {exc}") from None
+        raise SpecError(f"{shown}: malformed TOML: {exc}") from None
+    except ValueError as exc:   # an integer of more than 4300 digits
+        raise SpecError(f"{shown}: malformed TOML: {exc}") from None
+    except RecursionError:
+        raise SpecError(f"{shown}: malformed TOML: arrays or tables nested too deeply") from None
     return spec_from_dict(data, origin=str(path))
+
+
+def field_table() -> str:
+    """The README's table of every spec field: key, unit, allowed values, meaning, reason."""
+    rows = ["| key | unit | allowed | default | meaning | why this range |",
+            "|---|---|---|---|---|---|"]
+    for section, cls in SECTIONS.items():
+        for f in fields(cls):
+            meta = f.metadata
+            if meta["kind"] is bool:
+                allowed = "true, false"
+            elif meta["kind"] is str:
+                allowed = (", ".join(f"`{c}`" for c in meta["choices"]) if meta["choices"]
+                           else f"text, at most {meta['max_len']} characters")
+            else:
+                allowed = _range_text(meta) + (", integer" if meta["kind"] is int else "")
+            default = "required" if f.default is MISSING else (
+                "r2 relation" if f.default is None else f"{f.default!r}")
+            rows.append(f"| `{section}.{f.name}` | {meta['unit'] or '-'} | {allowed} | "
+                        f"{default} | {meta['doc']} | {meta['why']} |")
+    return "\n".join(rows)
 
 
 __all__ = [
     "BUILTIN_INSECTS",
     "InsectSpec",
     "Source",
+    "field_table",
     "load_spec",
     "resolve_insect",
     "spec_from_dict",

@@ -77,19 +77,21 @@ def broken(change, name="hawkmoth"):
         (lambda d: d.update(tail={}), "tail", "unknown section"),
         (lambda d: d["wing"].pop("mass_mg"), "wing.mass_mg", "missing"),
         (lambda d: d.pop("aero"), "[aero]", "missing section"),
-        (lambda d: d["body"].update(mass_mg=0.0), "body.mass_mg", "(0, inf)"),
-        (lambda d: d["body"].update(mass_mg=-5.0), "body.mass_mg", "(0, inf)"),
-        (lambda d: d["wing"].update(length_mm=0), "wing.length_mm", "(0, inf)"),
-        (lambda d: d["body"].update(length_mm=-1.0), "body.length_mm", "(0, inf)"),
+        (lambda d: d["body"].update(mass_mg=0.0), "body.mass_mg", "[0.0001, 100000]"),
+        (lambda d: d["body"].update(mass_mg=-5.0), "body.mass_mg", "[0.0001, 100000]"),
+        (lambda d: d["wing"].update(length_mm=0), "wing.length_mm", "[0.05, 300]"),
+        (lambda d: d["body"].update(length_mm=-1.0), "body.length_mm", "[0.05, 500]"),
         (lambda d: d["wing"].update(mass_mg=1000.0), "wing.mass_mg", "heavier than the body"),
         (lambda d: d["kinematics"].update(stroke_amplitude_deg=0.0),
-         "kinematics.stroke_amplitude_deg", "(0, 180]"),
+         "kinematics.stroke_amplitude_deg", "[10, 180]"),
         (lambda d: d["kinematics"].update(stroke_amplitude_deg=181.0),
-         "kinematics.stroke_amplitude_deg", "(0, 180]"),
-        (lambda d: d["wing"].update(r2_over_R=0.0), "wing.r2_over_R", "(0, 1)"),
-        (lambda d: d["wing"].update(r2_over_R=1.0), "wing.r2_over_R", "(0, 1)"),
-        (lambda d: d["kinematics"].update(frequency_hz=0.0), "kinematics.frequency_hz", "(0, inf)"),
-        (lambda d: d["kinematics"].update(frequency_hz=-26.0), "kinematics.frequency_hz", "(0"),
+         "kinematics.stroke_amplitude_deg", "[10, 180]"),
+        (lambda d: d["wing"].update(r2_over_R=0.0), "wing.r2_over_R", "[0.3, 0.78]"),
+        (lambda d: d["wing"].update(r2_over_R=1.0), "wing.r2_over_R", "[0.3, 0.78]"),
+        (lambda d: d["kinematics"].update(frequency_hz=0.0), "kinematics.frequency_hz",
+         "[0.5, 5000]"),
+        (lambda d: d["kinematics"].update(frequency_hz=-26.0), "kinematics.frequency_hz",
+         "[0.5"),
         (lambda d: d["body"].update(mass_mg=math.nan), "body.mass_mg", "finite"),
         (lambda d: d["wing"].update(length_mm=math.inf), "wing.length_mm", "finite"),
         (lambda d: d["aero"].update(coefficients="xfoil"), "aero.coefficients", "dickinson1999"),
@@ -131,5 +133,5 @@ def test_files_and_names(tmp_path):
 def test_with_values_revalidates(specs):
     spec = specs["hawkmoth"].with_values({"kinematics.stroke_amplitude_deg": 110.0})
     assert spec.kinematics.stroke_amplitude_deg == 110.0
-    with pytest.raises(SpecError, match=r"kinematics.stroke_amplitude_deg.*\(0, 180\]"):
+    with pytest.raises(SpecError, match=r"kinematics.stroke_amplitude_deg.*\[10, 180\]"):
         specs["hawkmoth"].with_values({"kinematics.stroke_amplitude_deg": 200.0})
