@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-from mjhover.spec import InsectSpec
+from mjhover.spec import WING_THICKNESS_OVER_R, InsectSpec, beta_shape
 
 
 @dataclass(frozen=True)
@@ -47,12 +47,6 @@ class Planform:
     def chord_point(self, fraction_behind_leading_edge: float) -> np.ndarray:
         """Wing-frame x of the point at the given chord fraction behind the leading edge."""
         return (self.pitch_axis_chord - fraction_behind_leading_edge) * self.chord_mm
-
-
-def beta_shape(r1_over_R: float, r2_over_R: float) -> tuple[float, float]:
-    """Shape parameters (p, q) of Ellington's beta planform from r1/R and r2/R."""
-    k = r1_over_R * (1 - r1_over_R) / (r2_over_R**2 - r1_over_R**2) - 1
-    return r1_over_R * k, (1 - r1_over_R) * k
 
 
 def planform(spec: InsectSpec) -> Planform:
@@ -82,9 +76,6 @@ class WingInertia:
     inertia_mg_mm2: np.ndarray
 
 
-WING_THICKNESS_OVER_R = 0.005
-
-
 def wing_inertia(spec: InsectSpec, planform_: Planform, span_sign: int) -> WingInertia:
     """Exact mass properties of the wing's mass distribution, over the strips.
 
@@ -96,14 +87,19 @@ def wing_inertia(spec: InsectSpec, planform_: Planform, span_sign: int) -> WingI
     w = spec.wing
     R = w.length_mm
     xbar = w.mass_centre_over_R
-    # linear density lambda(s) = a (1 + b s), s = r/R, with centre xbar
-    b = (xbar - 0.5) / (1 / 3 - xbar / 2)
+    # linear density lambda(s) = a (1 + b s), s = r/R, with centre xbar; at xbar = 2/3 (the
+    # spec's upper end) b is infinite and the density is a s
     edges = np.linspace(0.0, 1.0, w.n_strips + 1)
     s0, s1 = edges[:-1], edges[1:]
+    if 1 / 3 - xbar / 2 > 0:
+        b = (xbar - 0.5) / (1 / 3 - xbar / 2)
 
-    def moment(k: int) -> np.ndarray:  # integral of s^k (1 + b s) ds over each strip
-        return ((s1 ** (k + 1) - s0 ** (k + 1)) / (k + 1)
-                + b * (s1 ** (k + 2) - s0 ** (k + 2)) / (k + 2))
+        def moment(k: int) -> np.ndarray:  # integral of s^k (1 + b s) ds over each strip
+            return ((s1 ** (k + 1) - s0 ** (k + 1)) / (k + 1)
+                    + b * (s1 ** (k + 2) - s0 ** (k + 2)) / (k + 2))
+    else:
+        def moment(k: int) -> np.ndarray:  # integral of s^k s ds over each strip
+            return (s1 ** (k + 2) - s0 ** (k + 2)) / (k + 2)
 
     scale = w.mass_mg / float(np.sum(moment(0)))
     m_strip = scale * moment(0)
