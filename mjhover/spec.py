@@ -46,8 +46,11 @@ MIN_WING_INERTIA_MG_MM2 = 2 * MUJOCO_MIN_FULLINERTIA
 #: The wing is a plate of this thickness (fraction of R); its inertia about the chord and the
 #: span is at least m_wing (WING_THICKNESS_OVER_R R)^2 / 12 (docs/reference-model.md#62-wing-mass).
 WING_THICKNESS_OVER_R = 0.005
-#: Beta planform shape parameters (p, q) a spec may give (docs/reference-model.md#61-planform).
-BETA_SHAPE_RANGE = (0.5, 20.0)
+#: Beta planform shape parameters (p, q) a spec may give (docs/reference-model.md#61-planform):
+#: measured wings lie within about 0.6 to 5 (Ellington's r1-r2 relation over r2/R 0.3 to 0.7);
+#: beyond q = 5 the tip strips' chords, differences of the beta CDF near 1, lose their digits
+#: (at q = 8 and 200 strips they round to zero).
+BETA_SHAPE_RANGE = (0.5, 5.0)
 #: Mean chord over wing length a spec may give.
 CHORD_OVER_LENGTH_RANGE = (0.02, 1.5)
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
@@ -99,11 +102,11 @@ class BodySpec:
     mass_mg: float = _field(
         1e-4, 1e5, unit="mg", doc="total mass of the insect, wings included",
         why="the smallest flyers (fairyflies, about 1e-3 mg) to the heaviest (goliath "
-            "beetles, about 50 g), a factor 2 to 10 beyond")
+            "beetles, tens of grams), with margins")
     length_mm: float = _field(
         0.05, 500, unit="mm", doc="body length (ellipsoid major axis)",
-        why="fairyflies (0.15 mm) to the longest flyers (stick insects, about 300 mm) with "
-            "margins")
+        why="fairyflies (about 0.15 mm) to the longest flying insects (under about 200 mm), "
+            "with margins")
     diameter_mm: float = _field(
         0.01, 200, unit="mm", doc="body diameter (ellipsoid minor axes)",
         why="a slender abdomen of the smallest insects to a broad beetle; at most "
@@ -112,7 +115,7 @@ class BodySpec:
         -0.5, 0.5, lo_open=True, hi_open=True, unit="body lengths",
         doc="distance l1 from the body CoM to the wing roots along the body axis "
             "(positive forward)",
-        why="the roots sit on the body, ahead of or behind the centre of mass: |l1| < L/2")
+        why="the roots sit on the body, ahead of or behind the centre of mass: -L/2 < l1 < L/2")
     wing_root_separation_mm: float = _field(
         0, 500, unit="mm", doc="lateral distance between the two wing roots",
         why="0 (roots on the axis) up to the longest body; no effect on longitudinal motion")
@@ -124,8 +127,8 @@ class WingSpec:
 
     length_mm: float = _field(
         0.05, 300, unit="mm", doc="wing length R",
-        why="fairyflies (about 0.1 mm) to the largest wingspans (about 300 mm, R 150 mm), "
-            "with margins")
+        why="fairyflies (a few tenths of a mm) to the largest wingspans (about 300 mm: R about "
+            "150 mm), with margins")
     mean_chord_mm: float = _field(
         0.001, 450, unit="mm", doc="mean chord c; area of one wing S = R c",
         why="bristled fairyfly blades to broad butterfly wings; c/R in [0.02, 1.5] (checked)")
@@ -136,12 +139,12 @@ class WingSpec:
     r2_over_R: float = _field(
         0.3, 0.78, unit="R", doc="radius of the 2nd moment of area",
         why="real wings lie near 0.5 to 0.6; every value here has a beta planform with p, q "
-            "in [0.5, 20] for some r1/R (checked for the r1/R given)")
+            "in [0.5, 5] for some r1/R (checked for the r1/R given)")
     r1_over_R: float = _field(
         0.25, 0.75, default=None, unit="R",
         doc="radius of the 1st moment of area; default r2/R = 0.929 (r1/R)^0.732",
         why="real wings lie near 0.4 to 0.55; every value here has a beta planform with p, q "
-            "in [0.5, 20] for some r2/R (checked)")
+            "in [0.5, 5] for some r2/R (checked)")
     mass_centre_over_R: float = _field(
         1 / 3, 2 / 3, unit="R", doc="spanwise wing mass centre (linear density)",
         why="a linear density that stays non-negative puts its centre within [R/3, 2R/3]")
@@ -222,7 +225,7 @@ class SimulationSpec:
         20, 100000, kind=int, doc="MuJoCo timesteps per wingbeat",
         why="RK4 needs about 20 steps to follow a flip; beyond 1e5 one wingbeat takes seconds")
     gravity_m_s2: float = _field(0, 50, unit="m/s^2", doc="gravitational acceleration",
-                                 why="weightless to about 5 g (centrifuge experiments)")
+                                 why="weightless (0) to about 5 g")
 
 
 SECTIONS: dict[str, type] = {
@@ -302,12 +305,18 @@ class InsectSpec:
         return {k: s for k, s in self.sources.items() if s.tag in ("A", "R", "calibrated")}
 
 
+def _number_text(x: float) -> str:
+    """Short where that is exact (1e-08, 0.05), all digits otherwise (1/3)."""
+    short = f"{x:g}"
+    return short if float(short) == x else repr(x)
+
+
 def _range_text(meta: dict[str, Any]) -> str:
     lo, hi = meta["lo"], meta["hi"]
     left = "(" if meta["lo_open"] or lo is None else "["
     right = ")" if meta["hi_open"] or hi is None else "]"
-    lo_s = "-inf" if lo is None else f"{lo:g}"
-    hi_s = "inf" if hi is None else f"{hi:g}"
+    lo_s = "-inf" if lo is None else _number_text(lo)
+    hi_s = "inf" if hi is None else _number_text(hi)
     if lo is None and hi is None:
         return "any finite number"
     return f"{left}{lo_s}, {hi_s}{right}"
@@ -515,7 +524,7 @@ def _check_consistency(spec: InsectSpec) -> None:
             f"allowed [0.01, {body.length_mm:g}]")
     lo, hi = CHORD_OVER_LENGTH_RANGE
     ratio = wing.mean_chord_mm / wing.length_mm
-    if not lo <= ratio <= hi:
+    if not lo * (1 - 1e-12) <= ratio <= hi * (1 + 1e-12):   # c = 1.5 R itself may round up
         raise SpecError(
             f"wing.mean_chord_mm: {wing.mean_chord_mm:g} mm is {ratio:.4g} wing lengths; "
             f"allowed mean chord / wing length in [{lo:g}, {hi:g}], i.e. "
@@ -524,7 +533,8 @@ def _check_consistency(spec: InsectSpec) -> None:
     r1, r2 = spec.r1_over_R, wing.r2_over_R
     p_lo, p_hi = BETA_SHAPE_RANGE
     p, q = beta_shape(r1, r2) if r1 < r2 < math.sqrt(r1) else (math.nan, math.nan)
-    if not (p_lo <= p <= p_hi and p_lo <= q <= p_hi):
+    lo_tol, hi_tol = p_lo * (1 - 1e-9), p_hi * (1 + 1e-9)   # the ends themselves may round
+    if not (lo_tol <= p <= hi_tol and lo_tol <= q <= hi_tol):
         r2_lo, r2_hi = _r2_range(r1, p_lo, p_hi)
         allowed = (f"[{r2_lo:.4g}, {r2_hi:.4g}]" if r2_lo <= r2_hi
                    else f"none (r1/R = {r1:.4g} cannot give both)")
@@ -622,9 +632,12 @@ def field_table() -> str:
             meta = f.metadata
             if meta["kind"] is bool:
                 allowed = "true, false"
+            elif meta["choices"]:
+                allowed = ", ".join(f"`{c}`" for c in meta["choices"])
+            elif meta["pattern"] is not None:
+                allowed = f"`{meta['pattern'].pattern}`"
             elif meta["kind"] is str:
-                allowed = (", ".join(f"`{c}`" for c in meta["choices"]) if meta["choices"]
-                           else f"text, at most {meta['max_len']} characters")
+                allowed = f"text, at most {meta['max_len']} characters"
             else:
                 allowed = _range_text(meta) + (", integer" if meta["kind"] is int else "")
             default = "required" if f.default is MISSING else (
