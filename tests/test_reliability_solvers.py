@@ -86,10 +86,13 @@ def test_a_saturated_control_is_a_divergence(specs):
 
 
 def test_a_flight_whose_drive_saturates_stops_with_the_time_and_state(specs):
-    """Wings flapping 4000 times too fast in air 1e6 times too thin: the drive's torques exceed
-    MuJoCo's control limit within the first steps."""
-    fast = specs["hawkmoth"].with_values({"kinematics.frequency_hz": 1e5,
-                                          "aero.air_density_kg_m3": 1.225e-6})
+    """The largest insect the spec admits, flapping at the highest admitted frequency: the
+    drive's torques exceed MuJoCo's control limit (1e10) within the first steps, so MuJoCo
+    zeroes the wing motors; the flight stops there instead of flying undriven wings."""
+    fast = specs["hawkmoth"].with_values({
+        "kinematics.frequency_hz": 5000.0, "wing.length_mm": 300.0, "wing.mean_chord_mm": 100.0,
+        "wing.mass_mg": 3e4, "body.mass_mg": 1e5, "body.length_mm": 400.0,
+        "body.diameter_mm": 100.0})
     sim = Simulator(fast)
     with pytest.raises(DivergenceError, match="bad control") as err:
         simulate(sim, 3, kinematics=spec_kinematics(fast))
@@ -116,18 +119,17 @@ def test_stability_without_a_hover_orbit_exits_1_in_one_line(tmp_path, capsys):
     assert len(err) == 1 and "no hover limit cycle" in err[0] and "residual" in err[0]
 
 
-def weightless_heavy_spec(tmp_path):
+def weightless_spec(tmp_path):
     path = tmp_path / "weightless.toml"
-    text = resolve_insect("hawkmoth").read_text()
-    text = text.replace("gravity_m_s2 = { value = 9.81", "gravity_m_s2 = { value = 0.0")
-    path.write_text(text.replace("mass_mg = { value = 1648.0", "mass_mg = { value = 1e308"))
+    path.write_text(resolve_insect("hawkmoth").read_text().replace(
+        "gravity_m_s2 = { value = 9.81", "gravity_m_s2 = { value = 0.0"))
     return path
 
 
 def test_trim_json_with_a_non_finite_residual_is_valid_json_and_exit_1(tmp_path, capsys):
-    """Zero gravity and an enormous mass: the residual is not finite. The JSON says so with
-    null, never with a traceback or a bare NaN."""
-    assert main(["trim", str(weightless_heavy_spec(tmp_path)), "--json"]) == 1
+    """Zero gravity: the residuals are forces over a weight of zero, not finite. The JSON
+    says so with null, never with a traceback or a bare NaN."""
+    assert main(["trim", str(weightless_spec(tmp_path)), "--json"]) == 1
     captured = capsys.readouterr()
     data = json.loads(captured.out)
     assert data["converged"] is False
