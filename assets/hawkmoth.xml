@@ -83,4 +83,7 @@
     <motor name="right_deviation" class="/" gear="1" joint="right_deviation"/>
     <motor name="right_pitch" class="/" gear="1" joint="right_pitch"/>
   </actuator>
+  <custom>
+    <numeric name="mjhover" data="1 0"/>
+  </custom>
 </mujoco>

@@ -8,8 +8,11 @@
  * _qsaero_kernels.h. mjhover/native.py maps each exported function to its numpy twin and
  * names the deliberate differences.
  *
- * Models are registered in a fixed table keyed by their mjModel pointer; the callbacks
- * dispatch on it and do nothing for a model that is not registered. Working memory is on the
+ * Models are registered in a fixed table keyed by their mjModel pointer and checked by a
+ * signature (see Signature): the callbacks dispatch on it and do nothing for a model that is
+ * not registered, and refuse one that carries an attachment stamp but is not registered (a
+ * copy of an attached model, which would otherwise fly with no air loads and no drive).
+ * Working memory is on the
  * stack or per thread (the prescribed-motion cache), the only shared state is the read-only
  * table, so the callbacks are re-entrant and thread-safe (multi-threaded mujoco.rollout,
  * mujoco.batch). Registration takes a lock.
@@ -30,7 +33,7 @@
 #include "_qsaero_kernels.h"
 
 #define MAXSTRIP (MJH_MAXSTRIP + 4)   /* a wing's strips, and 4 more: padding to a multiple of 4 */
-#define MAXENTRY 256
+#define MAXENTRY MJH_MAXENTRY
 #define NPARAM MJH_NPARAM
 #define UD_OLD 0
 #define UD_NEW (2 * NPARAM)
@@ -55,9 +58,23 @@
 #define MJH_SIMD_CLONES
 #endif
 
+/* What an entry relies on in its model, read at registration and compared at every lookup,
+ * so that a different model at a recycled address is not registered: the sizes the entry's
+ * indices and its view of d->M depend on (none of them changes after compiling), the size of
+ * the model's buffer, and the attachment stamp attach() wrote into the mjhover marker (a
+ * random nonzero number per attachment; a model compiled since, even of the same insect, has
+ * 0). Fields a user may change on a live model (timestep, masses, options) are left out: the
+ * callbacks read them from m at every call. */
+typedef struct {
+  mjtSize nq, nv, nu, nbody, njnt, ngeom, nuserdata, nM, nbuffer;
+  mjtSize stamp_adr;          /* numeric_data address of the stamp; -1: m has no marker */
+  mjtNum stamp;
+} Signature;
+
 typedef struct {
   const mjModel* m;
-  unsigned long generation;   /* distinct for every registration */
+  Signature sig;
+  unsigned long long generation;   /* the registration's id: distinct for every registration */
   int body_id, wing_id[2];
   int wing_qpos[2][3], wing_dof[2][3], wing_act[2][3];
   int nbody, body_dofs[MJH_MAXBODYDOF], nwing, wing_dofs[MJH_NWINGDOF];
@@ -106,62 +123,104 @@ int mjh_interface_version(void) { return MJH_INTERFACE_VERSION; }
 int mjh_nparam(void) { return MJH_NPARAM; }
 int mjh_registration_size(void) { return (int)sizeof(mjhRegistration); }
 
+/* numeric_data address of m's attachment stamp, or -1 if m has no mjhover marker */
+static mjtSize stamp_address(const mjModel* m) {
+  if (m->nnumeric == 0) return -1;
+  int id = mj_name2id(m, mjOBJ_NUMERIC, MJH_MARKER);
+  if (id < 0 || m->numeric_size[id] < 2) return -1;
+  return (mjtSize)m->numeric_adr[id] + 1;
+}
+
+static void signature(const mjModel* m, Signature* s) {
+  s->nq = m->nq; s->nv = m->nv; s->nu = m->nu; s->nbody = m->nbody; s->njnt = m->njnt;
+  s->ngeom = m->ngeom; s->nuserdata = m->nuserdata; s->nM = m->nM; s->nbuffer = m->nbuffer;
+  s->stamp_adr = stamp_address(m);
+  s->stamp = s->stamp_adr >= 0 ? m->numeric_data[s->stamp_adr] : 0;
+}
+
+static int same_signature(const Signature* s, const mjModel* m) {
+  if (m->nq != s->nq || m->nv != s->nv || m->nu != s->nu || m->nbody != s->nbody ||
+      m->njnt != s->njnt || m->ngeom != s->ngeom || m->nuserdata != s->nuserdata ||
+      m->nM != s->nM || m->nbuffer != s->nbuffer) {
+    return 0;
+  }
+  if (s->stamp_adr < 0) return 1;
+  return m->nnumericdata > s->stamp_adr && m->numeric_data[s->stamp_adr] == s->stamp;
+}
+
+/* m's entry, or NULL: m's pointer is not in the table, or the entry there is another
+ * model's (a stale entry at a recycled address) */
 static const Entry* lookup(const mjModel* m) {
   int n = nslots;
   for (int i = 0; i < n; i++) {
-    if (slot_model[i] == m) return &table[i];
+    if (slot_model[i] == m) return same_signature(&table[i].sig, m) ? &table[i] : NULL;
   }
   return NULL;
+}
+
+int mjh_registered(const mjModel* m) { return lookup(m) != NULL; }
+
+/* A callback met a model that is not registered. One that carries a nonzero attachment stamp
+ * was made from an attached model (copy.deepcopy, pickle, mj_copyModel, a saved binary) or was
+ * detached (env.close()): stepping it would fly without air loads or drive, so it is refused.
+ * A model being compiled has stamp 0 (the MJCF's), so the compiler's own calls pass. */
+static void refuse_attached_copy(const mjModel* m) {
+  mjtSize adr = stamp_address(m);
+  if (adr < 0 || m->numeric_data[adr] == 0) return;
+  mju_error("mjhover: this insect model is not attached (a copy of an attached model, such "
+            "as copy.deepcopy or pickle make, or the model of a closed environment): attach "
+            "it with mjhover.handler.attach, or step the original");
 }
 
 /* The registration's counts and indices are checked against m (and the drive's layout of
  * m's inertia, see bb_row); returns the slot, or -1 when they are out of range, m is not
  * one the drive can drive, or the table is full. */
-int mjh_register(const mjModel* m, const mjhRegistration* reg) {
+int mjh_register(const mjModel* m, const mjhRegistration* reg, unsigned long long* id) {
   Entry e;
   memset(&e, 0, sizeof(e));
   e.m = m;
+  signature(m, &e.sig);
   e.body_id = reg->body_id;
   memcpy(e.wing_id, reg->wing_id, sizeof(e.wing_id));
   memcpy(e.wing_qpos, reg->wing_qpos, sizeof(e.wing_qpos));
   memcpy(e.wing_dof, reg->wing_dof, sizeof(e.wing_dof));
   memcpy(e.wing_act, reg->wing_act, sizeof(e.wing_act));
-  if (m->nv > 12) return -1;   /* the drive's dense scratch matrices hold nv <= 12 */
-  if (m->nuserdata < UD_SWITCH + 1) return -1;
-  if (e.body_id < 1 || e.body_id >= m->nbody) return -1;
+  if (m->nv > 12) return MJH_REFUSED;   /* the drive's dense scratch matrices hold nv <= 12 */
+  if (m->nuserdata < UD_SWITCH + 1) return MJH_REFUSED;
+  if (e.body_id < 1 || e.body_id >= m->nbody) return MJH_REFUSED;
   for (int s = 0; s < 2; s++) {
-    if (e.wing_id[s] < 1 || e.wing_id[s] >= m->nbody) return -1;
+    if (e.wing_id[s] < 1 || e.wing_id[s] >= m->nbody) return MJH_REFUSED;
     for (int j = 0; j < 3; j++) {
-      if (e.wing_qpos[s][j] < 0 || e.wing_qpos[s][j] >= m->nq) return -1;
-      if (e.wing_dof[s][j] < 0 || e.wing_dof[s][j] >= m->nv) return -1;
-      if (e.wing_act[s][j] < 0 || e.wing_act[s][j] >= m->nu) return -1;
+      if (e.wing_qpos[s][j] < 0 || e.wing_qpos[s][j] >= m->nq) return MJH_REFUSED;
+      if (e.wing_dof[s][j] < 0 || e.wing_dof[s][j] >= m->nv) return MJH_REFUSED;
+      if (e.wing_act[s][j] < 0 || e.wing_act[s][j] >= m->nu) return MJH_REFUSED;
     }
   }
   e.nbody = reg->nbody_dofs;
-  if (e.nbody < 1 || e.nbody > MJH_MAXBODYDOF) return -1;
+  if (e.nbody < 1 || e.nbody > MJH_MAXBODYDOF) return MJH_REFUSED;
   for (int i = 0; i < e.nbody; i++) e.body_dofs[i] = reg->body_dofs[i];
   e.nwing = reg->nwing_dofs;
-  if (e.nwing != MJH_NWINGDOF) return -1;
+  if (e.nwing != MJH_NWINGDOF) return MJH_REFUSED;
   for (int i = 0; i < e.nwing; i++) e.wing_dofs[i] = reg->wing_dofs[i];
   int dof_body[12], dof_wing[12];   /* per dof: its index in body_dofs / wing_dofs, or -1 */
   for (int i = 0; i < m->nv; i++) dof_body[i] = dof_wing[i] = -1;
   for (int i = 0; i < e.nbody; i++) {   /* distinct dofs, each body or wing */
     int dof = e.body_dofs[i];
-    if (dof < 0 || dof >= m->nv || dof_body[dof] >= 0) return -1;
+    if (dof < 0 || dof >= m->nv || dof_body[dof] >= 0) return MJH_REFUSED;
     dof_body[dof] = i;
   }
   for (int i = 0; i < e.nwing; i++) {
     int dof = e.wing_dofs[i];
-    if (dof < 0 || dof >= m->nv || dof_body[dof] >= 0 || dof_wing[dof] >= 0) return -1;
+    if (dof < 0 || dof >= m->nv || dof_body[dof] >= 0 || dof_wing[dof] >= 0) return MJH_REFUSED;
     dof_wing[dof] = i;
   }
   for (int row = 0; row < m->nv; row++) {
-    if ((dof_body[row] < 0) == (dof_wing[row] < 0)) return -1;   /* the drive knows no other */
+    if ((dof_body[row] < 0) == (dof_wing[row] < 0)) return MJH_REFUSED;   /* the drive knows no other */
     int adr = m->M_rowadr[row], nnz = m->M_rownnz[row], rb = dof_body[row], rw = dof_wing[row];
     int body_cols = rb >= 0 ? rb + 1 : e.nbody;   /* body columns the row starts with */
-    if (nnz < body_cols || (rb >= 0 && nnz != body_cols)) return -1;
+    if (nnz < body_cols || (rb >= 0 && nnz != body_cols)) return MJH_REFUSED;
     for (int j = 0; j < body_cols; j++) {
-      if (m->M_colind[adr + j] != e.body_dofs[j]) return -1;
+      if (m->M_colind[adr + j] != e.body_dofs[j]) return MJH_REFUSED;
     }
     if (rb >= 0) {
       e.bb_row[rb] = adr;
@@ -170,7 +229,7 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg) {
     e.bw_row[rw] = adr;
     for (int nz = adr + body_cols; nz < adr + nnz; nz++) {
       int cw = dof_wing[m->M_colind[nz]];
-      if (cw < 0 || e.n_ww == 21) return -1;
+      if (cw < 0 || e.n_ww == 21) return MJH_REFUSED;
       e.ww_k[e.n_ww] = nz; e.ww_i[e.n_ww] = rw; e.ww_j[e.n_ww] = cw; e.n_ww++;
     }
   }
@@ -179,7 +238,7 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg) {
     e.root_body = e.root_body && m->body_dofadr[e.body_id] + i == e.body_dofs[i];
   }
   e.nstrip = reg->nstrip;
-  if (e.nstrip < 1 || e.nstrip > MJH_MAXSTRIP) return -1;
+  if (e.nstrip < 1 || e.nstrip > MJH_MAXSTRIP) return MJH_REFUSED;
   e.coeff = reg->coefficients;
   e.rotational = reg->rotational_force;
   e.added_mass = reg->added_mass;
@@ -211,7 +270,7 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg) {
   }
 
   pthread_mutex_lock(&lock);
-  static unsigned long registrations = 0;
+  static unsigned long long registrations = 0;
   e.generation = ++registrations;
   int slot = -1;
   for (int i = 0; i < MAXENTRY; i++) {        /* re-registering a model replaces it */
@@ -227,17 +286,26 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg) {
     __sync_synchronize();
     slot_model[slot] = m;
     if (slot >= nslots) nslots = slot + 1;
+    if (id) *id = e.generation;
   }
   pthread_mutex_unlock(&lock);
-  return slot;
+  return slot >= 0 ? slot : MJH_TABLE_FULL;
 }
 
-void mjh_unregister(const mjModel* m) {
+void mjh_unregister(const mjModel* m, unsigned long long id) {
   pthread_mutex_lock(&lock);
   for (int i = 0; i < MAXENTRY; i++) {
-    if (slot_model[i] == m) slot_model[i] = NULL;
+    if (slot_model[i] == m && (id == 0 || table[i].generation == id)) slot_model[i] = NULL;
   }
   pthread_mutex_unlock(&lock);
+}
+
+int mjh_table_capacity(void) { return MAXENTRY; }
+
+int mjh_table_used(void) {
+  int used = 0;
+  for (int i = 0; i < MAXENTRY; i++) used += slot_model[i] != NULL;
+  return used;
 }
 
 /* ---- kinematics (kinematics.py) ------------------------------------------------------ */
@@ -539,7 +607,7 @@ static int symmetric(const double* ud) {
 typedef struct {
   int valid, sym, have_added_mass;
   const Entry* entry;
-  unsigned long generation;
+  unsigned long long generation;
   double time, userdata[UD_SWITCH + 1];
   double q[2][3], qd[2][3], qdd[2][3];
   double am_force[2][3], am_torque[2][3];   /* added mass about each wing root, body axes */
@@ -642,7 +710,11 @@ int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]) {
  * v_i . F + w_i . (T + (p - c) x F). */
 void mjh_passive(const mjModel* m, mjData* d) {
   const Entry* e = lookup(m);
-  if (!e || !e->aero_on) return;
+  if (!e) {
+    refuse_attached_copy(m);
+    return;
+  }
+  if (!e->aero_on) return;
   double w[12], force[3], torque[3];
   wing_wrenches(e, m, d, w);
   for (int j = 0; j < 3; j++) {
@@ -753,7 +825,10 @@ static void spd_solve(double* A, int n, const double* b, double* x) {
 
 void mjh_control(const mjModel* m, mjData* d) {
   const Entry* e = lookup(m);
-  if (!e) return;
+  if (!e) {
+    refuse_attached_copy(m);
+    return;
+  }
   int nv = m->nv;
   if (nv > 12) return;
   double omega = 1.0 / (e->bandwidth * m->opt.timestep);

@@ -13,11 +13,17 @@
 
 #include <mujoco/mujoco.h>
 
-#define MJH_INTERFACE_VERSION 2   /* 1: mjh_register took two positional arrays (ints, reals) */
+#define MJH_INTERFACE_VERSION 3   /* 1: mjh_register took two positional arrays (ints, reals);
+                                   * 2: no registration ids, no model signature, no table queries */
 #define MJH_NPARAM 6              /* kinematic parameters per wing (kinematics.N_PARAMS) */
 #define MJH_MAXSTRIP 200          /* strips per wing (the spec's limit) */
 #define MJH_MAXBODYDOF 6          /* body dofs (a free joint's) */
 #define MJH_NWINGDOF 6            /* wing dofs: two wings of 3 joints */
+#define MJH_MAXENTRY 256          /* models registered at once */
+#define MJH_REFUSED (-1)          /* mjh_register: the registration does not fit the model */
+#define MJH_TABLE_FULL (-2)       /* mjh_register: MJH_MAXENTRY models are registered */
+#define MJH_MARKER "mjhover"      /* the custom numeric field of mjhover's models (model.py):
+                                   * (marker version, attachment stamp) */
 
 /* One insect model, as native.register(handler) fills it from a WingHandler. Index fields
  * are MuJoCo ids and addresses in the registered model; side 0 is the left wing, 1 the
@@ -59,11 +65,20 @@ int mjh_interface_version(void);     /* MJH_INTERFACE_VERSION */
 int mjh_nparam(void);                /* MJH_NPARAM */
 int mjh_registration_size(void);     /* sizeof(mjhRegistration) */
 
-/* Enter (or replace) m in the table; the slot, or -1 if refused. */
-int mjh_register(const mjModel* m, const mjhRegistration* registration);
-void mjh_unregister(const mjModel* m);
+/* Enter (or replace) m in the table, with m's signature (its sizes and its attachment stamp,
+ * read now); the slot, MJH_REFUSED or MJH_TABLE_FULL. *id (if not NULL): the registration's
+ * id, distinct for every registration (never 0). */
+int mjh_register(const mjModel* m, const mjhRegistration* registration, unsigned long long* id);
+/* Remove m's entry if it is registration `id` (0: whichever entry m has). */
+void mjh_unregister(const mjModel* m, unsigned long long id);
+int mjh_table_capacity(void);        /* MJH_MAXENTRY */
+int mjh_table_used(void);            /* slots in use */
+/* whether m is registered: its pointer is in the table and its signature is the entry's */
+int mjh_registered(const mjModel* m);
 
-/* mjcb_passive and mjcb_control: nothing for a model that is not registered */
+/* mjcb_passive and mjcb_control: nothing for a model that is not registered, except that a
+ * model carrying a nonzero attachment stamp (a copy of an attached model, or one detached by
+ * env.close()) is refused with mju_error (mujoco.FatalError in Python) */
 void mjh_passive(const mjModel* m, mjData* d);
 void mjh_control(const mjModel* m, mjData* d);
 

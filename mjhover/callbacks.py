@@ -29,7 +29,8 @@ from typing import Protocol
 import mujoco
 
 from mjhover import native
-from mjhover.errors import MjhoverError
+from mjhover.errors import MjhoverError, NotAttachedError
+from mjhover.model import attachment_stamp
 
 
 class Handler(Protocol):
@@ -69,9 +70,11 @@ class CallbackRegistry:
                 mujoco.set_mjcb_passive(self._passive)
                 mujoco.set_mjcb_control(self._control)
 
-    def unregister(self, model_id: int) -> None:
+    def unregister(self, model_id: int, handler: Handler | None = None) -> None:
+        """Forget the model's handler (only if it is ``handler``, when one is given)."""
         with self._lock:
-            self._handlers.pop(model_id, None)
+            if handler is None or self._handlers.get(model_id) is handler:
+                self._handlers.pop(model_id, None)
 
     def handler_for(self, m: mujoco.MjModel) -> Handler | None:
         handler = self._handlers.get(id(m))
@@ -81,14 +84,18 @@ class CallbackRegistry:
         handler = self.handler_for(m)
         if handler is not None:
             handler.passive(m, d)
-        elif self._previous is not None and callable(self._previous[0]):
+            return
+        refuse_attached_copy(m)
+        if self._previous is not None and callable(self._previous[0]):
             self._previous[0](m, d)
 
     def _control(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         handler = self.handler_for(m)
         if handler is not None:
             handler.control(m, d)
-        elif self._previous is not None and callable(self._previous[1]):
+            return
+        refuse_attached_copy(m)
+        if self._previous is not None and callable(self._previous[1]):
             self._previous[1](m, d)
 
     @property
@@ -180,6 +187,17 @@ class CallbackRegistry:
     def _python_installed(self) -> bool:
         return any(_is_python(cb) for cb in (mujoco.get_mjcb_passive(),
                                             mujoco.get_mjcb_control()))
+
+
+def refuse_attached_copy(m: mujoco.MjModel) -> None:
+    """What the compiled callbacks do for a model they do not drive, in Python: a model that
+    carries a nonzero attachment stamp but has no handler (a copy of an attached model, or a
+    detached one) would fly with no air loads and no drive, so it is refused."""
+    if m.nnumeric and attachment_stamp(m) != 0:
+        raise NotAttachedError(
+            "mjhover: this insect model is not attached (a copy of an attached model, such as "
+            "copy.deepcopy or pickle make, or the model of a closed environment): attach it "
+            "with mjhover.handler.attach, or step the original")
 
 
 def _is_python(callback: object) -> bool:

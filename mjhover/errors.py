@@ -45,6 +45,19 @@ class DivergenceError(MjhoverError, RuntimeError):
         self.state = state
 
 
+class TableFullError(MjhoverError, RuntimeError):
+    """The compiled backend's model table holds as many attached models as it can (256)."""
+
+    exit_code = 1
+
+
+class NotAttachedError(MjhoverError, RuntimeError):
+    """An insect model was stepped that is not attached: a copy of an attached model
+    (``copy.deepcopy``, ``pickle``) or the model of a closed environment or simulator."""
+
+    exit_code = 1
+
+
 def require_positive(name: str, value: float) -> float:
     """``value`` as a float; :class:`SpecError` naming ``name`` unless finite and > 0."""
     number = _number(name, value)

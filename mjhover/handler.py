@@ -2,9 +2,11 @@
 
 :func:`attach` is the one way to give an insect model its physics, for the
 :class:`~mjhover.simulator.Simulator` and the dm_control physics alike: it builds the
-:class:`WingHandler`, enters the model in the compiled backend's table when that backend runs,
-registers the handler with the callback :data:`~mjhover.callbacks.REGISTRY`, and ties both
-entries to the model's lifetime (they go when the model is freed, and act on no other model).
+:class:`WingHandler`, stamps the model as attached (the mjhover marker, :mod:`mjhover.model`),
+enters it in the compiled backend's table when that backend runs, registers the handler with
+the callback :data:`~mjhover.callbacks.REGISTRY`, and ties both entries to the model's
+lifetime (they go when the model is freed, and act on no other model).
+:meth:`WingHandler.detach` removes them at once (``env.close()``).
 
 The numpy path here is the readable reference of the compiled callbacks (:mod:`mjhover.native`):
 the strip forces of :mod:`mjhover.aero` on the wing motion MuJoCo computed, and the drive of
@@ -13,6 +15,7 @@ the strip forces of :mod:`mjhover.aero` on the wing motion MuJoCo computed, and 
 
 from __future__ import annotations
 
+import os
 import weakref
 from dataclasses import dataclass
 
@@ -24,6 +27,7 @@ from mjhover.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_
 from mjhover.callbacks import REGISTRY
 from mjhover.drive import ModelIndices, apply_drive
 from mjhover.kinematics import SIDES, SPAN_SIGN, cross, joint_motion, joint_state
+from mjhover.model import stamp_address
 from mjhover.planform import planform
 from mjhover.spec import InsectSpec
 from mjhover.units import period_ms
@@ -56,6 +60,9 @@ class WingHandler:
             side: aero_model(spec, strips, SPAN_SIGN[side]) for side in SIDES}
         self.indices = ModelIndices.of(model)
         self.native = False   # set by attach once the compiled backend has the model
+        self.attached = False   # set by attach, cleared by detach
+        self._native_entry: native.NativeEntry | None = None
+        self._forget: weakref.finalize | None = None
 
     @property
     def model(self) -> mujoco.MjModel | None:
@@ -65,6 +72,17 @@ class WingHandler:
     @property
     def backend(self) -> str:
         return "c" if self.native else "numpy"
+
+    def detach(self) -> None:
+        """Remove the model from the compiled backend's table and the callback registry now,
+        instead of when the model is freed (idempotent; the finalizers then do nothing). The
+        model stays stamped, so stepping it afterwards is refused (NotAttachedError, or
+        mujoco.FatalError from the compiled callbacks)."""
+        if self._native_entry is not None:
+            self._native_entry.release()
+        if self._forget is not None:
+            self._forget()
+        self.attached = False
 
     # -- aerodynamics -------------------------------------------------------------------
     def wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
@@ -129,18 +147,33 @@ def attach(model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True,
     if backend not in BACKENDS:
         raise ValueError(f"backend: {backend!r} is not one of {', '.join(BACKENDS)}")
     handler = WingHandler(model, spec, aerodynamics)
-    handler.native = backend != "numpy" and native.register(handler)
+    address = stamp_address(model)
+    previous = None if address is None else float(model.numeric_data[address])
+    if address is not None:
+        model.numeric_data[address] = new_stamp()   # read by native.register
+    try:
+        handler._native_entry = None if backend == "numpy" else native.register(handler)
+    except BaseException:
+        if address is not None:
+            model.numeric_data[address] = previous
+        raise
+    handler.native = handler._native_entry is not None
     if backend == "c" and not handler.native:
         raise RuntimeError(f"compiled backend unavailable: {native.unavailable_reason()}")
     if backend == "auto" and not handler.native:
         native.warn_numpy_fallback()
     REGISTRY.register(model, handler)
     # on the model, not on a simulator: a caller may keep the model after the simulator
-    weakref.finalize(model, forget_model, id(model), model._address)
+    handler._forget = weakref.finalize(model, forget_model, id(model), handler)
+    handler.attached = True
     return handler
 
 
-def forget_model(model_id: int, model_address: int) -> None:
-    """Remove a model from the callback registry and the compiled backend's table."""
-    REGISTRY.unregister(model_id)
-    native.unregister(model_address)
+def new_stamp() -> float:
+    """A fresh attachment stamp: a random nonzero integer below 2**53 (exact as a double)."""
+    return float(int.from_bytes(os.urandom(7), "little") % (2**53 - 1) + 1)
+
+
+def forget_model(model_id: int, handler: WingHandler) -> None:
+    """Remove a model's handler from the callback registry (if it is still this handler)."""
+    REGISTRY.unregister(model_id, handler)

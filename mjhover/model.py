@@ -8,6 +8,13 @@ deviation, pitch (axes in :mod:`mjhover.kinematics`), each driven by a motor act
 same name. The body has planar sagittal joints (``x``, ``z`` slides and a ``pitch`` hinge about
 -y, positive nose-up) or a free joint.
 
+Every model carries the mjhover marker, a custom numeric field ``mjhover`` of two values: the
+marker's version and the attachment stamp, 0 in the MJCF. :func:`mjhover.handler.attach`
+writes a fresh nonzero stamp into the compiled model, so that a copy of an attached model
+(``copy.deepcopy``, ``pickle``, ``mj_copyModel``) is recognised as one and refused when it is
+stepped unattached, while a model being compiled (stamp 0) is not
+(docs/design.md#17-the-model-table).
+
 ``write_assets()`` regenerates ``assets/<insect>.xml`` (free body) and
 ``assets/<insect>_planar.xml``; a test checks the committed files match.
 """
@@ -33,6 +40,8 @@ from mjhover.units import M_PER_S2_TO_MM_PER_MS2, period_ms
 
 BodyJoints = Literal["planar", "free"]
 WING_JOINTS = ("stroke", "deviation", "pitch")
+MARKER = "mjhover"     # the custom numeric field: (MARKER_VERSION, attachment stamp)
+MARKER_VERSION = 1
 
 
 def _quat_about_y(angle: float) -> np.ndarray:
@@ -74,6 +83,7 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
     # MuJoCo would silently reset a blown-up state and carry on; let NaN show instead
     root.option.flag.autoreset = "disable"
     root.size.nuserdata = USERDATA_SIZE
+    root.custom.add("numeric", name=MARKER, data=[MARKER_VERSION, 0])
     length = spec.body.length_mm
     root.visual.map.znear = 0.01
     root.visual.map.zfar = 1000
@@ -124,6 +134,22 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
             root.actuator.add("motor", name=f"{side}_{joint}", joint=f"{side}_{joint}",
                               gear=[1.0])
     return root
+
+
+def stamp_address(model) -> int | None:
+    """Where a compiled model keeps its attachment stamp (an index into ``numeric_data``), or
+    None for a model without the mjhover marker."""
+    for i in range(model.nnumeric):
+        if model.numeric(i).name == MARKER and model.numeric_size[i] >= 2:
+            return int(model.numeric_adr[i]) + 1
+    return None
+
+
+def attachment_stamp(model) -> float:
+    """The model's attachment stamp: 0 for a model never attached (or unmarked), else the
+    stamp of the attachment it was made from (itself or, for a copy, the original's)."""
+    address = stamp_address(model)
+    return 0.0 if address is None else float(model.numeric_data[address])
 
 
 def model_xml(spec: InsectSpec, body_joints: BodyJoints = "free", integrator: str = "RK4") -> str:

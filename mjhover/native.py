@@ -9,10 +9,12 @@ geometry and indices, as one ``mjhRegistration`` struct (_qsaero.h), which
 
 Each exported C function and its numpy twin:
 
-* ``mjh_register`` / ``mjh_unregister`` (:func:`register`, :func:`unregister`, called by
-  ``handler.attach`` and ``handler.forget_model``): the numpy side keeps the same data on the
+* ``mjh_register`` / ``mjh_unregister`` (:func:`register`, which returns a
+  :class:`NativeEntry` tied to the model's lifetime, and ``NativeEntry.release``; called by
+  ``handler.attach`` and ``WingHandler.detach``): the numpy side keeps the same data on the
   WingHandler (its ``indices`` and ``aero`` AeroModels), and forgets a model with the
-  callback registry (``REGISTRY.unregister``).
+  callback registry (``REGISTRY.unregister``). ``mjh_table_capacity`` / ``mjh_table_used``
+  (:func:`table_usage`) and ``mjh_registered`` (:func:`registered`): no numpy twin.
 * ``mjh_passive``, the ``mjcb_passive``: ``WingHandler.passive`` on numpy, i.e. per wing
   ``aero.quasi_steady_wrench`` + ``aero.added_mass_wrench`` (``numpy_wing_wrenches``)
   applied at the body with ``mj_applyFT``; nothing with ``aerodynamics=False``.
@@ -62,6 +64,16 @@ Elsewhere the C uses the branch-free kernels of _qsaero_kernels.h where numpy ca
 two tanh sign switches share one division), and counts a speed with ``|v|^2 <= 1e-280``
 (mm/ms)^2 as 0.
 
+**The model table** (docs/design.md#17-the-model-table). An entry is keyed by the mjModel
+pointer and lives exactly as long as its model: :func:`register` is the only way the package
+enters one, and it ties the entry to the model with ``weakref.finalize`` (its own finalizer,
+whoever calls it), releasing exactly that registration (by its id, so a stale finalizer never
+removes a later registration at the same address). In C, every lookup also compares the
+model's signature (its sizes and its attachment stamp, see ``Signature`` in _qsaero.c) with
+the one stored at registration, so that a different model at a recycled address counts as
+unregistered. :data:`TABLE_CAPACITY` models fit at once; one more is a
+:class:`~mjhover.errors.TableFullError`.
+
 If the extension was not built (no C compiler at install time), is stale, or
 ``MJHOVER_BACKEND=numpy`` is set, :func:`library` returns None and mjhover runs on numpy,
 warning once.
@@ -74,12 +86,14 @@ import glob
 import importlib.util
 import os
 import warnings
+import weakref
 
 import mujoco
 import numpy as np
 
 from mjhover.aero import BERMAN_WANG
 from mjhover.drive import DRIVE_BANDWIDTH_STEPS
+from mjhover.errors import TableFullError
 from mjhover.kinematics import N_PARAMS
 
 BACKEND_ENV = "MJHOVER_BACKEND"
@@ -87,10 +101,13 @@ COEFFICIENT_KIND = {"dickinson1999": 0}   # Berman & Wang sets: 1
 
 # _qsaero.h's MJH_INTERFACE_VERSION: raised in both with any change to Registration or to an
 # exported function's signature, so that a library built from other sources is refused
-INTERFACE_VERSION = 2
+INTERFACE_VERSION = 3
 MAXSTRIP = 200     # MJH_MAXSTRIP: strips per wing
 MAXBODYDOF = 6     # MJH_MAXBODYDOF
 NWINGDOF = 6       # MJH_NWINGDOF
+TABLE_CAPACITY = 256   # MJH_MAXENTRY: models registered at once
+REFUSED = -1       # MJH_REFUSED
+TABLE_FULL = -2    # MJH_TABLE_FULL
 REINSTALL = "reinstall with pip install -e ."
 
 _int, _double = ctypes.c_int, ctypes.c_double
@@ -176,10 +193,16 @@ def _load() -> ctypes.CDLL:
     lib = ctypes.CDLL(spec.origin)
     _check_interface(lib)
     ptr = ctypes.c_void_p
-    lib.mjh_register.argtypes = [ptr, ctypes.POINTER(Registration)]
+    ulonglong = ctypes.c_ulonglong
+    lib.mjh_register.argtypes = [ptr, ctypes.POINTER(Registration), ctypes.POINTER(ulonglong)]
     lib.mjh_register.restype = ctypes.c_int
-    lib.mjh_unregister.argtypes = [ptr]
+    lib.mjh_unregister.argtypes = [ptr, ulonglong]
     lib.mjh_unregister.restype = None
+    lib.mjh_registered.argtypes = [ptr]
+    lib.mjh_registered.restype = ctypes.c_int
+    for name in ("mjh_table_capacity", "mjh_table_used"):
+        getattr(lib, name).argtypes = []
+        getattr(lib, name).restype = ctypes.c_int
     lib.mjh_wrenches.argtypes = [ptr, ptr, ctypes.POINTER(ctypes.c_double)]
     lib.mjh_wrenches.restype = ctypes.c_int
     lib.mjh_cycle_mean.argtypes = [ptr, ptr, ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
@@ -281,24 +304,72 @@ def registration(handler) -> Registration:
     return reg
 
 
-def register(handler) -> bool:
-    """Enter a WingHandler's model in the C table. Returns False if there is no library."""
-    lib = library()
-    if lib is None:
-        return False
-    reg = registration(handler)
-    slot = lib.mjh_register(ctypes.c_void_p(handler.model._address), ctypes.byref(reg))
-    if slot < 0:
-        raise RuntimeError("compiled backend: model rejected (table full, more than 12 dofs, "
-                           f"more than {MAXSTRIP} strips, or dofs, actuators or userdata other "
-                           "than one body's and two wings' of 3 dofs each)")
-    return True
+class NativeEntry:
+    """One registration of a model in the C table, alive as long as the model at most.
+
+    A finalizer on the model releases it when the model is freed; :meth:`release` does so
+    now (idempotent; the finalizer then does nothing). It releases only this registration (by
+    its id): a later registration of the same model stays.
+    """
+
+    def __init__(self, model, registration_id: int):
+        self.id = registration_id
+        self._release = weakref.finalize(model, _unregister, model._address, registration_id)
+
+    def release(self) -> None:
+        self._release()
+
+    @property
+    def alive(self) -> bool:
+        return self._release.alive
 
 
-def unregister(model_address: int) -> None:
+def _unregister(model_address: int, registration_id: int) -> None:
     lib = library()
     if lib is not None:
-        lib.mjh_unregister(ctypes.c_void_p(model_address))
+        lib.mjh_unregister(ctypes.c_void_p(model_address), ctypes.c_ulonglong(registration_id))
+
+
+def register(handler) -> NativeEntry | None:
+    """Enter a WingHandler's model in the C table, tied to the model's lifetime; None if there
+    is no library. The model's signature (sizes and attachment stamp) is read now, so stamp
+    the model first (``handler.attach`` does). Re-registering a model replaces its entry.
+
+    Raises :class:`~mjhover.errors.TableFullError` when :data:`TABLE_CAPACITY` models are
+    registered, RuntimeError when the model is not one the compiled backend can drive.
+    """
+    lib = library()
+    if lib is None:
+        return None
+    reg = registration(handler)
+    model = handler.model
+    registration_id = ctypes.c_ulonglong(0)
+    slot = lib.mjh_register(ctypes.c_void_p(model._address), ctypes.byref(reg),
+                            ctypes.byref(registration_id))
+    if slot == TABLE_FULL:
+        raise TableFullError(
+            f"the compiled backend's model table is full: at most {TABLE_CAPACITY} insect "
+            "models can be attached at once; close environments you no longer use "
+            "(env.close()) or drop simulators and models, then try again")
+    if slot < 0:
+        raise RuntimeError("compiled backend: model rejected (more than 12 dofs, more than "
+                           f"{MAXSTRIP} strips, or dofs, actuators or userdata other than one "
+                           "body's and two wings' of 3 dofs each)")
+    return NativeEntry(model, registration_id.value)
+
+
+def registered(model) -> bool:
+    """Whether the C table drives ``model`` (its pointer and its signature are registered)."""
+    lib = library()
+    return lib is not None and bool(lib.mjh_registered(ctypes.c_void_p(model._address)))
+
+
+def table_usage() -> tuple[int, int]:
+    """(slots in use, capacity) of the C table; (0, TABLE_CAPACITY) without the library."""
+    lib = library()
+    if lib is None:
+        return 0, TABLE_CAPACITY
+    return lib.mjh_table_used(), lib.mjh_table_capacity()
 
 
 def wrenches(model, data) -> np.ndarray:

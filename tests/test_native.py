@@ -266,7 +266,7 @@ def test_registration_refuses_counts_beyond_its_arrays(specs):
                          ("body_id", 0), ("body_id", sim.model.nbody)):
         reg = native.registration(sim.handler)
         setattr(reg, field, value)
-        assert lib.mjh_register(address, ctypes.byref(reg)) == -1, (field, value)
+        assert lib.mjh_register(address, ctypes.byref(reg), None) == native.REFUSED, (field, value)
     handler = sim.handler
     aero = handler.aero
     n = native.MAXSTRIP + 1
@@ -280,7 +280,7 @@ def test_registration_refuses_counts_beyond_its_arrays(specs):
             native.register(handler)
     finally:
         handler.aero = aero
-        assert lib.mjh_register(address, ctypes.byref(native.registration(handler))) >= 0
+        assert native.register(handler)   # the valid entry back, tied to the model
 
 
 def test_the_c_files_headers_are_build_dependencies_and_shipped():
