@@ -17,11 +17,19 @@ A flight MuJoCo flags (a bad acceleration or control: :mod:`mjhover.guard`) ends
 as it does in Gymnasium, instead of raising dm_control's ``PhysicsError``. dm_control chooses
 its OpenGL backend once, on its first import, from ``MUJOCO_GL``: to render headless, set
 ``MUJOCO_GL=egl`` before importing it.
+
+Every way dm_control builds a physics on a new model from this one (``physics.copy()``,
+``copy.copy``/``copy.deepcopy`` and pickling, which go through ``__getstate__``, and the
+``reload_from_*`` methods) attaches the new model with the same insect, so a copy flies
+exactly like the original. ``env.close()`` (or ``physics.close()``/``free()``) frees the
+model's slot in the compiled backend's table at once.
 """
 
 from __future__ import annotations
 
 import collections
+import copy as copy_module
+from dataclasses import dataclass
 
 import numpy as np
 from dm_env import specs
@@ -35,6 +43,7 @@ with quiet_backend_probe():   # dm_control picks its GL backend on its first imp
     from dm_control.suite import base
 
 from mjhover.callbacks import REGISTRY, compile_xml
+from mjhover.errors import NotAttachedError
 from mjhover.guard import DivergenceGuard
 from mjhover.model import BodyJoints, model_xml
 from mjhover.orbit import hover_cycle
@@ -45,35 +54,120 @@ from mjhover.task import HoverTask
 TASKS = ("hover",)
 
 
+@dataclass(frozen=True)
+class Insect:
+    """What a physics attaches to each model it flies (a copy's model too)."""
+
+    spec: InsectSpec
+    body: BodyJoints = "free"
+    aerodynamics: bool = True
+    backend: str = "auto"
+
+
 class Physics(mujoco.Physics):
     """An insect's physics: steps and forward passes run with mjhover's callbacks.
 
     Build it with :meth:`for_insect`; ``physics.sim`` is the
     :class:`~mjhover.simulator.Simulator` of this physics' own model and data (resets, wing
-    settling and kinematics scheduling), not a second model.
+    settling and kinematics scheduling), not a second model. A copy
+    (``copy(share_model=False)``, pickling) attaches its own model and flies exactly like the
+    original; ``copy(share_model=True)`` flies the original's model, attached by the original
+    (closing the original detaches it for both).
     """
 
     sim: Simulator
+    insect: Insect | None = None
+    _owns_model = False   # whether closing this physics detaches its model
 
     @classmethod
     def for_insect(cls, spec: InsectSpec, body: BodyJoints = "free") -> Physics:
         """The physics of an insect, with its aerodynamics and wing drive attached."""
-        physics = cls.from_model(wrapper.MjModel(compile_xml(model_xml(spec, body))))
-        physics.sim = Simulator(spec, body, model=physics.model.ptr, data=physics.data.ptr)
+        physics = cls.__new__(cls)
+        physics.insect = Insect(spec, body)
+        model = wrapper.MjModel(compile_xml(model_xml(spec, body)))
+        physics.__init__(wrapper.MjData(model))
         return physics
 
+    def _reload_from_data(self, data) -> None:
+        """dm_control's one way in for a new model or data (construction, copy, unpickling,
+        reload_from_*): attach the model first, so the forward pass dm_control runs here, and
+        every step after, fly with the insect's physics."""
+        sim = getattr(self, "sim", None)
+        if self.insect is not None and not (sim is not None and sim.model is data.model.ptr):
+            userdata = np.array(data.ptr.userdata)
+            fresh = not np.any(userdata)   # no kinematics yet (a new model's data)
+            insect = self.insect
+            self.sim = Simulator(insect.spec, insect.body, insect.aerodynamics,
+                                 backend=insect.backend, model=data.model.ptr, data=data.ptr)
+            if not fresh:   # a copy carries its kinematics (and any switch in progress)
+                data.ptr.userdata[:] = userdata
+            self._owns_model = True
+        elif sim is not None and sim.data is not data.ptr:   # new data on the same model
+            self.sim = copy_module.copy(sim)
+            self.sim.data = data.ptr
+            self.sim._workers = []
+        super()._reload_from_data(data)
+
+    def copy(self, share_model: bool = False) -> Physics:
+        """A copy of this physics (dm_control's ``Physics.copy``), attached: with
+        ``share_model=False`` its own model, attached with the same insect; with
+        ``share_model=True`` the original's model."""
+        new_data = self.data._make_copy(share_model=share_model)
+        new = self.__class__.__new__(self.__class__)
+        new._warnings_cause_exception = True
+        new.insect = self.insect
+        if share_model:
+            new.sim = self.sim   # _reload_from_data gives it its own data
+        new._reload_from_data(new_data)
+        return new
+
+    def __getstate__(self):
+        return {"data": self.data, "insect": self.insect}
+
+    def __setstate__(self, state) -> None:
+        if isinstance(state, dict):
+            self.insect = state["insect"]
+            state = state["data"]
+        super().__setstate__(state)
+
+    def close(self) -> None:
+        """Detach this physics' model now (its table slot goes; idempotent). A copy that
+        shares the model detaches nothing."""
+        if self._owns_model and getattr(self, "sim", None) is not None:
+            self.sim.close()
+
+    def free(self) -> None:
+        self.close()
+        super().free()
+
+    def _check_open(self) -> None:
+        sim = getattr(self, "sim", None)
+        if sim is not None and sim.closed:
+            raise NotAttachedError("this physics was closed: its model is no longer attached")
+
     def step(self, nstep: int = 1) -> None:
+        self._check_open()
         # the task's divergence guard ends a flagged episode, as the Gymnasium env does
         with REGISTRY.installed(), self.suppress_physics_errors():
             super().step(nstep)
 
     def forward(self) -> None:
+        self._check_open()
         with REGISTRY.installed():
             super().forward()
 
     def body_state(self) -> dict[str, float]:
         """Body state in Sun's convention (:mod:`mjhover.bodystate`), simulation units."""
         return self.sim.body_state(self.data.ptr)
+
+
+class Environment(control.Environment):
+    """dm_control's ``control.Environment`` whose ``close()`` (also at the end of a ``with``
+    block) frees the physics' slot in the compiled backend's table at once."""
+
+    def close(self) -> None:
+        self.physics.close()
+        super().close()
 
 
 class HoverSuiteTask(base.Task):
@@ -129,7 +223,7 @@ def load(insect: str, task: str = "hover", body: BodyJoints = "free",
     spec = load_spec(insect)
     physics = Physics.for_insect(spec, body)
     task_obj = HoverSuiteTask(spec, body, **(task_kwargs or {}))
-    return control.Environment(physics, task_obj,
-                               n_sub_steps=spec.simulation.steps_per_wingbeat,
-                               time_limit=time_limit_wingbeats * physics.sim.period,
-                               **(environment_kwargs or {}))
+    return Environment(physics, task_obj,
+                       n_sub_steps=spec.simulation.steps_per_wingbeat,
+                       time_limit=time_limit_wingbeats * physics.sim.period,
+                       **(environment_kwargs or {}))

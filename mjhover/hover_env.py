@@ -10,7 +10,7 @@ from gymnasium import spaces, utils
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 from mjhover.callbacks import REGISTRY
-from mjhover.errors import SpecError
+from mjhover.errors import NotAttachedError, SpecError
 from mjhover.gl import default_backend_chosen, display_available
 from mjhover.model import asset_path
 from mjhover.orbit import hover_cycle
@@ -91,6 +91,10 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     process). Each
     environment owns its model, and the callback registry dispatches on it, so environments
     in one process never see each other's forces.
+
+    At most 256 environments (attached models) live at once; :meth:`close` frees this one's
+    slot at once (garbage collection would too, later). A closed environment refuses to reset
+    or step (:class:`~mjhover.errors.NotAttachedError`).
     """
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "depth_array"]
@@ -164,6 +168,8 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         return self._get_obs()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        if self.sim.closed:
+            raise NotAttachedError("this environment was closed (create a new one)")
         action = self.task.check_action(action)
         left, right = self.task.kinematics(action)
         self.sim.schedule_kinematics(left, right, t_switch=self.data.time)
@@ -177,6 +183,13 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         if self.render_mode == "human":
             self.render()
         return obs, sum(terms.values()), terminated, False, info
+
+    def close(self) -> None:
+        """Free the model's slot in the compiled backend's table and its callback entry now
+        (idempotent), then close the renderer."""
+        if hasattr(self, "sim"):
+            self.sim.close()
+        super().close()
 
     def _get_obs(self) -> np.ndarray:
         return self.task.observation(self.sim.body_state(), self.data.time)

@@ -32,6 +32,7 @@ import numpy as np
 from mjhover import bodystate
 from mjhover.callbacks import REGISTRY, compile_xml
 from mjhover.drive import DRIVE_BANDWIDTH_STEPS, SETTLE_BANDWIDTHS
+from mjhover.errors import NotAttachedError
 from mjhover.handler import WingWrench, attach
 from mjhover.kinematics import (
     SIDES,
@@ -58,7 +59,9 @@ class Simulator:
     ``"c"`` or ``"numpy"``. ``model`` and ``data`` fly an insect model compiled elsewhere
     (dm_control's physics) instead of compiling one. Kinematic parameters
     are set with :meth:`set_kinematics`; :meth:`reset` places the body and the wings at a
-    wingbeat phase; :meth:`step` advances with the callbacks installed.
+    wingbeat phase; :meth:`step` advances with the callbacks installed. :meth:`close` frees
+    the model's slot in the compiled backend's table at once (at most 256 models are attached
+    at a time); a closed simulator refuses to reset or step.
     """
 
     def __init__(self, spec: InsectSpec, body_joints: BodyJoints = "planar",
@@ -84,6 +87,21 @@ class Simulator:
                                    tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._workers: list[mujoco.MjData] = []
         self.set_kinematics(spec_kinematics(spec))
+
+    # -- lifetime -----------------------------------------------------------------------
+    def close(self) -> None:
+        """Detach the model now (its table slot and callback entry go; idempotent). The
+        model and data stay readable; stepping or resetting is refused afterwards."""
+        self.handler.detach()
+
+    @property
+    def closed(self) -> bool:
+        return not self.handler.attached
+
+    def _check_open(self) -> None:
+        if not self.handler.attached:
+            raise NotAttachedError("this simulator was closed: its model is no longer "
+                                   "attached (create a new one)")
 
     # -- kinematics ---------------------------------------------------------------------
     def set_kinematics(self, left: WingKinematics, right: WingKinematics | None = None,
@@ -124,6 +142,7 @@ class Simulator:
         ``SETTLE_BANDWIDTHS`` time constants earlier; what is left of the start-up transient
         is below (1 + 12) e^-12 = 8e-5 of the 1.5e-6 rad pattern, about 1e-10 rad.
         """
+        self._check_open()
         d = self.data if data is None else data
         wings = self.handler.indices.wing_dofs
         qpos_idx = np.concatenate([self.handler.indices.wing_qpos[s] for s in SIDES])
@@ -171,6 +190,7 @@ class Simulator:
               data: mujoco.MjData | None = None) -> None:
         """Body at the given state (default: reference attitude at rest), wings on the drive's
         settled motion at ``time`` (ms), then ``mj_forward``."""
+        self._check_open()
         d = self.data if data is None else data
         kin = d.userdata.copy()
         mujoco.mj_resetData(self.model, d)
@@ -183,6 +203,7 @@ class Simulator:
 
     def step(self, n: int = 1, data: mujoco.MjData | None = None) -> None:
         """Advance ``n`` timesteps with the aerodynamics and the wing drive."""
+        self._check_open()
         d = self.data if data is None else data
         with REGISTRY.installed():
             for _ in range(n):
