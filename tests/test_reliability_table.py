@@ -287,10 +287,11 @@ def test_a_single_threaded_rollout_of_a_copy_raises(specs):
         rollout.rollout(clone, data, state, nstep=3)
 
 
-def test_a_threaded_rollout_of_a_copy_ends_the_process_with_the_message():
+def test_a_threaded_rollout_of_a_copy_ends_the_process_with_the_message(tmp_path):
     """MuJoCo turns mju_error into an exception only in the calling thread; in a rollout's
-    worker thread its default handler prints the message and exits with status 1 (not a
-    crash). Documented in docs/design.md#17-the-model-table."""
+    worker thread its default handler prints the message (and appends it to MUJOCO_LOG.TXT in
+    the working folder) and exits with status 1, not a crash. Documented in
+    docs/design.md#17-the-model-table."""
     script = textwrap.dedent("""
         import copy, mujoco, numpy as np
         from mujoco import rollout
@@ -306,9 +307,10 @@ def test_a_threaded_rollout_of_a_copy_ends_the_process_with_the_message():
         print("flew")
     """)
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         timeout=120, cwd=Path(__file__).resolve().parents[1])
+                         timeout=120, cwd=tmp_path)
     assert run.returncode == 1, run.stderr
     assert REFUSAL in run.stderr and "flew" not in run.stdout
+    assert REFUSAL in (tmp_path / "MUJOCO_LOG.TXT").read_text()
 
 
 @pytest.fixture(scope="module")
