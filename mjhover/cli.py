@@ -152,14 +152,12 @@ def _cmd_stability(args: argparse.Namespace) -> int:
         print(format_stability(report))
     if folder is not None:
         from mjhover import plots
-        from mjhover.bodystate import state_scales
 
         stem = safe_file_stem(spec.name)
         written = [plots.exponent_plane(report, folder / f"{stem}_exponents.png")]
         run = result.orbit.period_run
         written.append(plots.orbit_period(report, run.samples, run.names,
-                                          folder / f"{stem}_orbit.png",
-                                          state_scales(spec, run.names)))
+                                          folder / f"{stem}_orbit.png"))
         if "validation" in report:
             written.append(plots.validation_history(report, folder / f"{stem}_validation.png"))
         for path in written:

@@ -1,9 +1,10 @@
 """Headless free-flight simulation with recording and divergence checks.
 
-:func:`simulate` flies an insect for a number of wingbeats, by default from the hover limit
-cycle (its kinematics and its body state at phase 0), or with ``start="trim"`` from the
-reference attitude at rest with the body-fixed trim kinematics; an optional perturbation is
-added to the start. It records, ``samples_per_wingbeat`` times per wingbeat, the time, the
+:func:`simulate` flies an insect for a number of wingbeats, by default (``start="orbit"``)
+from the hover limit cycle: its own kinematics and its body state at phase 0. With
+``start="trim"`` it flies from rest at the reference attitude with the body-fixed trim
+kinematics; with ``start="given"``, the ``kinematics`` and ``initial`` state passed in. An
+optional perturbation is added to the start. It records, ``samples_per_wingbeat`` times per wingbeat, the time, the
 body state, the wing joint angles and the aerodynamic force and moment, and stops with a
 :class:`~mjhover.errors.DivergenceError` carrying the time and the state as soon as the state
 stops being finite, MuJoCo flags a bad acceleration, or the pitch or roll angle leaves
@@ -33,6 +34,7 @@ from mjhover.spec import load_spec
 from mjhover.trim import trim
 
 MAX_ATTITUDE_DEG = 90.0
+STARTS = ("orbit", "trim", "given")
 
 
 @dataclass
@@ -73,26 +75,34 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
              progress: bool | None = False, start: str = "orbit") -> SimulationResult:
     """Fly ``wingbeats`` wingbeats and record the flight (see the module docstring).
 
-    ``start`` ("orbit" or "trim") picks the defaults for ``kinematics`` and ``initial`` (body
-    state, simulation units); ``perturb`` is added to the start in Sun's non-dimensional
-    units. ``progress=None`` shows a bar only on a terminal.
+    ``start``: ``"orbit"`` (the hover limit cycle, its kinematics and state), ``"trim"``
+    (rest, body-fixed trim kinematics) or ``"given"`` (``kinematics``, required, and
+    ``initial``, body state in simulation units, default rest). Kinematics passed with another
+    start are refused: the limit cycle flies its own. ``perturb`` is added to the start in
+    Sun's non-dimensional units. ``progress=None`` shows a bar only on a terminal.
     """
     if not (np.isfinite(wingbeats) and wingbeats > 0):
         raise SpecError(f"cycles: must be a positive number, got {wingbeats}")
     if samples_per_wingbeat < 1:
         raise SpecError(f"samples_per_wingbeat: must be >= 1, got {samples_per_wingbeat}")
-    if start not in ("orbit", "trim"):
-        raise SpecError(f"start: {start!r} is not one of orbit, trim")
+    if start not in STARTS:
+        raise SpecError(f"start: {start!r} is not one of {', '.join(STARTS)}")
+    if start == "given" and kinematics is None:
+        raise SpecError("kinematics: start='given' flies the kinematics you pass; give them")
+    if start != "given" and (kinematics is not None or initial is not None):
+        raise SpecError(
+            f"kinematics: start={start!r} brings its own kinematics and start state (the "
+            f"{'hover limit cycle' if start == 'orbit' else 'body-fixed trim, from rest'}); "
+            "pass start='given' to fly the kinematics and initial state you pass")
     n_steps = round(wingbeats * sim.steps_per_wingbeat)
     if n_steps < 1:
         raise SpecError(f"cycles: {wingbeats:g} wingbeats is less than one timestep; at least "
                         f"{1 / sim.steps_per_wingbeat:g}")
     require_positive("max_attitude_deg", max_attitude_deg)
-    if kinematics is None and start == "orbit":
+    if start == "orbit":
         hover = hover_cycle(sim.spec, sim.body_joints, sim.backend)
-        kinematics = hover.kinematics
-        initial = hover.state if initial is None else initial
-    elif kinematics is None:
+        kinematics, initial = hover.kinematics, hover.state
+    elif start == "trim":
         kinematics = trim(sim).kinematics
     sim.set_kinematics(kinematics)
     start = dict(initial or {})

@@ -35,7 +35,7 @@ def format_stability(report: dict) -> str:
                      _c(v[3])])
 
     row("mjhover Floquet (QS)", report["floquet"]["exponents"])
-    row("mjhover averaged, Sun's derivatives (QS)", report["averaged"]["eigenvalues"])
+    row("mjhover averaged, Sun's procedure (QS)", report["averaged"]["eigenvalues"])
     row("mjhover averaged, mean A(t) on the orbit (QS)",
         report["averaged_along_orbit"]["eigenvalues"])
     ref = report.get("reference")

@@ -95,7 +95,7 @@ def test_a_flight_whose_drive_saturates_stops_with_the_time_and_state(specs):
         "body.diameter_mm": 100.0})
     sim = Simulator(fast)
     with pytest.raises(DivergenceError, match="bad control") as err:
-        simulate(sim, 3, kinematics=spec_kinematics(fast))
+        simulate(sim, 3, start="given", kinematics=spec_kinematics(fast))
     assert err.value.time_ms > 0 and "theta" in err.value.state
 
 

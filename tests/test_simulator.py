@@ -190,7 +190,7 @@ def test_a_model_without_the_wing_joints_is_refused(specs):
 def test_divergence_stops_with_time_and_state(specs, trims):
     sim = Simulator(specs["hawkmoth"])
     with pytest.raises(DivergenceError) as err:
-        simulate(sim, 20, kinematics=trims["hawkmoth"].kinematics,
+        simulate(sim, 20, start="given", kinematics=trims["hawkmoth"].kinematics,
                  perturb={"q": 0.3}, max_attitude_deg=20)
     message = str(err.value)
     assert "diverged at t =" in message and "theta" in message
@@ -199,7 +199,7 @@ def test_divergence_stops_with_time_and_state(specs, trims):
 
 def test_simulate_records_and_saves(specs, trims, tmp_path):
     sim = Simulator(specs["dronefly"], "free")
-    result = simulate(sim, 1, kinematics=trims["dronefly"].kinematics, perturb={"u": 0.01},
+    result = simulate(sim, 1, start="given", kinematics=trims["dronefly"].kinematics, perturb={"u": 0.01},
                       samples_per_wingbeat=20)
     cols = result.columns
     assert len(cols["t_ms"]) == 21
