@@ -1,17 +1,17 @@
 """Headless free-flight simulation with recording and divergence checks.
 
-:func:`simulate` flies an insect for a number of wingbeats, by default (``start="orbit"``)
-from the hover limit cycle: its own kinematics and its body state at phase 0. With
-``start="trim"`` it flies from rest at the reference attitude with the body-fixed trim
-kinematics; with ``start="given"``, the ``kinematics`` and ``initial`` state passed in. An
-optional perturbation is added to the start. It records, ``samples_per_wingbeat`` times per wingbeat, the time, the
+:func:`simulate` flies an insect for a number of wingbeats, by default (``start="orbit"``) from
+the hover limit cycle: its own kinematics and its body state at phase 0. With ``start="trim"``
+it flies from rest at the reference attitude with the body-fixed trim kinematics; with
+``start="given"``, the ``kinematics`` and ``initial`` state passed in. An optional perturbation
+is added to the start. It records, ``samples_per_wingbeat`` times per wingbeat, the time, the
 body state, the wing joint angles and the aerodynamic force and moment, and stops with a
 :class:`~mjhover.errors.DivergenceError` carrying the time and the state as soon as the state
 stops being finite, MuJoCo flags a bad acceleration, or the pitch or roll angle leaves
 ``max_attitude_deg``.
 
-Perturbations are given in Sun's non-dimensional units: velocities in the reference velocity
-U = 2 Phi n r2, rates in 1/T, angles in rad.
+Perturbations are given in Sun's non-dimensional units: velocities in the reference velocity U
+= 2 Phi n r2, rates in 1/T, angles in rad.
 """
 
 from __future__ import annotations

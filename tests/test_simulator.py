@@ -199,8 +199,8 @@ def test_divergence_stops_with_time_and_state(specs, trims):
 
 def test_simulate_records_and_saves(specs, trims, tmp_path):
     sim = Simulator(specs["dronefly"], "free")
-    result = simulate(sim, 1, start="given", kinematics=trims["dronefly"].kinematics, perturb={"u": 0.01},
-                      samples_per_wingbeat=20)
+    result = simulate(sim, 1, start="given", kinematics=trims["dronefly"].kinematics,
+                      perturb={"u": 0.01}, samples_per_wingbeat=20)
     cols = result.columns
     assert len(cols["t_ms"]) == 21
     assert cols["t_ms"][-1] == pytest.approx(sim.period)
