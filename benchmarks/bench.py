@@ -26,6 +26,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco
 import numpy as np
 from mujoco import rollout
+from tqdm import tqdm
 
 from mjhover import native
 from mjhover.callbacks import REGISTRY
@@ -177,11 +178,23 @@ def main(argv: list[str] | None = None) -> int:
         "backend": native.backend_name(),
         "instruction_set": native.instruction_set(),
     }
-    result.update(step_costs("hawkmoth", 200, 4 * args.repeats))   # the headline figures
-    result["dronefly_step"] = step_costs("dronefly", 200, 4 * args.repeats)
-    result["stability_s"] = {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS}
-    result["env_wingbeats_per_s"] = {n: env_wingbeats_per_s(n, 100) for n in BUILTIN_INSECTS}
-    result["hopper_v5_steps_per_s"] = hopper_steps_per_s(5000)
+    sections = [
+        ("step costs, hawkmoth", lambda: result.update(step_costs("hawkmoth", 200,
+                                                                   4 * args.repeats))),
+        ("step costs, dronefly", lambda: result.__setitem__(
+            "dronefly_step", step_costs("dronefly", 200, 4 * args.repeats))),
+        ("stability analyses", lambda: result.__setitem__(
+            "stability_s", {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS})),
+        ("environment wingbeats", lambda: result.__setitem__(
+            "env_wingbeats_per_s", {n: env_wingbeats_per_s(n, 100) for n in BUILTIN_INSECTS})),
+        ("Hopper-v5 anchor", lambda: result.__setitem__("hopper_v5_steps_per_s",
+                                                        hopper_steps_per_s(5000))),
+    ]
+    # progress on stderr, on a terminal only; the figures are measured between the updates
+    with tqdm(sections, desc="bench", unit="section", leave=False, disable=None) as bar:
+        for name, run in bar:
+            bar.set_postfix_str(name)
+            run()
     if args.json:
         print(json.dumps(result, indent=2))
     else:

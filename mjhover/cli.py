@@ -144,7 +144,7 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     folder = None if args.plot is None else check_output_folder("--plot", args.plot)
     options = Options(validate=args.validate, checks=not args.skip_checks,
                       lateral=not args.no_lateral)
-    result = analyse(spec, options)
+    result = analyse(spec, options, progress=None)
     report = result.to_dict()
     if args.json:
         sys.stdout.write(dumps(report))
@@ -176,19 +176,39 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+INFO_PACKAGES = ("mujoco", "dm-control", "gymnasium", "numpy", "scipy", "matplotlib",
+                 "imageio", "imageio-ffmpeg", "tqdm", "stable-baselines3", "torch", "ray")
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
+    import platform
+    from importlib import metadata
+
     import mujoco
 
     from mjhover import native
+    from mjhover.gl import gl_backend
 
     print(f"mjhover {__version__}, MuJoCo {mujoco.__version__}")
     if native.library() is not None:
         print("aerodynamics backend: c (compiled mjcb_passive/mjcb_control, mjhover/_qsaero.c; "
-              f"{native.instruction_set()})")
+              f"{native.instruction_set()}; interface {native.INTERFACE_VERSION})")
     else:
         print(f"aerodynamics backend: numpy (Python callbacks; compiled backend unavailable: "
               f"{native.unavailable_reason()})")
+    chosen = os.environ.get(native.BACKEND_ENV)
+    print(f"  {native.BACKEND_ENV}={chosen!r}" if chosen else
+          f"  ({native.BACKEND_ENV}=numpy would force the numpy backend)")
     print(f"built-in insects: {', '.join(BUILTIN_INSECTS)}")
+    print(f"Python {platform.python_version()} on {platform.platform()} ({platform.machine()})")
+    print(f"OpenGL backend for offscreen rendering: {gl_backend()}")
+    versions = []
+    for name in INFO_PACKAGES:
+        try:
+            versions.append(f"{name} {metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            versions.append(f"{name} (not installed)")
+    print("packages: " + ", ".join(versions))
     return 0
 
 
@@ -230,7 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", choices=("orbit", "trim"), default="orbit",
                    help="start on the hover limit cycle (default) or at rest with the "
                         "body-fixed trim")
-    p.add_argument("--samples-per-wingbeat", type=_positive_int, default=50)
+    p.add_argument("--samples-per-wingbeat", type=_positive_int, default=50,
+                   help="recorded samples per wingbeat (default 50; at most the timesteps per "
+                        "wingbeat, 200 for the built-ins)")
     p.add_argument("--max-attitude-deg", type=_positive_float, default=90.0,
                    help="stop as diverged when |pitch| or |roll| exceeds this (default 90)")
     p.set_defaults(func=_cmd_simulate)
@@ -254,8 +276,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="FILE.mp4 or FILE.gif")
     p.add_argument("--perturb", type=parse_assignments, default={},
                    help="initial perturbation, e.g. q=0.05 (Sun's non-dimensional units)")
-    p.add_argument("--frames-per-wingbeat", type=_positive_int, default=10)
-    p.add_argument("--fps", type=_positive_int, default=25)
+    p.add_argument("--frames-per-wingbeat", type=_positive_int, default=10,
+                   help="video frames per wingbeat (default 10): with --fps, sets the slow-motion "
+                        "factor")
+    p.add_argument("--fps", type=_positive_int, default=25,
+                   help="video frames per second of playback (default 25)")
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("info", help="versions and the aerodynamics backend")

@@ -7,8 +7,8 @@ it flies from rest at the reference attitude with the body-fixed trim kinematics
 is added to the start. It records, ``samples_per_wingbeat`` times per wingbeat, the time, the
 body state, the wing joint angles and the aerodynamic force and moment, and stops with a
 :class:`~mjhover.errors.DivergenceError` carrying the time and the state as soon as the state
-stops being finite, MuJoCo flags a bad acceleration, or the pitch or roll angle leaves
-``max_attitude_deg``.
+stops being finite, MuJoCo flags the flight (see :mod:`mjhover.guard`), or the pitch or roll
+angle leaves ``max_attitude_deg``.
 
 Perturbations are given in Sun's non-dimensional units: velocities in the reference velocity U
 = 2 Phi n r2, rates in 1/T, angles in rad.
@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 from tqdm import tqdm
 
@@ -32,6 +33,7 @@ from mjhover.orbit import hover_cycle
 from mjhover.simulator import Simulator
 from mjhover.spec import load_spec
 from mjhover.trim import trim
+from mjhover.units import M_PER_S2_TO_MM_PER_MS2
 
 MAX_ATTITUDE_DEG = 90.0
 STARTS = ("orbit", "trim", "given")
@@ -44,6 +46,7 @@ class SimulationResult:
     columns: dict[str, np.ndarray]
     kinematics: dict[str, WingKinematics]
     wingbeats: float
+    mean_aero_force_over_weight: np.ndarray   # (x, z) world, exact: from the momentum balance
 
     def save(self, path: str | Path) -> Path:
         """Write ``.npz`` or ``.csv`` (atomically)."""
@@ -55,12 +58,14 @@ class SimulationResult:
         raise SpecError(f"--out: {path.name!r} must end in .npz or .csv")
 
     def summary(self, sim: Simulator) -> str:
+        """A few lines: what was flown, the mean aerodynamic force, where the insect ended."""
         c = self.columns
-        fz = np.mean(c["aero_fz_world_mN"])
+        fx, fz = self.mean_aero_force_over_weight
         lines = [
             f"{sim.spec.name} ({sim.body_joints} body): {self.wingbeats:g} wingbeats, "
             f"{c['t_ms'][-1]:.2f} ms simulated, {len(c['t_ms'])} samples",
-            f"  mean aerodynamic vertical force / weight: {fz / sim.weight:.6f}",
+            f"  mean aerodynamic force / weight over the flight: vertical {fz:.6f}, "
+            f"horizontal {round(fx, 6) + 0.0:+.6f} (momentum balance)",
             f"  final u = {c['u_m_s'][-1]:+.4f} m/s, w = {c['w_m_s'][-1]:+.4f} m/s, "
             f"q = {c['q_rad_s'][-1]:+.4f} rad/s, theta = {np.degrees(c['theta_rad'][-1]):+.3f} deg",
             f"  final position x = {c['x_mm'][-1]:+.3f} mm, z = {c['z_mm'][-1]:+.3f} mm",
@@ -115,6 +120,7 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
     rows: list[np.ndarray] = []
     names = _column_names(sim)
     rows.append(_record(sim))
+    momentum0 = _centre_of_mass_velocity(sim)
     bar = tqdm(total=n_steps, unit="step", disable=None if progress is None else not progress,
                desc=f"{sim.spec.name}", leave=False)
     try:
@@ -127,8 +133,22 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
     finally:
         bar.close()
     table = np.array(rows)
+    # the aerodynamic force is the only external force beside gravity, so its mean over the
+    # flight is exactly the insect's momentum change over the time, plus the weight
+    g = sim.spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2
+    dv = _centre_of_mass_velocity(sim) - momentum0
+    flown = d.time - table[0, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_force = np.array([dv[0] / (g * flown), 1.0 + dv[2] / (g * flown)])
     return SimulationResult(columns={n: table[:, i] for i, n in enumerate(names)},
-                            kinematics=sim.kinematics(), wingbeats=n_steps / sim.steps_per_wingbeat)
+                            kinematics=sim.kinematics(), wingbeats=n_steps / sim.steps_per_wingbeat,
+                            mean_aero_force_over_weight=mean_force)
+
+
+def _centre_of_mass_velocity(sim: Simulator) -> np.ndarray:
+    """Velocity of the whole insect's centre of mass (body and wings), world axes, mm/ms."""
+    mujoco.mj_subtreeVel(sim.model, sim.data)
+    return sim.data.subtree_linvel[sim.handler.indices.body_id].copy()
 
 
 def _column_names(sim: Simulator) -> list[str]:

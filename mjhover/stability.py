@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize
+from tqdm import tqdm
 
 from mjhover.averaged import along_orbit_matrix, reference_scales, sun_derivatives, system_matrix
 from mjhover.bodystate import LATERAL, LONGITUDINAL, REDUCED
@@ -119,17 +120,36 @@ class StabilityReport:
         return out
 
 
-def analyse(spec: InsectSpec, options: Options | None = None) -> StabilityReport:
-    """The stability analysis of one insect (see the module docstring and the README)."""
+def analyse(spec: InsectSpec, options: Options | None = None,
+            progress: bool | None = False) -> StabilityReport:
+    """The stability analysis of one insect (see the module docstring and the README).
+
+    ``progress`` shows a bar of the analysis' stages on stderr (None: only on a terminal).
+    """
     options = options or Options()
+    stages = 6 + 2 * options.checks + options.lateral + options.validate
+    with tqdm(total=stages, desc=f"{spec.name} stability", unit="stage", leave=False,
+              disable=None if progress is None else not progress) as bar:
+        return _analyse(spec, options, bar)
+
+
+def _analyse(spec: InsectSpec, options: Options, bar: tqdm) -> StabilityReport:
+    def stage(name: str) -> None:
+        bar.set_postfix_str(name, refresh=False)
+        bar.update()
+
     sim = Simulator(spec, "planar", backend=options.backend)
     period_s = sim.period * 1e-3
     fixed = trim(sim)
+    stage("trim")
     orbit = find_orbit(sim, fixed)
+    stage("limit cycle")
     M, fl = _floquet_of(orbit, options.eps)
     n = len(LONGITUDINAL)
     symmetry = sorted_values(np.linalg.eigvals(M[n:, n:]))
+    stage("monodromy")
     product = product_monodromy(orbit)
+    stage("one-step Jacobians")
 
     floquet = {
         "exponents": fl.exponents,
@@ -152,7 +172,9 @@ def analyse(spec: InsectSpec, options: Options | None = None) -> StabilityReport
         "matrix": A,
         "modes": mode_table(eig[order], vec[:, order], LONGITUDINAL, period_s),
     }
+    stage("averaged model")
     A_orbit = along_orbit_matrix(orbit)
+    stage("A(t) along the orbit")
     along_orbit = {"eigenvalues": sorted_values(np.linalg.eigvals(A_orbit)), "matrix": A_orbit}
     diagnostics = {
         "orbit_residual": orbit.residual,
@@ -168,6 +190,7 @@ def analyse(spec: InsectSpec, options: Options | None = None) -> StabilityReport
         diagnostics["eps_sweep"] = sweep
         diagnostics["eps_sweep_max_rel_spread"] = max(
             _rel_change(fl.exponents, v) for v in sweep.values())
+        stage("eps sweep")
         fine_spec = spec.with_values(
             {"simulation.steps_per_wingbeat": 2 * spec.simulation.steps_per_wingbeat})
         fine = Simulator(fine_spec, "planar", backend=options.backend)
@@ -175,18 +198,21 @@ def analyse(spec: InsectSpec, options: Options | None = None) -> StabilityReport
         fine_rho = _floquet_of(fine_orbit, options.eps)[1].exponents
         diagnostics["timestep_halved_exponents"] = fine_rho
         diagnostics["timestep_halving_max_rel_change"] = _rel_change(fl.exponents, fine_rho)
+        stage("timestep halved")
     report = StabilityReport(insect=spec.name, period_ms=sim.period,
                              steps_per_wingbeat=sim.steps_per_wingbeat, trim=fixed, orbit=orbit,
                              floquet=floquet, averaged=averaged,
                              averaged_along_orbit=along_orbit, diagnostics=diagnostics)
     if options.lateral:
         report.lateral = _lateral(spec, fixed, fl.exponents, options, period_s)
+        stage("6-DoF lateral")
     ref = reference_for(spec.name)
     if ref is not None:
         report.reference = ref
         report.ratios_to_reference = _ratios(fl.exponents, eig[order], ref)
     if options.validate:
         report.validation = _validate(orbit, fl, eig[order])
+        stage("nonlinear validation")
     return report
 
 

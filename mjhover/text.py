@@ -46,11 +46,12 @@ def format_stability(report: dict) -> str:
     if ref:
         r = report["ratios_to_reference"]["floquet"]
         lines += ["", "mjhover Floquet / Wu & Sun Floquet: "
-                  + ", ".join(f"{k} {v:.2f}" for k, v in r.items()),
-                  "  (quasi-steady derivatives give roughly half of CFD's M_u and twice its "
-                  "Z_w: expect a smaller hawkmoth growth rate and a faster slow mode; "
-                  "nothing is tuned to match)",
-                  f"  source: {ref['source']}"]
+                  + ", ".join(f"{k} {v:.2f}" for k, v in r.items())]
+        if name == "hawkmoth":
+            lines.append("  (quasi-steady derivatives give roughly half of CFD's M_u and twice "
+                         "its Z_w: expect a smaller growth rate and a faster slow mode; "
+                         "nothing is tuned to match)")
+        lines.append(f"  source: {ref['source']}")
     lines += ["", "Floquet modes (dimensional):"]
     mode_rows = []
     for m in report["floquet"]["modes"]:
@@ -63,7 +64,7 @@ def format_stability(report: dict) -> str:
             times.append(f"halves in {m['half_life_s']:.3f} s")
         if "period_s" in m:
             times.append(f"period {m['period_s']:.3f} s")
-        shape = " ".join(f"{k}:{v['magnitude']:.2f}@{v['phase_deg']:.0f}"
+        shape = " ".join(f"{k}:{v['magnitude']:.2f}@{round(v['phase_deg']) + 0:d}"
                          for k, v in m["shape"].items())
         mode_rows.append([m["label"], _c(m["exponent"]), ", ".join(times), shape])
     lines.append(table(mode_rows, ["mode", "rho", "time scales", "shape |.|@phase (deg)"]))

@@ -184,20 +184,44 @@ def trim(spec_or_sim: InsectSpec | Simulator, initial: WingKinematics | None = N
     elif not np.isfinite(worst):
         message = "trim did not converge: the residual is not finite"
     elif worst >= tolerance:
-        solver = " ".join(str(sol.message).split())   # scipy's messages carry line breaks
-        message = (f"trim did not converge: the residual is not below the tolerance "
-                   f"{tolerance:g} (solver: {solver})")
+        message = f"trim did not converge: {trim_guidance(residual, final)}"
     else:
-        message = "trim did not converge: the angles of attack left (0, 90) deg"
+        message = ("trim did not converge: it needs angles of attack outside (0, 90) deg "
+                   f"(alpha_d {np.degrees(final.alpha_down):.1f}, alpha_u "
+                   f"{np.degrees(final.alpha_up):.1f} deg); the wings make far more lift than "
+                   "the weight: lower the stroke amplitude or the frequency")
     result = TrimResult(success=ok, nfev=int(sol.nfev), kinematics=final,
                         residual=residual, frequency_hz=sim.spec.kinematics.frequency_hz,
                         message=message, history=history)
     if not ok and raise_on_failure:
-        raise ConvergenceError(
-            f"{sim.spec.name}: body-fixed trim did not converge after {sol.nfev} evaluations "
-            f"(alpha_d={np.degrees(final.alpha_down):.2f} deg, "
-            f"alpha_u={np.degrees(final.alpha_up):.2f} deg)", worst, result)
+        raise ConvergenceError(f"{sim.spec.name}: body-fixed {message} ({sol.nfev} evaluations)",
+                               worst, result)
     return result
+
+
+def trim_guidance(residual: dict[str, float], kinematics: WingKinematics) -> str:
+    """What is out of balance at the trim's last point, and what to change."""
+    vertical = residual["vertical_force_over_weight"]
+    where = (f"at alpha_d {np.degrees(kinematics.alpha_down):.1f}, alpha_u "
+             f"{np.degrees(kinematics.alpha_up):.1f}, phi_bar "
+             f"{np.degrees(kinematics.mean_stroke):.1f} deg")
+    if abs(vertical) >= max(abs(residual["horizontal_force_over_weight"]),
+                            abs(residual["pitch_moment_over_weight_chord"])):
+        if vertical < 0:
+            return (f"the mean vertical force is {-vertical:.0%} short of the weight {where}; "
+                    "raise the stroke amplitude, the wingbeat frequency or the wing area, or "
+                    "lower the mass")
+        return (f"the mean vertical force exceeds the weight by {vertical:.0%} {where}; lower "
+                "the stroke amplitude or the wingbeat frequency")
+    if abs(residual["pitch_moment_over_weight_chord"]) >= abs(
+            residual["horizontal_force_over_weight"]):
+        return (f"the mean pitch moment stays at "
+                f"{residual['pitch_moment_over_weight_chord']:+.3f} weight x chord {where}; "
+                "move the wing roots (body.wing_root_offset_body_lengths) nearer the centre "
+                "of mass, or change the body angle")
+    return (f"the mean horizontal force stays at "
+            f"{residual['horizontal_force_over_weight']:+.1%} of the weight {where}; check "
+            "the stroke plane and body angles")
 
 
 def resolve_stroke_amplitude(spec: InsectSpec, min_deg: float = 107.0,

@@ -105,4 +105,5 @@ def test_simulate_writes_csv(capsys, tmp_path):
     header = out.read_text().splitlines()[0].split(",")
     assert header[:5] == ["t_ms", "u_m_s", "w_m_s", "q_rad_s", "theta_rad"]
     assert len(out.read_text().splitlines()) == 12
-    assert "mean aerodynamic vertical force" in capsys.readouterr().out
+    assert "mean aerodynamic force / weight over the flight: vertical 1.0000" in (
+        capsys.readouterr().out)   # one whole wingbeat of the limit cycle
