@@ -176,6 +176,20 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    from mjhover.viewer import check_view_options, run_viewer
+
+    spec = load_spec(args.insect)
+    if args.screenshot is not None:
+        check_output_file("--screenshot", args.screenshot, (".png",), _inputs(spec))
+    check_view_options(args.screenshot)   # no display: one line, exit 2, GLFW never tried
+    path = run_viewer(spec, args.body, slowdown=args.slowdown, max_seconds=args.max_seconds,
+                      screenshot=args.screenshot, arrows=not args.no_arrows)
+    if path is not None:
+        print(f"wrote {path}")
+    return 0
+
+
 INFO_PACKAGES = ("mujoco", "dm-control", "gymnasium", "numpy", "scipy", "matplotlib",
                  "imageio", "imageio-ffmpeg", "tqdm", "stable-baselines3", "torch", "ray")
 
@@ -282,6 +296,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=_positive_int, default=25,
                    help="video frames per second of playback (default 25)")
     p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("view", help="MuJoCo's interactive viewer on the hover limit cycle, "
+                       "in slow motion (needs a display)")
+    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("--body", choices=("free", "planar"), default="free",
+                   help="a 6-DoF free body (default) or planar sagittal joints")
+    p.add_argument("--slowdown", type=_positive_float, default=None,
+                   help="wall time over simulated time (default: the wingbeat frequency in "
+                        "Hz, one wingbeat per second)")
+    p.add_argument("--no-arrows", action="store_true",
+                   help="do not draw the wings' aerodynamic forces")
+    p.add_argument("--max-seconds", type=_positive_float, default=None,
+                   help="close the viewer after this many seconds of wall time")
+    p.add_argument("--screenshot", metavar="FILE.png",
+                   help="at the end, write the viewer's window as a PNG (X11 displays, "
+                        "such as Xvfb's)")
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("info", help="versions and the aerodynamics backend")
     p.set_defaults(func=_cmd_info)
