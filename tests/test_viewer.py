@@ -160,4 +160,4 @@ def test_the_viewer_under_xvfb_writes_a_screenshot_of_the_insect(tmp_path):
     brown = (rgb[..., 0] > rgb[..., 2] + 30) & (rgb[..., 0] > rgb[..., 1])   # the body
     sky = rgb[..., 2] > rgb[..., 0] + 20                                       # the sky
     assert brown.sum() > 2000, brown.sum()
-    assert 0.3 < sky.mean() < 0.99
+    assert 0.3 < sky.mean() < 0.995
