@@ -48,6 +48,32 @@ class Planform:
         """Wing-frame x of the point at the given chord fraction behind the leading edge."""
         return (self.pitch_axis_chord - fraction_behind_leading_edge) * self.chord_mm
 
+    def outline(self, n_intervals: int = 48) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The continuous beta planform's outline (not the strips): radius, leading-edge x and
+        trailing-edge x (mm, wing frame) at ``n_intervals + 1`` spanwise stations from root to
+        tip, cosine-spaced (finer near root and tip).
+
+        c(r) = c_mean B(r/R; p, q), the pitch axis at ``pitch_axis_chord`` behind the leading
+        edge. Where the beta density is infinite (p < 1 at the root, q < 1 at the tip) the end
+        station takes its neighbour's chord. For drawing; the aerodynamics use the strips.
+        """
+        s = 0.5 * (1.0 - np.cos(np.pi * np.arange(n_intervals + 1) / n_intervals))
+        p, q = self.beta_p, self.beta_q
+        shape = np.empty_like(s)
+        inner = s[1:-1]
+        shape[1:-1] = np.exp((p - 1) * np.log(inner) + (q - 1) * np.log1p(-inner)
+                             - special.betaln(p, q))
+        for end, exponent, neighbour in ((0, p, 1), (-1, q, -2)):
+            if exponent > 1:
+                shape[end] = 0.0
+            elif exponent == 1:
+                shape[end] = np.exp(-special.betaln(p, q))
+            else:
+                shape[end] = shape[neighbour]
+        chord = (self.area_mm2 / self.length_mm) * shape
+        x_le = self.pitch_axis_chord * chord
+        return s * self.length_mm, x_le, x_le - chord
+
 
 def planform(spec: InsectSpec) -> Planform:
     """The strip discretisation of the spec's wing."""
