@@ -166,13 +166,34 @@ def _cmd_stability(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from mjhover.render import render_flight
+    from mjhover.render import describe_slow_motion, flight_slow_motion, render_flight
 
     spec = load_spec(args.insect)
     check_output_file("--out", args.out, (".mp4", ".gif"), _inputs(spec))
     path = render_flight(spec, args.cycles, args.out, perturb=args.perturb,
                          frames_per_wingbeat=args.frames_per_wingbeat, fps=args.fps)
-    print(f"wrote {path}")
+    factor = flight_slow_motion(spec, args.frames_per_wingbeat, args.fps)
+    print(f"wrote {path} ({args.cycles:g} wingbeats at {args.fps} frames/s, "
+          f"{describe_slow_motion(factor)})")
+    return 0
+
+
+GALLERY_PLOT_INSECT = "hawkmoth"
+
+
+def _cmd_gallery(args: argparse.Namespace) -> int:
+    from mjhover import plots
+    from mjhover.render import render_still
+    from mjhover.stability import Options, analyse
+
+    folder = check_output_folder("--out", args.out)
+    written = [render_still(load_spec(name), folder / f"{name}.png")
+               for name in BUILTIN_INSECTS]
+    spec = load_spec(GALLERY_PLOT_INSECT)
+    report = analyse(spec, Options(checks=False, lateral=False)).to_dict()
+    written.append(plots.exponent_plane(report, folder / f"{spec.name}_exponents.png"))
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 
@@ -313,6 +334,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="at the end, write the viewer's window as a PNG (X11 displays, "
                         "such as Xvfb's)")
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser("gallery", help="a still of each built-in insect and the hawkmoth's "
+                       "exponent plot, as PNG files (the README's pictures)")
+    p.add_argument("--out", default="docs/gallery",
+                   help="folder to write into (default docs/gallery)")
+    p.set_defaults(func=_cmd_gallery)
 
     p = sub.add_parser("info", help="versions and the aerodynamics backend")
     p.set_defaults(func=_cmd_info)

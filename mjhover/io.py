@@ -12,7 +12,8 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,15 @@ PATH_MAX = 4096    # bytes in a whole path
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     """Write through a temporary file in the same folder, then rename over ``path``."""
+    with atomic_path(path) as tmp:
+        write(tmp)
+    return Path(path)
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """The temporary file of :func:`atomic_write`, for writers that fill it over a while (a
+    video, frame by frame): renamed over ``path`` when the block ends, removed if it raises."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # the temporary keeps the suffix: writers such as imageio pick the format from it
@@ -36,12 +46,11 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     os.umask(umask)
     try:
         os.chmod(tmp, 0o666 & ~umask)   # mkstemp's 0600 would leak into the result
-        write(Path(tmp))
+        yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return path
 
 
 def safe_file_stem(name: str) -> str:

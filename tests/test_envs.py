@@ -149,6 +149,8 @@ def test_render_command_writes_a_gif(tmp_path, capsys):
     assert main(["render", "dronefly", "--cycles", "1", "--out", str(out),
                  "--frames-per-wingbeat", "4"]) == 0
     assert out.stat().st_size > 1000
+    # 4 frames a wingbeat of 1/164 s at 25 frames/s: 26.2 times slower than life
+    assert "slow motion 26.2x" in capsys.readouterr().out
 
 
 def test_train_ppo_smoke():
