@@ -159,5 +159,8 @@ def test_the_viewer_under_xvfb_writes_a_screenshot_of_the_insect(tmp_path):
     rgb = frame[..., :3].astype(int)
     brown = (rgb[..., 0] > rgb[..., 2] + 30) & (rgb[..., 0] > rgb[..., 1])   # the body
     sky = rgb[..., 2] > rgb[..., 0] + 20                                       # the sky
+    ground = ((abs(rgb[..., 0] - rgb[..., 1]) < 30) & (rgb[..., 1] >= rgb[..., 2] - 5)
+              & (rgb[..., 1] > 100))                                           # the grid
     assert brown.sum() > 2000, brown.sum()
-    assert 0.3 < sky.mean() < 0.995
+    assert sky.any() and ground.any()                 # a world to see the body move against
+    assert 0.3 < (sky | ground).mean() < 0.995        # the insect fills part of the window
