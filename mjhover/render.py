@@ -13,7 +13,7 @@ without a display, and MuJoCo's own default (GLFW, CGL on macOS) elsewhere.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -137,14 +137,6 @@ def flight_slow_motion(spec: InsectSpec, frames_per_wingbeat: int, fps: int) -> 
     return slow_motion(period_ms(spec.kinematics.frequency_hz), per_wingbeat, fps)
 
 
-def write_video(frames: Sequence[np.ndarray], out: str | Path, fps: int) -> Path:
-    """Write frames atomically as .mp4 or .gif (the suffix says which)."""
-    with video_writer(out, fps) as append:
-        for frame in frames:
-            append(frame)
-    return Path(out)
-
-
 @contextmanager
 def video_writer(out: str | Path, fps: int) -> Iterator[Callable[[np.ndarray], None]]:
     """A video (.mp4 or .gif, the suffix says which) filled frame by frame without keeping
@@ -182,30 +174,27 @@ def render_flight(spec: InsectSpec, wingbeats: float, out: str | Path,
     any real insect (:func:`flight_slow_motion`), shown in each frame's overlay with the time
     and the wingbeat. Written atomically; the format follows the suffix (.mp4 or .gif).
     """
-    out = Path(out)
-    if out.suffix not in FORMATS:
-        raise SpecError(f"--out: {out.name!r} must end in .mp4 or .gif")
     per_wingbeat = spec.simulation.steps_per_wingbeat
     steps = frame_steps(spec, frames_per_wingbeat)
-    if round(wingbeats * per_wingbeat / steps) < 1:
+    n_frames = round(wingbeats * per_wingbeat / steps)
+    if n_frames < 1:
         raise SpecError(f"cycles: {wingbeats:g} wingbeats give no frame at "
                         f"{frames_per_wingbeat} frames per wingbeat; at least "
                         f"{steps / per_wingbeat:g}")
-    sim = _hover_simulator(spec, perturb)
-    guard = DivergenceGuard(sim.data, "free", from_reset=True)
-    model = sim.model
     factor = flight_slow_motion(spec, frames_per_wingbeat, fps)
-    n_frames = round(wingbeats * sim.steps_per_wingbeat / steps)
-    frames = []
-    with OffscreenRenderer(model, height, width) as renderer:
-        for _ in range(n_frames):
-            with REGISTRY.installed():
-                mujoco.mj_step(model, sim.data, nstep=steps)
-            guard.check()
-            renderer.update_scene(sim.data, camera="track")
-            frames.append(renderer.render(overlay_text(sim.data.time, sim.period, factor)))
-    sim.close()
-    return write_video(frames, out, fps)
+    with video_writer(out, fps) as append:   # checks the suffix before any work
+        sim = _hover_simulator(spec, perturb)
+        guard = DivergenceGuard(sim.data, "free", from_reset=True)
+        model = sim.model
+        with OffscreenRenderer(model, height, width) as renderer:
+            for _ in range(n_frames):
+                with REGISTRY.installed():
+                    mujoco.mj_step(model, sim.data, nstep=steps)
+                guard.check()
+                renderer.update_scene(sim.data, camera="track")
+                append(renderer.render(overlay_text(sim.data.time, sim.period, factor)))
+        sim.close()
+    return Path(out)
 
 
 def render_still(spec: InsectSpec, out: str | Path, phase: float = STILL_PHASE,
