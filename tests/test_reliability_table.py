@@ -290,8 +290,10 @@ def test_a_single_threaded_rollout_of_a_copy_raises(specs):
 def test_a_threaded_rollout_of_a_copy_ends_the_process_with_the_message(tmp_path):
     """MuJoCo turns mju_error into an exception only in the calling thread; in a rollout's
     worker thread its default handler prints the message (and appends it to MUJOCO_LOG.TXT in
-    the working folder) and exits with status 1, not a crash. Documented in
-    docs/design.md#17-the-model-table."""
+    the working folder) and exits with status 1. One copy flies beside its original here: when
+    several workers refuse at the same moment, their exits race inside MuJoCo and the process
+    may die of a signal instead (seen about once in six runs with four copies on two threads).
+    Documented in docs/design.md#17-the-model-table."""
     script = textwrap.dedent("""
         import copy, mujoco, numpy as np
         from mujoco import rollout
@@ -300,16 +302,17 @@ def test_a_threaded_rollout_of_a_copy_ends_the_process_with_the_message(tmp_path
         from mjhover.spec import load_spec
         sim = Simulator(load_spec("dronefly"), "free")
         clone = copy.deepcopy(sim.model)
-        state = np.zeros((4, mujoco.mj_stateSize(clone, mujoco.mjtState.mjSTATE_FULLPHYSICS)))
+        state = np.zeros((2, mujoco.mj_stateSize(clone, mujoco.mjtState.mjSTATE_FULLPHYSICS)))
         with REGISTRY.installed():
-            rollout.rollout([clone] * 4, [mujoco.MjData(clone) for _ in range(2)], state,
-                            nstep=3)
+            rollout.rollout([sim.model, clone], [mujoco.MjData(clone) for _ in range(2)],
+                            state, nstep=3)
         print("flew")
     """)
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          timeout=120, cwd=tmp_path)
     assert run.returncode == 1, run.stderr
     assert REFUSAL in run.stderr and "flew" not in run.stdout
+    assert "Traceback" not in run.stderr     # MuJoCo's worker-thread handler, not Python's
     assert REFUSAL in (tmp_path / "MUJOCO_LOG.TXT").read_text()
 
 
