@@ -86,7 +86,8 @@ typedef struct {
    * their row and column index in wing_dofs. Registration checks this layout. */
   int bb_row[6], bw_row[6];
   int n_ww, ww_k[21], ww_i[21], ww_j[21];
-  double width, rho, ct, cd0, cd90, c_rot, eps_lift, eps_rot, period, beta, bandwidth;
+  double width, rho, ct, cd0, cd90, c_rot, lift_scale, drag_scale, eps_lift, eps_rot, period,
+      beta, bandwidth;
   double stroke_plane[9];      /* rotation by beta about the body y axis */
   /* strip added mass m_a = pi/4 rho c^2 width and its moments over the half-chord points
    * (x, y) of each wing: sum m_a x, m_a y, m_a x^2, m_a x y, m_a y^2 */
@@ -245,6 +246,7 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg, unsigned long lon
   e.aero_on = reg->aerodynamics;
   e.width = reg->strip_width; e.rho = reg->air_density;
   e.ct = reg->c_t; e.cd0 = reg->c_d0; e.cd90 = reg->c_d90; e.c_rot = reg->c_rot;
+  e.lift_scale = reg->lift_scale; e.drag_scale = reg->drag_scale;
   e.eps_lift = reg->eps_lift; e.eps_rot = reg->eps_rot_velocity;
   e.period = reg->period; e.beta = reg->stroke_plane_angle;
   e.bandwidth = reg->drive_bandwidth_steps;
@@ -474,6 +476,7 @@ static inline __attribute__((always_inline)) void strip_forces(
   const int rotational = e->rotational;
   const double inv_eps_lift = 1.0 / e->eps_lift, inv_eps_rot = 1.0 / e->eps_rot;
   const double two_ct = 2.0 * e->ct, cd0 = e->cd0, cd90 = e->cd90;
+  const double lift_scale = e->lift_scale, drag_scale = e->drag_scale;
   /* the tanh arguments: lift direction cos alpha / eps and sin alpha / eps, rotational
    * force v_c / eps_rot; m: their expm1_minus_2abs */
   double speed[2 * MAXSTRIP], inv[2 * MAXSTRIP];
@@ -512,7 +515,7 @@ static inline __attribute__((always_inline)) void strip_forces(
     double lift_switch, rot_switch;   /* tanh(v_c/|v|eps) tanh(v_n/|v|eps), tanh(v_c/eps_rot) */
     sign_switches(arg_c[i], arg_n[i], arg_r[i], m_c[i], m_n[i], m_r[i], &lift_switch,
                   &rot_switch);
-    double lift = k * lift_k * lift_switch, drag = k * drag_k;
+    double lift = k * lift_k * lift_switch * lift_scale, drag = k * drag_k * drag_scale;
     fx[i] = lift * v_n - drag * v_c;
     double f_z = -lift * v_c - drag * v_n;
     double f_rot = rot_coeff[i] * speed[i] * alpha_dot_in[i] * rot_switch;

@@ -13,8 +13,9 @@
 
 #include <mujoco/mujoco.h>
 
-#define MJH_INTERFACE_VERSION 3   /* 1: mjh_register took two positional arrays (ints, reals);
-                                   * 2: no registration ids, no model signature, no table queries */
+#define MJH_INTERFACE_VERSION 4   /* 1: mjh_register took two positional arrays (ints, reals);
+                                   * 2: no registration ids, no model signature, no table queries;
+                                   * 3: no lift_scale, drag_scale */
 #define MJH_NPARAM 6              /* kinematic parameters per wing (kinematics.N_PARAMS) */
 #define MJH_MAXSTRIP 200          /* strips per wing (the spec's limit) */
 #define MJH_MAXBODYDOF 6          /* body dofs (a free joint's) */
@@ -48,7 +49,8 @@ typedef struct {
   double strip_width;                /* dr of every strip */
   double air_density;                /* rho, mg/mm^3 */
   double c_t, c_d0, c_d90;           /* the Berman & Wang set (0 for Dickinson) */
-  double c_rot;                      /* rotational force coefficient, pi (3/4 - x0) */
+  double c_rot;                      /* rotational force coefficient, pi (3/4 - x0), scaled */
+  double lift_scale, drag_scale;     /* factors on C_L and C_D (1: the measured set) */
   double eps_lift;                   /* tanh width of the lift direction switch */
   double eps_rot_velocity;           /* tanh width of the rotational force's switch, mm/ms */
   double period;                     /* wingbeat period */

@@ -17,7 +17,9 @@ Per strip (centre radius r, width dr, chord c):
 * lift ``0.5 rho |v|^2 C_L(alpha) c dr`` normal to v (in the x-z plane), with the direction
   sign ``sign(cos a) sign(sin a)`` regularised as ``tanh(./eps_lift)``;
 * drag ``0.5 rho |v|^2 C_D(alpha) c dr`` along -v;
-* rotational force ``C_rot rho |v| alpha_dot c^2 dr`` along z, ``C_rot = pi (3/4 - x0)``,
+  (C_L and C_D are the measured set's, times the spec's ``lift_scale`` and ``drag_scale``)
+* rotational force ``C_rot rho |v| alpha_dot c^2 dr`` along z, ``C_rot = pi (3/4 - x0)``
+  times the spec's ``rotational_scale``,
   ``alpha_dot = -omega . y`` (rotation of the chord towards the upper normal), its sign
   switch on ``v_c`` regularised as ``tanh(v_c / eps_rot)``;
   these act at the centre of pressure ``x_cp`` behind the leading edge;
@@ -71,8 +73,10 @@ class AeroModel:
     x_half_chord: np.ndarray    # (N,) wing-frame x of the half chord
     rho: float                  # air density, mg/mm^3
     coefficients: str
+    lift_scale: float           # factor on C_L (1: the measured set)
+    drag_scale: float           # factor on C_D
     rotational_force: bool
-    c_rot: float                # pi (3/4 - x0)
+    c_rot: float                # pi (3/4 - x0), times the spec's rotational_scale
     eps_lift: float             # tanh width on cos/sin of alpha
     eps_rot_velocity: float     # tanh width on v_c, mm/ms
     added_mass: bool
@@ -92,8 +96,10 @@ def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroMod
         x_half_chord=(x0 - 0.5) * c,
         rho=a.air_density_kg_m3 * KG_PER_M3_TO_MG_PER_MM3,
         coefficients=a.coefficients,
+        lift_scale=a.lift_scale,
+        drag_scale=a.drag_scale,
         rotational_force=a.rotational_force,
-        c_rot=np.pi * (0.75 - x0),
+        c_rot=np.pi * (0.75 - x0) * a.rotational_scale,
         eps_lift=a.lift_sign_eps,
         eps_rot_velocity=a.rotation_sign_eps_over_U * reference_velocity(spec),
         added_mass=a.added_mass == "body_fixed",
@@ -115,6 +121,7 @@ def strip_forces(model: AeroModel, v_origin: np.ndarray,
     safe = np.where(speed > 0, speed, 1.0)
     alpha = np.arctan2(np.abs(v_n), np.abs(v_c))
     c_lift, c_drag = force_coefficients(model.coefficients, alpha)
+    c_lift, c_drag = c_lift * model.lift_scale, c_drag * model.drag_scale
     sign = np.tanh(v_c / (safe * model.eps_lift)) * np.tanh(v_n / (safe * model.eps_lift))
     q_area = 0.5 * model.rho * model.chord * model.width * speed   # times |v| below
     fx = q_area * (c_lift * sign * v_n - c_drag * v_c)

@@ -24,7 +24,7 @@ import numpy as np
 
 from mjhover.bodystate import LONGITUDINAL, reference_velocity, state_scales
 from mjhover.callbacks import REGISTRY
-from mjhover.kinematics import SIDES, WingKinematics
+from mjhover.kinematics import SIDES, WingKinematics, joint_state
 from mjhover.orbit import OrbitResult
 from mjhover.simulator import Simulator
 from mjhover.trim import cycle_mean
@@ -116,20 +116,102 @@ def nondim_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceSc
         scales.force)
 
 
-def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                    delta: float = 1e-4) -> dict[str, float]:
-    """Central-difference derivatives of the cycle-mean loads w.r.t. u+, w+ and q+."""
-    if sim.body_joints != "planar":
-        raise ValueError("Sun's derivatives use the planar (longitudinal) model")
+def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                   velocity: dict[str, float]) -> np.ndarray:
+    """Cycle-mean (X+, Z+, M+) of the wings' inertia and of gravity on the held body.
+
+    At each of the N phases the body is held at the reference with the constant
+    ``velocity`` while the wings follow their kinematics exactly (angles, rates and
+    accelerations); ``mj_inverse`` without the air loads gives the generalized force that
+    holds the body, whose opposite is the load of the wings' inertia and of the weights.
+    """
+    m, d = sim.model, mujoco.MjData(sim.model)
+    sim.set_kinematics(kinematics, data=d)
+    ix = sim.handler.indices
+    n = sim.steps_per_wingbeat
+    total = np.zeros(3)
+    for k in range(n):
+        t = k * sim.period / n
+        sim.set_body_state(velocity, d)
+        sim.place_wings(t, data=d)
+        d.qacc[:] = 0.0
+        for side in SIDES:
+            d.qacc[ix.wing_dof[side]] = joint_state(d.userdata, side, t, sim.period)[2]
+        d.time = t
+        mujoco.mj_inverse(m, d)   # no callbacks installed: no air loads
+        total += d.qfrc_inverse[:3]
+    # planar joints: world x, world z, pitch about -y (nose-up); the load is -(holding force)
+    x, z, pitch = -total / n
+    return np.array([x, -z, pitch / scales.chord]) / scales.force
+
+
+def _central_differences(loads, scales: ReferenceScales, delta: float) -> dict[str, float]:
+    """Derivatives of ``loads(velocity) -> (X+, Z+, M+)`` w.r.t. u+, w+ and q+."""
     unit = {"u": scales.U, "w": scales.U, "q": 1 / scales.T}
     out = {}
     for var in ("u", "w", "q"):
-        plus = nondim_loads(sim, kinematics, scales, {var: delta * unit[var]})
-        minus = nondim_loads(sim, kinematics, scales, {var: -delta * unit[var]})
-        deriv = (plus - minus) / (2 * delta)
+        deriv = (loads({var: delta * unit[var]}) - loads({var: -delta * unit[var]})) / (
+            2 * delta)
         for load, value in zip("XZM", deriv, strict=True):
             out[f"{load}{var}"] = float(value)
     return {k: out[k] for k in DERIVATIVE_NAMES}
+
+
+#: The inertial loads are quadratic in the body's velocity (the bias forces of rigid bodies),
+#: so their central difference is exact at any step: a step of 1 (u = U, q = 1/T) keeps
+#: rounding far below the aerodynamic derivatives' (docs/equations.md#35-the-derivative-budget).
+INERTIAL_DELTA = 1.0
+
+
+def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                    delta: float = 1e-4) -> dict[str, float]:
+    """Central-difference derivatives of the cycle-mean loads on the held body w.r.t. u+, w+
+    and q+: the air loads (step ``delta``) plus the wings' inertia and gravity
+    (:func:`inertial_loads`, whose derivatives vanish: see :func:`derivative_budget`)."""
+    if sim.body_joints != "planar":
+        raise ValueError("Sun's derivatives use the planar (longitudinal) model")
+    air = _central_differences(lambda v: nondim_loads(sim, kinematics, scales, v), scales,
+                               delta)
+    inertia = _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
+                                   scales, INERTIAL_DELTA)
+    return {k: air[k] + inertia[k] for k in DERIVATIVE_NAMES}
+
+
+#: The quasi-steady ingredients of the air loads, each alone: the spec values that switch the
+#: others off (aero.py: the terms add, so the parts sum to the whole).
+AIR_INGREDIENTS = {
+    "translational": {"aero.rotational_force": False, "aero.added_mass": "none"},
+    "rotational": {"aero.lift_scale": 0.0, "aero.drag_scale": 0.0, "aero.added_mass": "none"},
+    "added_mass": {"aero.lift_scale": 0.0, "aero.drag_scale": 0.0,
+                   "aero.rotational_force": False},
+}
+BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity")
+
+
+def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                      delta: float = 1e-4) -> dict[str, dict[str, float]]:
+    """Each of the nine derivatives of :func:`sun_derivatives`, split by the ingredient
+    that makes it: translational lift and drag, rotational force, added mass (each computed
+    alone, on the same kinematics and scales), and the wings' inertia and gravity.
+
+    Returns ``{ingredient: {"Xu": ..., ...}}``; the ingredients sum to the derivatives
+    (to rounding). Two ingredients vanish, and the budget measures how closely: the
+    reference model's added mass does not depend on the body's velocity at all, and the
+    wings' inertia and gravity have no cycle-mean derivative (Galilean invariance for u and
+    w; for q, the Coriolis pitch moment is the time derivative of a periodic quantity), see
+    docs/equations.md#35-the-derivative-budget.
+    """
+    out = {}
+    for ingredient, switches in AIR_INGREDIENTS.items():
+        part = Simulator(sim.spec.with_values(switches), "planar", backend=sim.backend)
+        try:
+            out[ingredient] = _central_differences(
+                lambda v, part=part: nondim_loads(part, kinematics, scales, v), scales, delta)
+        finally:
+            part.close()
+    out["wing_inertia_and_gravity"] = _central_differences(
+        lambda v: inertial_loads(sim, kinematics, scales, v), scales, INERTIAL_DELTA)
+    return out
 
 
 def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],

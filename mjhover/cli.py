@@ -29,8 +29,16 @@ import numpy as np
 
 from mjhover import __version__
 from mjhover.errors import MjhoverError
-from mjhover.io import check_output_file, check_output_folder, dumps, safe_file_stem
-from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec
+from mjhover.io import (
+    check_output_file,
+    check_output_folder,
+    dumps,
+    safe_file_stem,
+    write_text_atomic,
+)
+from mjhover.spec import BUILTIN_INSECTS, CORRECTION_SETS, InsectSpec, load_spec
+
+INSECT_HELP = f"built-in insect ({', '.join(BUILTIN_INSECTS)}) or a spec .toml path"
 
 # Each command imports the layers it needs when it runs, so that `mjhover --help` and
 # `mjhover info` start without MuJoCo's simulation stack, SciPy, matplotlib or imageio.
@@ -89,11 +97,37 @@ def _inputs(spec: InsectSpec) -> tuple[Path, ...]:
     return () if spec.path is None else (spec.path,)
 
 
+def _load(args: argparse.Namespace) -> InsectSpec:
+    """The command's insect, with ``--corrections`` applied where the command has it."""
+    spec = load_spec(args.insect)
+    corrections = getattr(args, "corrections", None)
+    return spec if corrections is None else spec.with_corrections(corrections)
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from mjhover.calibration import SHIPPED, correction_toml, experiment
+    from mjhover.text import format_calibration
+
+    folder = None if args.out is None else check_output_folder("--out", args.out)
+    result = experiment(progress=None)
+    if args.json:
+        sys.stdout.write(dumps(result))
+    else:
+        print(format_calibration(result))
+    if folder is not None:
+        written = [write_text_atomic(folder / "calibration.json", dumps(result)),
+                   write_text_atomic(folder / f"corrections_{result['shipped_set']}.toml",
+                                correction_toml(result["variants"][SHIPPED]))]
+        for path in written:
+            print(f"wrote {path}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
 def _cmd_trim(args: argparse.Namespace) -> int:
     from mjhover.text import table
     from mjhover.trim import resolve_stroke_amplitude, trim
 
-    spec = load_spec(args.insect)
+    spec = _load(args)
     if args.resolve_stroke_amplitude:
         amplitude = resolve_stroke_amplitude(spec)
         print(f"{spec.name}: smallest stroke amplitude >= 107 deg with max alpha <= 40 deg: "
@@ -140,7 +174,7 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     from mjhover.stability import Options, analyse
     from mjhover.text import format_stability
 
-    spec = load_spec(args.insect)
+    spec = _load(args)
     folder = None if args.plot is None else check_output_folder("--plot", args.plot)
     options = Options(validate=args.validate, checks=not args.skip_checks,
                       lateral=not args.no_lateral)
@@ -266,15 +300,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("trim", help="body-fixed hover trim (alpha_d, alpha_u, phi_bar)")
-    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--resolve-stroke-amplitude", action="store_true",
                    help="find the smallest stroke amplitude >= 107 deg that trims with "
                         "alpha <= 40 deg (the dronefly rule)")
+    p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
+                   help="apply a named set of quasi-steady corrections fitted to CFD "
+                        "(mjhover calibrate; never the default)")
     p.set_defaults(func=_cmd_trim)
 
     p = sub.add_parser("simulate", help="headless free flight from the hover limit cycle")
-    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--cycles", type=_positive_float, required=True, help="wingbeats to fly")
     p.add_argument("--perturb", type=parse_assignments, default={},
                    help="initial perturbation, e.g. u=0.01,theta=0.02 (velocities in U, "
@@ -294,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("stability", help="hover limit cycle, Floquet and averaged-model "
                        "stability beside Wu & Sun 2012")
-    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--validate", action="store_true",
                    help="also fly the perturbed orbit and fit growth rates (slower)")
@@ -303,10 +340,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the eps sweep and the timestep-halving rerun")
     p.add_argument("--no-lateral", action="store_true",
                    help="skip the 6-DoF orbit and the lateral exponents")
+    p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
+                   help="apply a named set of quasi-steady corrections fitted to CFD "
+                        "(mjhover calibrate; never the default)")
     p.set_defaults(func=_cmd_stability)
 
+    p = sub.add_parser("calibrate", help="fit quasi-steady corrections to the bumblebee's "
+                       "CFD derivatives and test them on the dronefly and hawkmoth")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--out", metavar="DIR",
+                   help="write calibration.json and the shipped variant's correction-set "
+                        "file into DIR")
+    p.set_defaults(func=_cmd_calibrate)
+
     p = sub.add_parser("render", help="video of the hover limit cycle (tracking camera)")
-    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--cycles", type=_positive_float, required=True, help="wingbeats to film")
     p.add_argument("--out", required=True, help="FILE.mp4 or FILE.gif")
     p.add_argument("--perturb", type=parse_assignments, default={},
@@ -320,7 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="MuJoCo's interactive viewer on the hover limit cycle, "
                        "in slow motion (needs a display)")
-    p.add_argument("insect", help="built-in insect (dronefly, hawkmoth) or a spec .toml path")
+    p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--body", choices=("free", "planar"), default="free",
                    help="a 6-DoF free body (default) or planar sagittal joints")
     p.add_argument("--slowdown", type=_positive_float, default=None,

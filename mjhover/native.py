@@ -101,7 +101,7 @@ COEFFICIENT_KIND = {"dickinson1999": 0}   # Berman & Wang sets: 1
 
 # _qsaero.h's MJH_INTERFACE_VERSION: raised in both with any change to Registration or to an
 # exported function's signature, so that a library built from other sources is refused
-INTERFACE_VERSION = 3
+INTERFACE_VERSION = 4
 MAXSTRIP = 200     # MJH_MAXSTRIP: strips per wing
 MAXBODYDOF = 6     # MJH_MAXBODYDOF
 NWINGDOF = 6       # MJH_NWINGDOF
@@ -137,6 +137,8 @@ class Registration(ctypes.Structure):
         ("c_d0", _double),
         ("c_d90", _double),
         ("c_rot", _double),
+        ("lift_scale", _double),
+        ("drag_scale", _double),
         ("eps_lift", _double),
         ("eps_rot_velocity", _double),
         ("period", _double),
@@ -291,6 +293,8 @@ def registration(handler) -> Registration:
     reg.air_density = float(left.rho)
     reg.c_t, reg.c_d0, reg.c_d90 = BERMAN_WANG.get(left.coefficients, (0.0, 0.0, 0.0))
     reg.c_rot = float(left.c_rot)
+    reg.lift_scale = float(left.lift_scale)
+    reg.drag_scale = float(left.drag_scale)
     reg.eps_lift = float(left.eps_lift)
     reg.eps_rot_velocity = float(left.eps_rot_velocity)
     reg.period = float(handler.period)

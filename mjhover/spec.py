@@ -9,12 +9,18 @@ number/string/bool, or an inline table that also carries its provenance::
 
 Tags (docs/insects.md#1-provenance-tags): ``V`` read in a published source, ``D`` derived, ``R`` a
 recollection no source confirmed, ``A`` an assumption (with the reason in ``source``),
-``calibrated`` a value chosen to match a result. Built-in insects: see :data:`BUILTIN_INSECTS`;
-wherever a built-in name is accepted, a path to a spec file is accepted too.
+``calibrated`` a value chosen to match a result, ``U`` a user's value with no published source.
+A value that differs from the built-in insect's while it still carries the built-in's tag and
+source (a copied spec file, edited) loses that provenance on loading: it is tagged ``U``, and
+the source says what the built-in had (docs/insects.md#1-provenance-tags). Built-in insects: see
+:data:`BUILTIN_INSECTS`; wherever a built-in name is accepted, a path to a spec file is
+accepted too.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 import os
 import re
@@ -26,8 +32,12 @@ from typing import Any
 
 from mjhover.errors import SpecError
 
-BUILTIN_INSECTS = ("dronefly", "hawkmoth")
-TAGS = ("V", "D", "R", "A", "calibrated")
+BUILTIN_INSECTS = ("dronefly", "hawkmoth", "bumblebee", "fruitfly")
+TAGS = ("V", "D", "R", "A", "calibrated", "U")
+#: Tags that claim the literature for a value: they stop applying when the value is edited.
+LITERATURE_TAGS = ("V", "D", "R")
+#: Tags whose values are choices rather than measurements (``InsectSpec.assumptions``).
+ASSUMPTION_TAGS = ("A", "R", "calibrated", "U")
 COEFFICIENT_SETS = (
     "dickinson1999",
     "berman_wang_hawkmoth",
@@ -35,6 +45,12 @@ COEFFICIENT_SETS = (
     "berman_wang_fruitfly",
 )
 ADDED_MASS_MODELS = ("body_fixed", "none")
+#: Named sets of quasi-steady corrections (``assets/corrections_<name>.toml``), fitted by
+#: ``mjhover calibrate`` (docs/checks.md#4-calibration-against-cfd); never applied by default.
+CORRECTION_SETS = ("sun_xiong2005_rotational",)
+#: The spec values a correction set may change.
+CORRECTION_KEYS = ("aero.lift_scale", "aero.drag_scale", "aero.rotational_scale",
+                   "aero.centre_of_pressure_chord")
 
 
 # MuJoCo's compiler (user_objects.cc) refuses a <inertial fullinertia> whose smallest
@@ -209,6 +225,16 @@ class AeroSpec:
         why="the point lies inside the chord")
     rotational_force: bool = _field(kind=bool, doc="include the Sane & Dickinson term",
                                     why="true or false")
+    lift_scale: float = _field(
+        0, 10, default=1.0, unit="", doc="factor on the translational lift coefficient C_L",
+        why="1: the measured set; 0 switches lift off (the derivative budget); a correction "
+            "beyond 10 is no longer the measured set")
+    drag_scale: float = _field(
+        0, 10, default=1.0, unit="", doc="factor on the translational drag coefficient C_D",
+        why="as aero.lift_scale")
+    rotational_scale: float = _field(
+        0, 10, default=1.0, unit="", doc="factor on the rotational force coefficient C_rot",
+        why="as aero.lift_scale")
     added_mass: str = _field(kind=str, choices=ADDED_MASS_MODELS, doc="added-mass model",
                              why="the models mjhover implements")
     lift_sign_eps: float = _field(
@@ -289,7 +315,20 @@ class InsectSpec:
                 raise SpecError(f"{_show_key(key)}: unknown key; sections are "
                                 f"{', '.join(SECTIONS)}")
             raw[section][name] = value
-        return spec_from_dict(raw, origin=str(self.path or self.name), sources=self.sources)
+        sources = dict(self.sources)
+        for key, value in overrides.items():
+            section, _, name = key.partition(".")
+            if getattr(getattr(self, section), name, value) != value:
+                sources[key] = _user_source(key, getattr(getattr(self, section), name),
+                                            self.sources.get(key), "set by the user")
+        return spec_from_dict(raw, origin=str(self.path or self.name), sources=sources)
+
+    def with_corrections(self, name: str) -> InsectSpec:
+        """Copy with a named correction set (:data:`CORRECTION_SETS`) applied; its values are
+        tagged ``calibrated``."""
+        values, sources = correction_set(name)
+        corrected = self.with_values(values)
+        return dataclasses.replace(corrected, sources={**corrected.sources, **sources})
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """Plain values by section (no provenance)."""
@@ -302,7 +341,13 @@ class InsectSpec:
 
     def assumptions(self) -> dict[str, Source]:
         """The values tagged as assumptions, unconfirmed recollections or calibrations."""
-        return {k: s for k, s in self.sources.items() if s.tag in ("A", "R", "calibrated")}
+        return {k: s for k, s in self.sources.items() if s.tag in ASSUMPTION_TAGS}
+
+
+def _user_source(key: str, old: Any, had: Source | None, how: str) -> Source:
+    """The provenance of a value that replaced ``old`` (which had ``had``): tag U."""
+    was = f"; was {old!r}" + (f" [{had.tag}: {had.source}]" if had else "")
+    return Source(tag="U", source=f"{how}{was}"[:2000])
 
 
 def _number_text(x: float) -> str:
@@ -569,7 +614,7 @@ def resolve_insect(name_or_path: str | Path) -> Path:
     if not isinstance(text, str):
         raise SpecError(f"insect: expected a text path, got {_show(text)}")
     if text in BUILTIN_INSECTS:
-        return Path(str(resources.files("mjhover.assets").joinpath(f"{text}.toml")))
+        return _builtin_path(text)
     if not text:
         raise SpecError(f"insect: empty name; built-in insects are {', '.join(BUILTIN_INSECTS)}, "
                         "or give a path to a .toml spec file")
@@ -620,7 +665,76 @@ def load_spec(name_or_path: str | Path) -> InsectSpec:
         raise SpecError(f"{shown}: malformed TOML: {exc}") from None
     except RecursionError:
         raise SpecError(f"{shown}: malformed TOML: arrays or tables nested too deeply") from None
-    return spec_from_dict(data, origin=str(path))
+    spec = spec_from_dict(data, origin=str(path))
+    return spec if path == _builtin_path(spec.name) else _without_stale_provenance(spec)
+
+
+def _builtin_path(name: str) -> Path | None:
+    if name not in BUILTIN_INSECTS:
+        return None
+    return Path(str(resources.files("mjhover.assets").joinpath(f"{name}.toml")))
+
+
+@functools.lru_cache(maxsize=len(BUILTIN_INSECTS))
+def builtin_spec(name: str) -> InsectSpec:
+    """A built-in insect's spec, as its file holds it (cached)."""
+    path = _builtin_path(name)
+    if path is None:
+        raise SpecError(f"unknown insect {_show(name, 80)}; built-in insects are "
+                        f"{', '.join(BUILTIN_INSECTS)}")
+    return spec_from_dict(tomllib.loads(path.read_text(encoding="utf-8")), origin=str(path))
+
+
+def flat_values(spec: InsectSpec) -> dict[str, Any]:
+    """Every value by its dotted key (``"wing.mass_mg"``)."""
+    return {f"{section}.{name}": value for section, table in spec.to_dict().items()
+            for name, value in table.items()}
+
+
+def _without_stale_provenance(spec: InsectSpec) -> InsectSpec:
+    """Re-tag U every value that carries a built-in's literature provenance (same tag and
+    source as the built-in has for that key) while its value differs from the built-in's:
+    the source vouches for the built-in's value, not for the edited one."""
+    values = flat_values(spec)
+    sources = dict(spec.sources)
+    for key, had in spec.sources.items():
+        if had.tag not in LITERATURE_TAGS:
+            continue
+        for name in BUILTIN_INSECTS:
+            builtin = builtin_spec(name)
+            theirs = flat_values(builtin).get(key)
+            if builtin.sources.get(key) == had and theirs != values.get(key):
+                sources[key] = _user_source(key, theirs, had,
+                                            f"edited from the built-in {name}")
+                break
+    if sources == spec.sources:
+        return spec
+    return dataclasses.replace(spec, sources=sources)
+
+
+def correction_path(name: str) -> Path:
+    """The file of a named correction set."""
+    if name not in CORRECTION_SETS:
+        raise SpecError(f"corrections: {_show(name, 80)} is not one of "
+                        f"{', '.join(CORRECTION_SETS)}")
+    return Path(str(resources.files("mjhover.assets").joinpath(f"corrections_{name}.toml")))
+
+
+@functools.lru_cache(maxsize=len(CORRECTION_SETS))
+def correction_set(name: str) -> tuple[dict[str, Any], dict[str, Source]]:
+    """The values (dotted keys) and provenance of a named correction set."""
+    path = correction_path(name)
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    values: dict[str, Any] = {}
+    sources: dict[str, Source] = {}
+    for section, table in data.items():
+        for key, raw in table.items():
+            dotted = f"{section}.{key}"
+            if dotted not in CORRECTION_KEYS:
+                raise SpecError(f"{path}: {_show_key(dotted)}: a correction set may change only "
+                                f"{', '.join(CORRECTION_KEYS)}")
+            values[dotted] = _unwrap(dotted, raw, sources)
+    return values, sources
 
 
 def field_table() -> str:
@@ -649,9 +763,13 @@ def field_table() -> str:
 
 __all__ = [
     "BUILTIN_INSECTS",
+    "CORRECTION_SETS",
     "InsectSpec",
     "Source",
+    "builtin_spec",
+    "correction_set",
     "field_table",
+    "flat_values",
     "load_spec",
     "resolve_insect",
     "spec_from_dict",

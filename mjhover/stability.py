@@ -16,12 +16,18 @@ import numpy as np
 from scipy import optimize
 from tqdm import tqdm
 
-from mjhover.averaged import along_orbit_matrix, reference_scales, sun_derivatives, system_matrix
+from mjhover.averaged import (
+    along_orbit_matrix,
+    derivative_budget,
+    reference_scales,
+    sun_derivatives,
+    system_matrix,
+)
 from mjhover.bodystate import LATERAL, LONGITUDINAL, REDUCED
 from mjhover.floquet import display_order, exponents, mode_labels, mode_shape, sort_order
 from mjhover.monodromy import finite_difference_monodromy, product_monodromy
 from mjhover.orbit import OrbitResult, find_orbit
-from mjhover.reference import reference_for
+from mjhover.reference import identify, reference_for
 from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec
 from mjhover.trim import TrimResult, trim
@@ -102,6 +108,7 @@ class StabilityReport:
     averaged: dict
     averaged_along_orbit: dict
     diagnostics: dict
+    identity: dict | None = None
     lateral: dict | None = None
     reference: dict | None = None
     ratios_to_reference: dict | None = None
@@ -114,7 +121,7 @@ class StabilityReport:
                "orbit": self.orbit.to_dict(), "floquet": self.floquet,
                "averaged": self.averaged, "averaged_along_orbit": self.averaged_along_orbit,
                "diagnostics": self.diagnostics}
-        for key in ("lateral", "reference", "ratios_to_reference", "validation"):
+        for key in ("identity", "lateral", "reference", "ratios_to_reference", "validation"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
         return out
@@ -166,6 +173,7 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm) -> StabilityReport:
     averaged = {
         "eigenvalues": eig[order],
         "derivatives": derivatives,
+        "budget": derivative_budget(sim, fixed.kinematics, scales),
         "m_plus": scales.m_plus, "Iy_plus": scales.Iy_plus, "g_plus": scales.g_plus,
         "Iy_body_mg_mm2": scales.Iy_body, "Iy_insect_mg_mm2": scales.Iy_insect,
         "reference_velocity_m_s": scales.U,
@@ -206,10 +214,12 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm) -> StabilityReport:
     if options.lateral:
         report.lateral = _lateral(spec, fixed, fl.exponents, options, period_s)
         stage("6-DoF lateral")
-    ref = reference_for(spec.name)
+    report.identity = identify(spec).to_dict()
+    ref = reference_for(spec)
     if ref is not None:
         report.reference = ref
-        report.ratios_to_reference = _ratios(fl.exponents, eig[order], ref)
+        report.ratios_to_reference = _ratios(fl.exponents, eig[order], derivatives, scales,
+                                             period_s, ref)
     if options.validate:
         report.validation = _validate(orbit, fl, eig[order])
         stage("nonlinear validation")
@@ -240,16 +250,45 @@ def _lateral(spec: InsectSpec, fixed, longitudinal: np.ndarray, options: Options
     }
 
 
-def _ratios(floquet: np.ndarray, averaged: np.ndarray, ref: dict) -> dict:
-    out = {}
+def _exponent_ratios(ours: np.ndarray, theirs: np.ndarray) -> dict[str, float]:
+    """Ours over theirs, mode by mode: the pair's real and imaginary parts, fast, slow."""
+    mine, ref = display_order(np.asarray(ours)), display_order(np.asarray(theirs))
+    return {"re_rho_1_2": float(mine[0].real / ref[0].real),
+            "im_rho_1_2": float(mine[0].imag / ref[0].imag),
+            "rho_3_fast": float(mine[2].real / ref[2].real),
+            "rho_4_slow": float(mine[3].real / ref[3].real)}
+
+
+def mode_times(exponents_per_s: np.ndarray) -> dict[str, float | None]:
+    """The oscillatory mode's doubling time (None when it decays) and period, and the
+    subsidences' half-lives (None when they grow), in s."""
+    pair, _, fast, slow = display_order(np.asarray(exponents_per_s, dtype=complex))
+    return {"oscillatory_doubling_time_s": float(np.log(2) / pair.real) if pair.real > 0
+            else None,
+            "oscillatory_period_s": float(2 * np.pi / abs(pair.imag)) if pair.imag else None,
+            "fast_subsidence_half_life_s": float(np.log(2) / -fast.real) if fast.real < 0
+            else None,
+            "slow_subsidence_half_life_s": float(np.log(2) / -slow.real) if slow.real < 0
+            else None}
+
+
+def _ratios(floquet: np.ndarray, averaged: np.ndarray, derivatives: dict[str, float],
+            scales, period_s: float, ref: dict) -> dict:
+    """Ours over the published values, for the kind of reference ``ref`` is."""
+    if ref["kind"] == "wu_sun_2012":
+        return {theory: _exponent_ratios(ours, ref[theory])
+                for theory, ours in (("floquet", floquet), ("averaged", averaged))}
+    out: dict = {"derivatives": {k: derivatives[k] / v for k, v in ref["derivatives"].items()},
+                 "m_plus": scales.m_plus / ref["m_plus"],
+                 "Iy_plus": scales.Iy_plus / ref["Iy_plus"],
+                 "g_plus": scales.g_plus / ref["g_plus"]}
     for theory, ours in (("floquet", floquet), ("averaged", averaged)):
-        mine, theirs = display_order(ours), display_order(np.array(ref[theory]))
-        out[theory] = {
-            "re_rho_1_2": float(mine[0].real / theirs[0].real),
-            "im_rho_1_2": float(mine[0].imag / theirs[0].imag),
-            "rho_3_fast": float(mine[2].real / theirs[2].real),
-            "rho_4_slow": float(mine[3].real / theirs[3].real),
-        }
+        per_s = np.asarray(ours) / period_s
+        times = mode_times(per_s)
+        out[f"{theory}_per_s"] = _exponent_ratios(per_s, ref["averaged_exponents_per_s"])
+        out[f"{theory}_mode_times_s"] = times
+        out[f"{theory}_mode_times"] = {
+            k: (None if v is None else v / ref["mode_times_s"][k]) for k, v in times.items()}
     return out
 
 

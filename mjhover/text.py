@@ -39,19 +39,25 @@ def format_stability(report: dict) -> str:
     row("mjhover averaged, mean A(t) on the orbit (QS)",
         report["averaged_along_orbit"]["eigenvalues"])
     ref = report.get("reference")
-    if ref:
+    wu_sun = ref is not None and ref["kind"] == "wu_sun_2012"
+    if wu_sun:
         row("Wu & Sun 2012 Floquet (CFD)", ref["floquet"])
         row("Wu & Sun 2012 averaged (CFD)", ref["averaged"])
     lines.append(table(rows, ["theory", "rho_1,2", "rho_3 (fast)", "rho_4 (slow)"]))
-    if ref:
+    note = (report.get("identity") or {}).get("note")
+    if note:
+        lines += ["", f"Spec: {note}."]
+    if wu_sun:
         r = report["ratios_to_reference"]["floquet"]
         lines += ["", "mjhover Floquet / Wu & Sun Floquet: "
                   + ", ".join(f"{k} {v:.2f}" for k, v in r.items())]
-        if name == "hawkmoth":
+        if report["identity"]["builtin"] == "hawkmoth" and not report["identity"]["model_changes"]:
             lines.append("  (quasi-steady derivatives give roughly half of CFD's M_u and twice "
                          "its Z_w: expect a smaller growth rate and a faster slow mode; "
                          "nothing is tuned to match)")
         lines.append(f"  source: {ref['source']}")
+    elif ref is not None:
+        lines += ["", *_sun_xiong_block(report)]
     lines += ["", "Floquet modes (dimensional):"]
     mode_rows = []
     for m in report["floquet"]["modes"]:
@@ -82,6 +88,8 @@ def format_stability(report: dict) -> str:
               + "/".join(f"{v:.2f}" for v in o["trim"]["free_flight"].values())
               + " deg; body-fixed " + "/".join(f"{v:.2f}" for v in
                                                 o["trim"]["fixed_body"].values()) + " deg"]
+    lines += ["", "Averaged derivatives by ingredient (Sun's non-dimensional units):",
+              _budget_table(report["averaged"])]
     d = report["diagnostics"]
     lines += ["", "Diagnostics:",
               f"  orbit residual {d['orbit_residual']:.2e}",
@@ -104,4 +112,76 @@ def format_stability(report: dict) -> str:
                           f"{v['rel_error_averaged']:.2%}", str(v["wingbeats"])])
         lines.append(table(vrows, ["mode", "growth fit", "freq fit", "err vs Floquet",
                                    "freq err", "err vs averaged", "wingbeats"]))
+    return "\n".join(lines)
+
+
+def _number(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}g}"
+
+
+def _sun_xiong_block(report: dict) -> list[str]:
+    """The bumblebee's comparison with Sun & Xiong 2005: derivatives and mode times."""
+    ref, ratios = report["reference"], report["ratios_to_reference"]
+    ours = report["averaged"]["derivatives"]
+    names = list(ref["derivatives"])
+    rows = [["mjhover (QS)", *(f"{ours[k]:+.3f}" for k in names)],
+            [f"Sun & Xiong 2005 (CFD) [{ref['derivatives_tag']}]",
+             *(f"{ref['derivatives'][k]:+.3f}" for k in names)],
+            ["ratio", *(f"{ratios['derivatives'][k]:.2f}" for k in names)]]
+    time_rows = []
+    for label, key in (("oscillation doubles in", "oscillatory_doubling_time_s"),
+                       ("oscillation period", "oscillatory_period_s"),
+                       ("fast subsidence halves in", "fast_subsidence_half_life_s"),
+                       ("slow subsidence halves in", "slow_subsidence_half_life_s")):
+        time_rows.append([label, _number(ratios["floquet_mode_times_s"][key]),
+                          _number(ratios["averaged_mode_times_s"][key]),
+                          _number(ref["mode_times_s"][key]),
+                          _number(ratios["averaged_mode_times"][key], 2)])
+    return ["Averaged derivatives beside the published CFD ones:",
+            table(rows, ["", *names]), "",
+            "Mode times (s):",
+            table(time_rows, ["", "mjhover Floquet", "mjhover averaged", "Sun & Xiong (CFD)",
+                              "averaged / CFD"]),
+            f"  source: {ref['source']}; derivatives {ref['derivatives_note']}"]
+
+
+def _budget_table(averaged: dict) -> str:
+    names = list(averaged["derivatives"])
+    rows = [[part.replace("_", " "), *(f"{v[k]:+.4f}" for k in names)]
+            for part, v in averaged["budget"].items()]
+    rows.append(["total", *(f"{averaged['derivatives'][k]:+.4f}" for k in names)])
+    return table(rows, ["ingredient", *names])
+
+
+def format_calibration(result: dict) -> str:
+    """The calibration experiment (:func:`mjhover.calibration.experiment`) as tables: each
+    variant's fit to the bumblebee, then the held-out errors against Wu & Sun 2012."""
+    lines = [f"Calibration: quasi-steady corrections fitted to {result['fitted_to']},",
+             f"tested out of sample against {result['held_out_against']}.", ""]
+    fits = [["uncorrected", "-", f"{result['uncorrected']['residual_norm']:.3f}"]]
+    for name, v in result["variants"].items():
+        params = ", ".join(f"{k} {x:.3f}" for k, x in v["params"].items())
+        fits.append([name, params, f"{v['residual_norm']:.3f}"])
+    lines += ["Fit to the bumblebee's nine CFD derivatives (residual norm, Sun's units):",
+              table(fits, ["variant", "fitted corrections", "residual"]), "",
+              "Held out: relative error against Wu & Sun 2012 (Re rho_1,2 / Im rho_1,2 / "
+              "rho_3 / rho_4):"]
+    rows = []
+    cases = [("uncorrected", result["uncorrected"]["held_out"])]
+    cases += [(name, v["held_out"]) for name, v in result["variants"].items()]
+    for name, held in cases:
+        for insect, entry in held.items():
+            if not entry["hovers"]:
+                rows.append([name, insect, "does not hover", ""])
+                continue
+            rows.append([name, insect] + [
+                " / ".join(f"{x:.2f}" for x in entry[theory]["rel_errors"].values())
+                for theory in ("floquet", "averaged")])
+    lines.append(table(rows, ["variant", "insect", "Floquet", "averaged"]))
+    failed = [f"  {name}, {insect}: {entry['message']}" for name, held in cases
+              for insect, entry in held.items() if not entry["hovers"]]
+    if failed:
+        lines += ["", "Why an insect does not hover with a variant's corrections:", *failed]
+    lines += ["", f"Shipped as the correction set {result['shipped_set']!r}: variant "
+              f"{result['shipped']!r} (never applied by default)."]
     return "\n".join(lines)

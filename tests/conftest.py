@@ -7,7 +7,7 @@ import pytest
 
 from mjhover.callbacks import REGISTRY
 from mjhover.simulator import Simulator
-from mjhover.spec import load_spec
+from mjhover.spec import BUILTIN_INSECTS, load_spec
 from mjhover.trim import trim
 
 
@@ -24,7 +24,7 @@ def clean_callbacks():
 
 @pytest.fixture(scope="session")
 def specs():
-    return {name: load_spec(name) for name in ("dronefly", "hawkmoth")}
+    return {name: load_spec(name) for name in BUILTIN_INSECTS}
 
 
 @pytest.fixture(scope="session")

@@ -32,7 +32,9 @@ def test_reference_model_choices_are_pinned(specs):
     """docs/reference-model.md#7-pinned-choices-of-the-built-in-insects pins these for the
     built-in insects."""
     for spec in specs.values():
-        assert spec.kinematics.stroke_plane_angle_deg == 0.0
+        # horizontal, except the bumblebee's, tilted as Sun & Xiong's
+        assert spec.kinematics.stroke_plane_angle_deg == (6.0 if spec.name == "bumblebee"
+                                                          else 0.0)
         assert spec.kinematics.rotation_fraction == 0.25
         assert spec.kinematics.rotation_timing == 0.0
         assert spec.wing.n_strips == 20
@@ -45,6 +47,8 @@ def test_reference_model_choices_are_pinned(specs):
     hawk, drone = specs["hawkmoth"], specs["dronefly"]
     assert hawk.aero.coefficients == "berman_wang_hawkmoth"
     assert drone.aero.coefficients == "dickinson1999"
+    assert specs["bumblebee"].aero.coefficients == "berman_wang_bumblebee"
+    assert specs["fruitfly"].aero.coefficients == "dickinson1999"
     assert math.isclose(drone.body.length_mm, 1.29 * drone.wing.length_mm, rel_tol=1e-9)
     assert math.isclose(drone.body.diameter_mm, 0.35 * drone.body.length_mm, rel_tol=1e-9)
     assert math.isclose(drone.body.wing_root_separation_mm, 0.33 * drone.body.length_mm,

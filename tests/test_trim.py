@@ -7,10 +7,11 @@ import pytest
 
 from mjhover.errors import ConvergenceError
 from mjhover.simulator import Simulator
+from mjhover.spec import BUILTIN_INSECTS
 from mjhover.trim import cycle_mean, trim
 
 
-@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
+@pytest.mark.parametrize("name", BUILTIN_INSECTS)
 def test_trim_converges_to_physical_angles(trims, name):
     result = trims[name]
     assert result.success
@@ -22,7 +23,7 @@ def test_trim_converges_to_physical_angles(trims, name):
     assert np.degrees(k.mean_stroke) < 0
 
 
-@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
+@pytest.mark.parametrize("name", BUILTIN_INSECTS)
 def test_trimmed_force_balance_holds_per_wing(specs, trims, name):
     """Each wing carries half the weight; the balance does not hinge on the quadrature."""
     spec = specs[name]

@@ -220,9 +220,10 @@ def test_filming_leaves_the_environment_alone():
 def test_the_gallery_command_writes_its_pictures(tmp_path, capsys):
     assert main(["gallery", "--out", str(tmp_path)]) == 0
     names = sorted(p.name for p in tmp_path.iterdir())
-    assert names == ["dronefly.png", "hawkmoth.png", "hawkmoth_exponents.png"]
+    assert names == sorted([f"{name}.png" for name in BUILTIN_INSECTS]
+                           + ["hawkmoth_exponents.png"])
     for path in tmp_path.iterdir():
         assert 10_000 < path.stat().st_size < 300_000
         image = imageio.imread(path)
         assert image.ndim == 3 and image.std() > 10
-    assert capsys.readouterr().out.count("wrote ") == 3
+    assert capsys.readouterr().out.count("wrote ") == len(BUILTIN_INSECTS) + 1
