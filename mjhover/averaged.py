@@ -117,44 +117,52 @@ def nondim_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceSc
 
 
 def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                   velocity: dict[str, float]) -> np.ndarray:
-    """Cycle-mean (X+, Z+, M+) of the wings' inertia and of gravity on the held body.
+                   velocities: list[dict[str, float]]) -> list[np.ndarray]:
+    """Cycle-mean (X+, Z+, M+) of the wings' inertia and of gravity on the held body, for
+    each of ``velocities``.
 
-    At each of the N phases the body is held at the reference with the constant
-    ``velocity`` while the wings follow their kinematics exactly (angles, rates and
-    accelerations); ``mj_inverse`` without the air loads gives the generalized force that
-    holds the body, whose opposite is the load of the wings' inertia and of the weights.
+    At each of the N phases the body is held at the reference with the constant velocity
+    while the wings follow their kinematics exactly (angles, rates and accelerations);
+    ``mj_inverse`` without the air loads gives the generalized force that holds the body,
+    whose opposite is the load of the wings' inertia and of the weights.
     """
     m, d = sim.model, mujoco.MjData(sim.model)
     sim.set_kinematics(kinematics, data=d)
     ix = sim.handler.indices
     n = sim.steps_per_wingbeat
-    total = np.zeros(3)
+    totals = np.zeros((len(velocities), 3))
     for k in range(n):
         t = k * sim.period / n
-        sim.set_body_state(velocity, d)
         sim.place_wings(t, data=d)
         d.qacc[:] = 0.0
         for side in SIDES:
             d.qacc[ix.wing_dof[side]] = joint_state(d.userdata, side, t, sim.period)[2]
         d.time = t
-        mujoco.mj_inverse(m, d)   # no callbacks installed: no air loads
-        total += d.qfrc_inverse[:3]
+        for i, velocity in enumerate(velocities):
+            sim.set_body_state(velocity, d)   # the body's joints only: the wings stay put
+            mujoco.mj_inverse(m, d)   # no callbacks installed: no air loads
+            totals[i] += d.qfrc_inverse[:3]
     # planar joints: world x, world z, pitch about -y (nose-up); the load is -(holding force)
-    x, z, pitch = -total / n
-    return np.array([x, -z, pitch / scales.chord]) / scales.force
+    return [np.array([-x, z, -pitch / scales.chord]) / (n * scales.force)
+            for x, z, pitch in totals]
 
 
 def _central_differences(loads, scales: ReferenceScales, delta: float) -> dict[str, float]:
-    """Derivatives of ``loads(velocity) -> (X+, Z+, M+)`` w.r.t. u+, w+ and q+."""
+    """Derivatives w.r.t. u+, w+ and q+ of ``loads(velocities) -> [(X+, Z+, M+), ...]``."""
     unit = {"u": scales.U, "w": scales.U, "q": 1 / scales.T}
+    names = ("u", "w", "q")
+    velocities = [{var: sign * delta * unit[var]} for var in names for sign in (1, -1)]
+    values = loads(velocities)
     out = {}
-    for var in ("u", "w", "q"):
-        deriv = (loads({var: delta * unit[var]}) - loads({var: -delta * unit[var]})) / (
-            2 * delta)
+    for i, var in enumerate(names):
+        deriv = (values[2 * i] - values[2 * i + 1]) / (2 * delta)
         for load, value in zip("XZM", deriv, strict=True):
             out[f"{load}{var}"] = float(value)
     return {k: out[k] for k in DERIVATIVE_NAMES}
+
+
+def _air_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales):
+    return lambda velocities: [nondim_loads(sim, kinematics, scales, v) for v in velocities]
 
 
 #: The inertial loads are quadratic in the body's velocity (the bias forces of rigid bodies),
@@ -170,8 +178,7 @@ def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: Referenc
     (:func:`inertial_loads`, whose derivatives vanish: see :func:`derivative_budget`)."""
     if sim.body_joints != "planar":
         raise ValueError("Sun's derivatives use the planar (longitudinal) model")
-    air = _central_differences(lambda v: nondim_loads(sim, kinematics, scales, v), scales,
-                               delta)
+    air = _central_differences(_air_loads(sim, kinematics, scales), scales, delta)
     inertia = _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
                                    scales, INERTIAL_DELTA)
     return {k: air[k] + inertia[k] for k in DERIVATIVE_NAMES}
@@ -205,8 +212,8 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
     for ingredient, switches in AIR_INGREDIENTS.items():
         part = Simulator(sim.spec.with_values(switches), "planar", backend=sim.backend)
         try:
-            out[ingredient] = _central_differences(
-                lambda v, part=part: nondim_loads(part, kinematics, scales, v), scales, delta)
+            out[ingredient] = _central_differences(_air_loads(part, kinematics, scales),
+                                                   scales, delta)
         finally:
             part.close()
     out["wing_inertia_and_gravity"] = _central_differences(
@@ -214,14 +221,11 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
     return out
 
 
-def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
-                  t: float) -> np.ndarray:
-    """Non-dimensional d(u+, w+, q+, theta)/dt+ of the planar body at ``state`` and time t."""
+def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float]) -> np.ndarray:
+    """Non-dimensional d(u+, w+, q+, theta)/dt+ of the planar body at ``state``, with the
+    wings and the time as ``d`` has them (the callbacks installed by the caller)."""
     sim.set_body_state(state, d)
-    sim.place_wings(t, data=d)
-    d.time = t
-    with REGISTRY.installed():
-        mujoco.mj_forward(sim.model, d)
+    mujoco.mj_forward(sim.model, d)
     th, q = d.qpos[2], d.qvel[2]
     ax, az = d.qacc[0], d.qacc[1]
     c, s = np.cos(th), np.sin(th)
@@ -242,14 +246,17 @@ def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     scales = state_scales(sim.spec, LONGITUDINAL)
     n = sim.steps_per_wingbeat
     total = np.zeros((4, 4))
-    for k in range(n):
-        base = dict(zip(names, orbit.period_run.samples[k], strict=True))
-        t = k * sim.period / n
-        for j, var in enumerate(LONGITUDINAL):
-            hi, lo = dict(base), dict(base)
-            hi[var] += eps * scales[j]
-            lo[var] -= eps * scales[j]
-            total[:, j] += (_vector_field(sim, d, hi, t) - _vector_field(sim, d, lo, t)) / (
-                2 * eps)
+    with REGISTRY.installed():
+        for k in range(n):
+            base = dict(zip(names, orbit.period_run.samples[k], strict=True))
+            t = k * sim.period / n
+            sim.place_wings(t, data=d)   # once per phase: the body's state moves the body only
+            d.time = t
+            for j, var in enumerate(LONGITUDINAL):
+                hi, lo = dict(base), dict(base)
+                hi[var] += eps * scales[j]
+                lo[var] -= eps * scales[j]
+                total[:, j] += (_vector_field(sim, d, hi) - _vector_field(sim, d, lo)) / (
+                    2 * eps)
     return total / n
 

@@ -92,6 +92,51 @@ def parse_assignments(text: str) -> dict[str, float]:
     return out
 
 
+def parse_range(text: str) -> tuple[str, float, float]:
+    """``"body.mass_mg=1500:1800"`` -> ``("body.mass_mg", 1500.0, 1800.0)``."""
+    key, sep, values = text.partition("=")
+    parts = values.split(":")
+    if not sep or not key.strip() or len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not of the form KEY=START:STOP")
+    try:
+        start, stop = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: START and STOP must be numbers") from None
+    return key.strip(), start, stop
+
+
+def _cmd_continue(args: argparse.Namespace) -> int:
+    from mjhover import plots
+    from mjhover.continuation import continue_orbit
+    from mjhover.point import write_points
+
+    spec = _load(args)
+    folder = check_output_folder("--out", args.out)
+    key, start, stop = args.param
+    result = continue_orbit(spec, key, start, stop, args.step, args.body,
+                            max_points=args.max_points, follow_folds=args.follow_folds,
+                            progress=None)
+    written = write_points(folder, result.records)
+    written.append(write_text_atomic(folder / "events.json", dumps(result.events)))
+    written.append(write_text_atomic(folder / "continuation.json", dumps(result.to_dict())))
+    if result.records:
+        written.append(plots.branch_plot(result.records, key, folder / "exponents.png",
+                                         result.events, f"{spec.name}: hover stability "
+                                         f"along {key} (quasi-steady)"))
+    print(f"{spec.name}: {len(result.records)} points along {key} from {start:g}; "
+          f"{result.message}")
+    for event in result.events:
+        print(f"  {event['type']} ({event['theory']}, {event['family']}) at {key} = "
+              f"{event['params'][key]:.7g}")
+    for path in written:
+        print(f"  wrote {path}")
+    if not result.success:
+        print(f"mjhover: error: the branch did not reach {key} = {stop:g}: {result.message}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
 def _inputs(spec: InsectSpec) -> tuple[Path, ...]:
     """The files a command reads, which no output may overwrite."""
     return () if spec.path is None else (spec.path,)
@@ -344,6 +389,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
     p.set_defaults(func=_cmd_stability)
+
+    p = sub.add_parser("continue", help="follow the hover orbit as one spec value changes, "
+                       "with Floquet and averaged stability and their changes located")
+    p.add_argument("insect", help=INSECT_HELP)
+    p.add_argument("--param", type=parse_range, required=True, metavar="KEY=START:STOP",
+                   help="the dotted spec key and its range, e.g. "
+                        "body.wing_root_offset_body_lengths=0.2:-0.2")
+    p.add_argument("--step", type=_positive_float, default=None,
+                   help="first step in the parameter (default: 1/50 of the range; it adapts)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="write points.jsonl, points.csv, events.json, continuation.json and "
+                        "exponents.png into DIR")
+    p.add_argument("--body", choices=("planar", "free"), default="planar",
+                   help="planar (longitudinal) or free (adds the lateral exponents)")
+    p.add_argument("--max-points", type=_positive_int, default=300,
+                   help="stop after this many points (default 300)")
+    p.add_argument("--follow-folds", action="store_true",
+                   help="past a turning point, follow the branch back onto the other orbit")
+    p.set_defaults(func=_cmd_continue)
 
     p = sub.add_parser("calibrate", help="fit quasi-steady corrections to the bumblebee's "
                        "CFD derivatives and test them on the dronefly and hawkmoth")

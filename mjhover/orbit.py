@@ -47,6 +47,16 @@ TRIM_NAMES = ("alpha_down", "alpha_up", "mean_stroke")
 HOVER_CACHE_SIZE = 32
 
 
+@dataclass(frozen=True)
+class OrbitGuess:
+    """Where to start the shooting: the unknowns (:func:`orbit_unknowns`' layout: a nearby
+    orbit's, or a continuation's prediction) and optionally an approximate Jacobian of the
+    shooting conditions there (a nearby orbit's ``jacobian``), which spares computing one."""
+
+    unknowns: np.ndarray
+    jacobian: np.ndarray | None = None
+
+
 @dataclass
 class OrbitResult:
     """The outcome of :func:`find_orbit`, in scipy's result shape.
@@ -70,6 +80,7 @@ class OrbitResult:
     history: list[float]
     fixed_body_trim: TrimResult
     period_run: PeriodRun | None = field(default=None, repr=False)
+    jacobian: np.ndarray | None = field(default=None, repr=False)   # the shooting's last dF/dz
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -122,6 +133,21 @@ def _unknowns_to_start(sim: Simulator, z: np.ndarray, base: WingKinematics
     return start, base.with_changes(**dict(zip(TRIM_NAMES, z[4:], strict=True)))
 
 
+def orbit_unknowns(orbit: OrbitResult) -> np.ndarray:
+    """The shooting unknowns of an orbit: its non-dimensional longitudinal state at phase 0
+    and its trim variables (rad), the vector :func:`find_orbit` solves for."""
+    k = orbit.kinematics
+    state = nondimensional(orbit.state, LONGITUDINAL, state_scales(orbit.sim.spec, LONGITUDINAL))
+    return np.concatenate([state, [getattr(k, name) for name in TRIM_NAMES]])
+
+
+def shooting_residuals(sim: Simulator, zs: list[np.ndarray],
+                       base: WingKinematics) -> list[np.ndarray]:
+    """The shooting residuals of several unknown vectors (:func:`orbit_unknowns`' layout),
+    flown as one batch; ``base`` gives the kinematics that the trim variables do not."""
+    return _residuals(sim, zs, base, sim.body_joints == "free")
+
+
 def _residuals(sim: Simulator, zs: list[np.ndarray], base: WingKinematics,
                lateral: bool) -> list[np.ndarray]:
     """Shooting residuals of several unknown vectors, flown as one batch."""
@@ -144,16 +170,23 @@ def _residual_of(sim: Simulator, z: np.ndarray, run: PeriodRun, lateral: bool) -
 
 def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
                tolerance: float = ORBIT_TOLERANCE, max_iterations: int = 40,
-               fd_step: float = 1e-6) -> OrbitResult:
+               fd_step: float = 1e-6, guess: OrbitGuess | None = None) -> OrbitResult:
     """Shoot for the hover limit cycle.
 
+    The shooting starts from rest with the fixed-body trim's kinematics, or from ``guess``.
     Raises :class:`~mjhover.errors.ConvergenceError` if there is none; the failed
     :class:`OrbitResult` rides on the error as ``result``.
     """
     fixed_body = fixed_body or trim(sim)
     base = fixed_body.kinematics
     lateral = sim.body_joints == "free"
-    z0 = np.array([0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up, base.mean_stroke])
+    if guess is None:
+        z0 = np.array([0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up, base.mean_stroke])
+    else:
+        z0 = np.array(guess.unknowns, dtype=float)
+        if z0.shape != (len(LONGITUDINAL) + len(TRIM_NAMES),):
+            raise ValueError(f"guess: expected {len(LONGITUDINAL) + len(TRIM_NAMES)} "
+                             f"unknowns, got shape {z0.shape}")
 
     def F(x: np.ndarray) -> np.ndarray:
         return _residuals(sim, [x], base, lateral)[0]
@@ -164,14 +197,15 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
         return np.array([(res[j] - res[j + x.size]) / (2 * fd_step)
                          for j in range(x.size)]).T
 
-    sol = newton_broyden(F, z0, jacobian, tolerance, max_iterations, MAX_STEP)
+    sol = newton_broyden(F, z0, jacobian, tolerance, max_iterations, MAX_STEP,
+                         jacobian0=None if guess is None else guess.jacobian)
     start, kin = _unknowns_to_start(sim, sol.x, base)
     if lateral:
         start.update(dict.fromkeys(LATERAL, 0.0))
     result = OrbitResult(sim=sim, kinematics=kin, state=start, success=sol.success,
                          status=sol.status, message=sol.message, residual=sol.history[-1],
                          nit=sol.nit, nfev=sol.nfev, history=sol.history,
-                         fixed_body_trim=fixed_body)
+                         fixed_body_trim=fixed_body, jacobian=sol.jac)
     if not sol.success:
         raise ConvergenceError(
             f"{sim.spec.name}: no hover limit cycle found ({sim.body_joints} body) after "

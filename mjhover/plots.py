@@ -107,3 +107,108 @@ def orbit_period(report: dict, samples: np.ndarray, names: tuple[str, ...], path
 def validation_history(report: dict, path: Path) -> Path:
     """Write :func:`validation_figure` as PNG."""
     return _save(validation_figure(report), path)
+
+
+FLOQUET_LABEL = "mjhover Floquet (QS)"
+STUDY_SERIES = (("floquet", "exponents", FLOQUET_LABEL, "o", "C0"),
+                ("averaged", "eigenvalues", AVERAGED_LABEL, "s", "C1"),
+                ("averaged_along_orbit", "eigenvalues", ALONG_ORBIT_LABEL, "^", "C2"),
+                ("lateral", "exponents", "mjhover Floquet, lateral (QS)", "D", "C3"))
+
+
+def _growth(record: dict, theory: str) -> float:
+    """The largest growth rate per wingbeat, ln max |mu| (nan where the point failed)."""
+    entry = record.get(theory)
+    return float(np.log(entry["max_abs_multiplier"])) if entry else np.nan
+
+
+def branch_figure(records: list[dict], key: str, events: list[dict] | None = None,
+                  title: str = "") -> Figure:
+    """Exponents against one parameter, in the records' order (a branch may fold back):
+    every exponent's real part, the largest growth rate of each theory, and the events."""
+    fig = Figure(figsize=(7.2, 6.4), layout="constrained")
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    good = [r for r in records if r["converged"]]
+    x = np.array([r["params"][key] for r in good])
+    for theory, values_key, label, marker, color in STUDY_SERIES:
+        if not good or theory not in good[0]:
+            continue
+        values = np.array([np.asarray(r[theory][values_key], dtype=complex) for r in good])
+        growth = np.array([_growth(r, theory) for r in good])
+        top.plot(x, growth, "-", color=color, label=label, lw=1.6)
+        for j in range(values.shape[1]):
+            bottom.plot(x, values[:, j].real, marker, color=color, ms=2.5, alpha=0.6,
+                        label=label if j == 0 else None, linestyle="none")
+    for ax in (top, bottom):
+        ax.axhline(0, color="k", lw=0.8)
+        for event in events or []:
+            ax.axvline(event["params"][key], color="0.4", lw=0.8, ls="--")
+    for event in events or []:
+        top.annotate(f"{event['type'].replace('_', ' ')} ({event['theory']})",
+                     (event["params"][key], 1.0), xycoords=("data", "axes fraction"),
+                     rotation=90, va="top", ha="right", fontsize=7, color="0.3")
+    top.set_ylabel("largest growth rate ln max|mu| (1/wingbeat)")
+    top.set_title(title or f"stability along {key} (above 0: unstable)")
+    top.legend(fontsize=7, loc="lower left")
+    bottom.set_ylabel("Re rho, every exponent (1/wingbeat)")
+    bottom.set_xlabel(key)
+    bottom.legend(fontsize=7, loc="lower left")
+    return fig
+
+
+def stability_map_figure(records: list[dict], keys: tuple[str, str], title: str = "") -> Figure:
+    """A 2-D grid's Floquet growth rate as colour, with each theory's neutral curve (growth
+    rate 0): Floquet solid, Sun's averaged model dashed, the along-orbit average dotted."""
+    xs = sorted({r["params"][keys[0]] for r in records})
+    ys = sorted({r["params"][keys[1]] for r in records})
+    grids = {t: np.full((len(ys), len(xs)), np.nan) for t, *_ in STUDY_SERIES}
+    for r in records:
+        i, j = ys.index(r["params"][keys[1]]), xs.index(r["params"][keys[0]])
+        for theory in grids:
+            grids[theory][i, j] = _growth(r, theory)
+    fig = Figure(figsize=(7.2, 5.6), layout="constrained")
+    ax = fig.subplots()
+    floquet = grids["floquet"]
+    limit = np.nanmax(np.abs(floquet)) if np.isfinite(floquet).any() else 1.0
+    mesh = ax.pcolormesh(xs, ys, floquet, cmap="RdBu_r", vmin=-limit, vmax=limit,
+                         shading="nearest")
+    fig.colorbar(mesh, ax=ax, label="Floquet growth rate ln max|mu| (1/wingbeat)")
+    handles = []
+    for theory, style, label in (("floquet", "-", FLOQUET_LABEL),
+                                 ("averaged", "--", AVERAGED_LABEL),
+                                 ("averaged_along_orbit", ":", ALONG_ORBIT_LABEL)):
+        grid = grids[theory]
+        if len(xs) > 1 and len(ys) > 1 and np.nanmin(grid) < 0 < np.nanmax(grid):
+            ax.contour(xs, ys, grid, levels=[0.0], colors="k", linestyles=style)
+            handles.append(ax.plot([], [], "k" + style, label=f"{label}: neutral")[0])
+    failed = [r for r in records if not r["converged"]]
+    if failed:
+        ax.plot([r["params"][keys[0]] for r in failed], [r["params"][keys[1]] for r in failed],
+                "kx", ms=5, label="no hover orbit")
+        handles.append(ax.get_lines()[-1])
+    if handles:
+        ax.legend(handles=handles, fontsize=7, loc="best")
+    ax.set_xlabel(keys[0])
+    ax.set_ylabel(keys[1])
+    ax.set_title(title or "hover stability map (red: unstable, blue: stable)")
+    return fig
+
+
+def branch_plot(records: list[dict], key: str, path: Path, events: list[dict] | None = None,
+                title: str = "") -> Path:
+    return _save(branch_figure(records, key, events, title), path)
+
+
+def stability_map(records: list[dict], keys: tuple[str, str], path: Path,
+                  title: str = "") -> Path:
+    return _save(stability_map_figure(records, keys, title), path)
+
+
+def sweep_plots(records: list[dict], keys: tuple[str, ...], folder: Path) -> list[Path]:
+    """A sweep's pictures: the exponents against the first key; for a 2-D grid, also the
+    stability map with both theories' neutral curves."""
+    folder = Path(folder)
+    written = [branch_plot(records, keys[0], folder / "exponents.png")]
+    if len(keys) == 2:
+        written.append(stability_map(records, (keys[0], keys[1]), folder / "stability_map.png"))
+    return written

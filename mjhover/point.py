@@ -1,8 +1,9 @@
 """One point of a parameter study: the stability of an insect with some spec values changed.
 
 :func:`analyse_point` runs :func:`mjhover.stability.analyse` on ``spec.with_values(params)``
-(without the eps sweep and the timestep-halving rerun; with the 6-DoF lateral exponents when
-``body="free"``) and keeps what a study tabulates, in the stability JSON's format:
+(:data:`STUDY_OPTIONS`: without the checks, which change no number it keeps; with the 6-DoF
+lateral exponents when ``body="free"``) and keeps what a study tabulates, in the stability
+JSON's format:
 
 * ``params``: the dotted keys and their values; ``converged``; ``message``;
 * ``floquet``, ``averaged``, ``averaged_along_orbit`` and, with ``body="free"``, ``lateral``:
@@ -18,17 +19,25 @@ never raises an mjhover error (bad input, a :class:`~mjhover.errors.SpecError`, 
 
 from __future__ import annotations
 
+import csv
+import io
+import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mjhover.errors import ConvergenceError, DivergenceError
-from mjhover.io import to_jsonable
+from mjhover.io import to_jsonable, write_text_atomic
 from mjhover.spec import InsectSpec
 from mjhover.stability import Options, StabilityReport, analyse
 
 BODIES = ("planar", "free")
+#: What a study point computes: no eps sweep, no timestep-halving rerun, no derivative budget
+#: and no product-of-Jacobians cross-check (none of them changes a number it reports).
+STUDY_OPTIONS = Options(checks=False, lateral=False, budget=False, cross_check=False)
+STUDY_OPTIONS_FREE = Options(checks=False, lateral=True, budget=False, cross_check=False)
 #: (theory, the key of its values in the stability JSON)
 THEORIES = (("floquet", "exponents"), ("averaged", "eigenvalues"),
             ("averaged_along_orbit", "eigenvalues"), ("lateral", "exponents"))
@@ -67,7 +76,7 @@ def analyse_point(spec: InsectSpec, params: dict[str, Any], body: str = "planar"
         raise ValueError(f"body: {body!r} is not one of {', '.join(BODIES)}")
     modified = spec.with_values(params)
     try:
-        report = analyse(modified, Options(checks=False, lateral=body == "free"))
+        report = analyse(modified, STUDY_OPTIONS if body == "planar" else STUDY_OPTIONS_FREE)
     except (ConvergenceError, DivergenceError) as exc:
         return failed_record(params, str(exc))
     return record_of(report, params)
@@ -76,8 +85,9 @@ def analyse_point(spec: InsectSpec, params: dict[str, Any], body: str = "planar"
 def flat_record(record: dict) -> dict[str, Any]:
     """One CSV row: ``params.KEY``, ``converged``, ``message``, and per theory
     ``THEORY.max_abs_multiplier``, ``THEORY.stable`` and ``THEORY.re_J``, ``THEORY.im_J``
-    for each value J (plain JSON types; NaN where a point failed)."""
-    row: dict[str, Any] = {f"params.{k}": v for k, v in record["params"].items()}
+    for each value J (plain JSON types; a failed point has no theory columns)."""
+    row: dict[str, Any] = {"index": record["index"]} if "index" in record else {}
+    row.update({f"params.{k}": v for k, v in record["params"].items()})
     row["converged"] = record["converged"]
     row["message"] = record["message"]
     for theory, key in THEORIES:
@@ -90,3 +100,26 @@ def flat_record(record: dict) -> dict[str, Any]:
             row[f"{theory}.re_{j + 1}"] = value["re"]
             row[f"{theory}.im_{j + 1}"] = value["im"]
     return row
+
+
+def jsonl_text(records: list[dict]) -> str:
+    """One JSON object per line (non-finite numbers as null, complex as {re, im})."""
+    return "".join(json.dumps(to_jsonable(r), allow_nan=False) + "\n" for r in records)
+
+
+def csv_text(records: list[dict]) -> str:
+    """The records flattened (:func:`flat_record`), one row each; the columns are the union
+    of the rows' keys in the order they first appear, empty where a row has none."""
+    rows = [flat_record(r) for r in records]
+    columns = list(dict.fromkeys(k for row in rows for k in row))
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=columns, restval="", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return out.getvalue()
+
+
+def write_points(folder: Path, records: list[dict]) -> list[Path]:
+    """``points.jsonl`` and ``points.csv`` in ``folder``, each written atomically."""
+    return [write_text_atomic(Path(folder) / "points.jsonl", jsonl_text(records)),
+            write_text_atomic(Path(folder) / "points.csv", csv_text(records))]

@@ -6,9 +6,9 @@ search on |F|. When the line search finds no descent with an updated Jacobian, a
 computed; when it finds none with a fresh one, the solver stops: there is no root nearby.
 
 The result is a :class:`scipy.optimize.OptimizeResult` with ``x``, ``fun``, ``success``,
-``status``, ``message``, ``nit``, ``nfev``, ``njev`` and ``history`` (max |F| after each
-accepted step, the start included). A residual that is NaN or infinite never counts as
-converged.
+``status``, ``message``, ``nit``, ``nfev``, ``njev``, ``history`` (max |F| after each
+accepted step, the start included) and ``jac`` (the last Jacobian). A residual that is NaN
+or infinite never counts as converged.
 """
 
 from __future__ import annotations
@@ -32,21 +32,26 @@ MESSAGES = {
 def newton_broyden(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
                    jacobian: Callable[[np.ndarray], np.ndarray], tolerance: float,
                    max_iterations: int = 40, max_step: np.ndarray | None = None,
-                   min_line_step: float = 1 / 64) -> OptimizeResult:
+                   min_line_step: float = 1 / 64,
+                   jacobian0: np.ndarray | None = None) -> OptimizeResult:
     """Solve ``fun(x) = 0`` from ``x0`` until max |F| < ``tolerance``.
 
     ``jacobian(x)`` returns dF/dx (n, n); ``max_step`` bounds each unknown's Newton step
     (the whole step is scaled down to fit); the line search halves the step down to
-    ``min_line_step``.
+    ``min_line_step``. ``jacobian0``, an approximation of dF/dx near ``x0`` (a neighbouring
+    solution's ``jac``), serves as the first Jacobian, as a Broyden update would; a fresh
+    one is computed when it gives no descent. The result's ``jac`` is the last Jacobian
+    (Broyden-updated), or None when ``x0`` needed none.
     """
     tolerance = require_positive("tolerance", tolerance)
     x = np.array(x0, dtype=float)
     bound = np.full(x.size, np.inf) if max_step is None else np.asarray(max_step, dtype=float)
-    nfev, njev = 1, 1
+    nfev, njev = 1, 0
     r = fun(x)
     history = [float(np.max(np.abs(r)))]
-    J = jacobian(x)
-    fresh = True
+    # computed when first needed: a converged start needs none
+    J = None if jacobian0 is None else np.array(jacobian0, dtype=float)
+    fresh = jacobian0 is None
     nit = 0
     status = ITERATION_LIMIT
     while not history[-1] < tolerance:
@@ -57,6 +62,9 @@ def newton_broyden(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
             status = ITERATION_LIMIT
             break
         nit += 1
+        if J is None:
+            J, fresh = jacobian(x), True
+            njev += 1
         try:
             dx = -np.linalg.solve(J, r)
         except np.linalg.LinAlgError:
@@ -87,4 +95,4 @@ def newton_broyden(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     if success:
         status = CONVERGED
     return OptimizeResult(x=x, fun=r, success=success, status=status, message=MESSAGES[status],
-                          nit=nit, nfev=nfev, njev=njev, history=history)
+                          nit=nit, nfev=nfev, njev=njev, history=history, jac=J)

@@ -26,7 +26,7 @@ from mjhover.averaged import (
 from mjhover.bodystate import LATERAL, LONGITUDINAL, REDUCED
 from mjhover.floquet import display_order, exponents, mode_labels, mode_shape, sort_order
 from mjhover.monodromy import finite_difference_monodromy, product_monodromy
-from mjhover.orbit import OrbitResult, find_orbit
+from mjhover.orbit import OrbitGuess, OrbitResult, find_orbit
 from mjhover.reference import identify, reference_for
 from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec
@@ -42,6 +42,8 @@ class Options:
     validate: bool = False
     checks: bool = True        # eps sweep and timestep halving
     lateral: bool = True       # 6-DoF orbit and lateral exponents
+    budget: bool = True        # the averaged derivatives split by ingredient
+    cross_check: bool = True   # the monodromy again, as the product of one-step Jacobians
     eps: float = EPS
     backend: str = "auto"      # aerodynamics backend: auto, c or numpy
 
@@ -128,19 +130,24 @@ class StabilityReport:
 
 
 def analyse(spec: InsectSpec, options: Options | None = None,
-            progress: bool | None = False) -> StabilityReport:
+            progress: bool | None = False, guess: OrbitGuess | None = None
+            ) -> StabilityReport:
     """The stability analysis of one insect (see the module docstring and the README).
 
     ``progress`` shows a bar of the analysis' stages on stderr (None: only on a terminal).
+    ``guess`` starts the shooting of the planar orbit there (a continuation's prediction:
+    :class:`mjhover.orbit.OrbitGuess`); the orbit found is the same, to the shooting
+    tolerance.
     """
     options = options or Options()
     stages = 6 + 2 * options.checks + options.lateral + options.validate
     with tqdm(total=stages, desc=f"{spec.name} stability", unit="stage", leave=False,
               disable=None if progress is None else not progress) as bar:
-        return _analyse(spec, options, bar)
+        return _analyse(spec, options, bar, guess)
 
 
-def _analyse(spec: InsectSpec, options: Options, bar: tqdm) -> StabilityReport:
+def _analyse(spec: InsectSpec, options: Options, bar: tqdm,
+             guess: OrbitGuess | None) -> StabilityReport:
     def stage(name: str) -> None:
         bar.set_postfix_str(name, refresh=False)
         bar.update()
@@ -149,13 +156,13 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm) -> StabilityReport:
     period_s = sim.period * 1e-3
     fixed = trim(sim)
     stage("trim")
-    orbit = find_orbit(sim, fixed)
+    orbit = find_orbit(sim, fixed, guess=guess)
     stage("limit cycle")
     M, fl = _floquet_of(orbit, options.eps)
     n = len(LONGITUDINAL)
     symmetry = sorted_values(np.linalg.eigvals(M[n:, n:]))
     stage("monodromy")
-    product = product_monodromy(orbit)
+    product = product_monodromy(orbit) if options.cross_check else None
     stage("one-step Jacobians")
 
     floquet = {
@@ -173,7 +180,8 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm) -> StabilityReport:
     averaged = {
         "eigenvalues": eig[order],
         "derivatives": derivatives,
-        "budget": derivative_budget(sim, fixed.kinematics, scales),
+        **({"budget": derivative_budget(sim, fixed.kinematics, scales)}
+           if options.budget else {}),
         "m_plus": scales.m_plus, "Iy_plus": scales.Iy_plus, "g_plus": scales.g_plus,
         "Iy_body_mg_mm2": scales.Iy_body, "Iy_insect_mg_mm2": scales.Iy_insect,
         "reference_velocity_m_s": scales.U,
@@ -188,8 +196,10 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm) -> StabilityReport:
         "orbit_residual": orbit.residual,
         "symmetry_multipliers": symmetry,
         "symmetry_coupling": float(np.max(np.abs(M[:n, n:]))),
-        "monodromy_methods_rel_diff": float(np.linalg.norm(product - M) / np.linalg.norm(M)),
     }
+    if product is not None:
+        diagnostics["monodromy_methods_rel_diff"] = float(np.linalg.norm(product - M)
+                                                          / np.linalg.norm(M))
     if options.checks:
         sweep = {}
         for eps in EPS_SWEEP:

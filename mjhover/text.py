@@ -88,15 +88,17 @@ def format_stability(report: dict) -> str:
               + "/".join(f"{v:.2f}" for v in o["trim"]["free_flight"].values())
               + " deg; body-fixed " + "/".join(f"{v:.2f}" for v in
                                                 o["trim"]["fixed_body"].values()) + " deg"]
-    lines += ["", "Averaged derivatives by ingredient (Sun's non-dimensional units):",
-              _budget_table(report["averaged"])]
+    if "budget" in report["averaged"]:
+        lines += ["", "Averaged derivatives by ingredient (Sun's non-dimensional units):",
+                  _budget_table(report["averaged"])]
     d = report["diagnostics"]
     lines += ["", "Diagnostics:",
               f"  orbit residual {d['orbit_residual']:.2e}",
               "  symmetry multipliers (x, z) "
-              + ", ".join(_c(x) for x in d["symmetry_multipliers"]),
-              f"  monodromy: FD of period map vs product of one-step Jacobians, rel. diff "
-              f"{d['monodromy_methods_rel_diff']:.2e}"]
+              + ", ".join(_c(x) for x in d["symmetry_multipliers"])]
+    if "monodromy_methods_rel_diff" in d:
+        lines.append(f"  monodromy: FD of period map vs product of one-step Jacobians, rel. "
+                     f"diff {d['monodromy_methods_rel_diff']:.2e}")
     if "eps_sweep_max_rel_spread" in d:
         lines += [f"  eps sweep {', '.join(d['eps_sweep'])}: max rel. spread "
                   f"{d['eps_sweep_max_rel_spread']:.2e}",
