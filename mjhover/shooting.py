@@ -1,9 +1,11 @@
 """A generic Newton-Broyden solver for small nonlinear systems F(x) = 0 (knows no insect).
 
-Newton's method with a Jacobian from the caller (finite differences, typically), Broyden's
-rank-one updates between Jacobians, a per-unknown bound on the step, and a backtracking line
-search on |F|. When the line search finds no descent with an updated Jacobian, a fresh one is
-computed; when it finds none with a fresh one, the solver stops: there is no root nearby.
+Newton's method with a Jacobian from the caller (finite differences, typically; the first
+one only when a step needs it, so a start that is already a root costs one evaluation),
+Broyden's rank-one updates between Jacobians, a per-unknown bound on the step, and a
+backtracking line search on |F|. When the line search finds no descent with an updated
+Jacobian, a fresh one is computed; when it finds none with a fresh one, the solver stops:
+there is no root nearby.
 
 The result is a :class:`scipy.optimize.OptimizeResult` with ``x``, ``fun``, ``success``,
 ``status``, ``message``, ``nit``, ``nfev``, ``njev``, ``history`` (max |F| after each

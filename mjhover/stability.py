@@ -26,7 +26,7 @@ from mjhover.averaged import (
 from mjhover.bodystate import LATERAL, LONGITUDINAL, REDUCED
 from mjhover.floquet import display_order, exponents, mode_labels, mode_shape, sort_order
 from mjhover.monodromy import finite_difference_monodromy, product_monodromy
-from mjhover.orbit import OrbitGuess, OrbitResult, find_orbit
+from mjhover.orbit import OrbitGuess, OrbitResult, find_orbit, orbit_unknowns
 from mjhover.reference import identify, reference_for
 from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec
@@ -212,7 +212,7 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm,
         fine_spec = spec.with_values(
             {"simulation.steps_per_wingbeat": 2 * spec.simulation.steps_per_wingbeat})
         fine = Simulator(fine_spec, "planar", backend=options.backend)
-        fine_orbit = find_orbit(fine, trim(fine))
+        fine_orbit = find_orbit(fine, trim(fine), guess=OrbitGuess(orbit_unknowns(orbit)))
         fine_rho = _floquet_of(fine_orbit, options.eps)[1].exponents
         diagnostics["timestep_halved_exponents"] = fine_rho
         diagnostics["timestep_halving_max_rel_change"] = _rel_change(fl.exponents, fine_rho)
@@ -222,7 +222,7 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm,
                              floquet=floquet, averaged=averaged,
                              averaged_along_orbit=along_orbit, diagnostics=diagnostics)
     if options.lateral:
-        report.lateral = _lateral(spec, fixed, fl.exponents, options, period_s)
+        report.lateral = _lateral(spec, orbit, fl.exponents, options, period_s)
         stage("6-DoF lateral")
     report.identity = identify(spec).to_dict()
     ref = reference_for(spec)
@@ -236,10 +236,11 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm,
     return report
 
 
-def _lateral(spec: InsectSpec, fixed, longitudinal: np.ndarray, options: Options,
-             period_s: float) -> dict:
+def _lateral(spec: InsectSpec, planar: OrbitResult, longitudinal: np.ndarray,
+             options: Options, period_s: float) -> dict:
+    """The 6-DoF orbit (shot from the planar one) and its lateral exponents."""
     sim = Simulator(spec, "free", backend=options.backend)
-    orbit = find_orbit(sim, fixed)
+    orbit = find_orbit(sim, planar.fixed_body_trim, guess=OrbitGuess(orbit_unknowns(planar)))
     M, _ = _floquet_of(orbit, options.eps)
     names = REDUCED["free"]
     lon = [names.index(x) for x in LONGITUDINAL]

@@ -153,7 +153,7 @@ def test_the_same_insect_keeps_its_reference(tmp_path, specs):
     assert identify(renamed).is_builtin_insect
     assert reference_for(renamed)["kind"] == "wu_sun_2012"
     other_model = specs["hawkmoth"].with_values({"aero.rotational_force": False,
-                                                 "simulation.steps_per_wingbeat": 400})
+                                                 "simulation.steps_per_wingbeat": 800})
     identity = identify(other_model)
     assert identity.is_builtin_insect
     assert identity.model_changes == ("aero.rotational_force", "simulation.steps_per_wingbeat")

@@ -17,7 +17,7 @@ from mjhover.cli import main
 from mjhover.errors import ConvergenceError
 from mjhover.floquet import display_order
 from mjhover.io import dumps
-from mjhover.orbit import find_orbit
+from mjhover.orbit import OrbitGuess, find_orbit, orbit_unknowns
 from mjhover.simulator import Simulator
 from mjhover.stability import Options, analyse
 
@@ -46,7 +46,7 @@ def test_numerics(reports, name):
     assert d["symmetry_coupling"] < 1e-6
     assert d["monodromy_methods_rel_diff"] < 1e-6
     assert d["eps_sweep_max_rel_spread"] < 0.01
-    assert d["timestep_halving_max_rel_change"] < 0.01
+    assert d["timestep_halving_max_rel_change"] < 1e-3
     lat = reports[name]["lateral"]
     assert np.all(np.abs(np.asarray(lat["symmetry_multipliers"]) - 1) < 1e-6)
     assert lat["longitudinal_rel_diff_vs_planar"] < 1e-6   # 6 DoF reproduces the planar model
@@ -159,6 +159,23 @@ def test_no_orbit_at_a_small_stroke_amplitude(specs):
     failed = err.value.result   # the partial result rides on the error
     assert not failed.success and failed.status != 0 and failed.residual == err.value.residual
     assert failed.nit <= 12 and failed.history[-1] == failed.residual
+
+
+def test_orbit_started_from_another_orbit(specs, trims):
+    """The timestep-halved and the 6-DoF orbits, shot from the planar one, are the orbits
+    shot from rest, in fewer iterations (the 6-DoF one in none: no Jacobian is computed)."""
+    spec = specs["dronefly"]
+    planar = find_orbit(Simulator(spec), trims["dronefly"])
+    fine = Simulator(spec.with_values({"simulation.steps_per_wingbeat": 400}))
+    free = Simulator(spec, "free")
+    for sim, max_nit in ((fine, 2), (free, 0)):
+        cold = find_orbit(sim, trims["dronefly"])
+        warm = find_orbit(sim, trims["dronefly"], guess=OrbitGuess(orbit_unknowns(planar)))
+        assert warm.success and warm.nit <= max_nit < cold.nit
+        for name in ("u", "w", "q", "theta"):
+            assert abs(warm.state[name] - cold.state[name]) < 1e-9 * max(
+                1.0, abs(cold.state[name]))
+        assert abs(warm.kinematics.alpha_down - cold.kinematics.alpha_down) < 1e-9
 
 
 def test_stability_cli_json(capsys):
