@@ -30,7 +30,7 @@ limit cycle as one numeric spec value (a dotted key, e.g.
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from tqdm import tqdm
@@ -49,7 +49,7 @@ from mjhover.orbit import (
 from mjhover.point import BODIES, STUDY_OPTIONS, STUDY_OPTIONS_FREE, record_of
 from mjhover.shooting import newton_broyden
 from mjhover.simulator import Simulator
-from mjhover.spec import InsectSpec
+from mjhover.spec import SECTIONS, InsectSpec
 from mjhover.stability import analyse
 
 #: Where the secant's scaled-parameter component falls below this, the branch counts as
@@ -211,7 +211,9 @@ def _check_inputs(spec: InsectSpec, key: str, start: float, stop: float,
         if not np.isfinite(value):
             raise SpecError(f"{key}: the {name} {value!r} must be finite")
         spec.with_values({key: float(value)})   # the key and its range: SpecError
-    if not isinstance(spec.to_dict()[key.split(".")[0]].get(key.split(".", 1)[1]), float):
+    section, _, name = key.partition(".")
+    kinds = {f.name: f.metadata["kind"] for f in fields(SECTIONS[section])}
+    if kinds[name] is not float:
         raise SpecError(f"{key}: not a real-valued spec field; continuation follows one")
     if start == stop:
         raise SpecError(f"{key}: start and stop are equal ({start:g}); allowed distinct")

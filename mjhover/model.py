@@ -25,6 +25,8 @@ light, and two cameras that follow the insect (``track``, ``portrait``).
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from importlib import resources
 from pathlib import Path
 from typing import Literal
@@ -324,9 +326,30 @@ def attachment_stamp(model) -> float:
     return 0.0 if address is None else float(model.numeric_data[address])
 
 
+_XML_CACHE: OrderedDict[tuple, str] = OrderedDict()
+_XML_CACHE_SIZE = 16
+_XML_LOCK = threading.Lock()
+
+
 def model_xml(spec: InsectSpec, body_joints: BodyJoints = "free", integrator: str = "RK4") -> str:
-    """MJCF text of the insect, loadable with ``mujoco.MjModel.from_xml_string``."""
-    return build_mjcf(spec, body_joints, integrator).to_xml_string(precision=12)
+    """MJCF text of the insect, loadable with ``mujoco.MjModel.from_xml_string``.
+
+    The text does not depend on the aerodynamics (``spec.aero`` lives in the handler), so
+    the last few texts are kept by everything else: the derivative budget's variants, which
+    differ in their aerodynamics only, share one (a test checks the independence).
+    """
+    key = (spec.insect, spec.body, spec.wing, spec.kinematics, spec.simulation, body_joints,
+           integrator)
+    with _XML_LOCK:
+        if key in _XML_CACHE:
+            _XML_CACHE.move_to_end(key)
+            return _XML_CACHE[key]
+    text = build_mjcf(spec, body_joints, integrator).to_xml_string(precision=12)
+    with _XML_LOCK:
+        _XML_CACHE[key] = text
+        while len(_XML_CACHE) > _XML_CACHE_SIZE:
+            _XML_CACHE.popitem(last=False)
+    return text
 
 
 def asset_path(name: str, body_joints: BodyJoints, directory: Path | None = None) -> Path:

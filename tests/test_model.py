@@ -77,3 +77,17 @@ def test_wing_mass_distribution(name):
     left, right = wing_inertia(spec, strips, 1), wing_inertia(spec, strips, -1)
     mirror = np.diag([1.0, -1.0, 1.0])
     assert np.allclose(mirror @ left.inertia_mg_mm2 @ mirror, right.inertia_mg_mm2, rtol=1e-13)
+
+
+def test_the_model_does_not_depend_on_the_aerodynamics(specs):
+    """model_xml keeps its texts by everything but spec.aero: the MJCF must not change with
+    it (the aerodynamics live in the handler)."""
+    from mjhover.model import build_mjcf
+
+    spec = specs["hawkmoth"]
+    other = spec.with_values({"aero.lift_scale": 0.0, "aero.rotational_force": False,
+                              "aero.added_mass": "none", "aero.coefficients": "dickinson1999",
+                              "aero.centre_of_pressure_chord": 0.5})
+    for joints in ("free", "planar"):
+        assert (build_mjcf(spec, joints).to_xml_string(precision=12)
+                == build_mjcf(other, joints).to_xml_string(precision=12))
