@@ -199,6 +199,42 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import time
+
+    from mjhover.sweep import MANIFEST, RECORDS, TABLE, grid, plural, read_points, run_sweep
+
+    spec = load_spec(args.insect)
+    if args.points is not None:
+        keys, points = read_points(spec, args.points)
+    else:
+        keys, points = grid(spec, args.param)
+    t0 = time.perf_counter()
+    inputs = _inputs(spec) + (() if args.points is None else (Path(args.points),))
+    result = run_sweep(spec, keys, points, args.out, body=args.body, jobs=args.jobs,
+                       ray=args.ray is not None, ray_address=args.ray or None, progress=None,
+                       inputs=inputs)
+    wall = time.perf_counter() - t0
+    folder = result.folder
+    written = [folder / MANIFEST, folder / RECORDS, folder / TABLE]
+    from mjhover import plots
+
+    sweep_plots = getattr(plots, "sweep_plots", None)   # the sweep's figures, where written
+    if sweep_plots is not None:
+        made = sweep_plots(result.records, result.keys, folder)
+        written += [made] if isinstance(made, str | Path) else list(made or ())
+    skipped = f", {result.nskipped} already done" if result.nskipped else ""
+    print(f"{spec.name} sweep ({args.body}) over {', '.join(keys)}: {plural(len(points))}"
+          f"{skipped}; {result.message} ({wall:.1f} s)")
+    for path in written:
+        print(f"wrote {path}")
+    if not result.success:
+        print(f"mjhover: error: {result.message}; the records are in {folder / RECORDS} and "
+              f"{folder / TABLE}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_render(args: argparse.Namespace) -> int:
     from mjhover.render import describe_slow_motion, flight_slow_motion, render_flight
 
@@ -344,6 +380,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
     p.set_defaults(func=_cmd_stability)
+
+    p = sub.add_parser("sweep", help="a parameter sweep: the stability of each point of a grid "
+                       "or of a CSV file's rows, each a full analysis, on a process pool or Ray")
+    p.add_argument("insect", help=INSECT_HELP)
+    points = p.add_mutually_exclusive_group(required=True)
+    points.add_argument("--param", action="append", metavar="KEY=START:STOP:NUM",
+                        help="a numeric spec key and NUM values from START to STOP (linspace); "
+                             "twice for the full 2-D grid, the first key outer")
+    points.add_argument("--points", metavar="FILE.csv",
+                        help="one point per row, the dotted keys as the header")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="folder of sweep.json, points.jsonl and points.csv; a folder holding "
+                        "this sweep's first points resumes it")
+    p.add_argument("--body", choices=("planar", "free"), default="planar",
+                   help="planar (default), or free: with the 6-DoF lateral exponents")
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help="local worker processes (default: the cores), sharing the cores")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="run the points on Ray: the cluster at ADDRESS, or a local one "
+                        "(needs pip install -e \".[ray]\")")
+    p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("calibrate", help="fit quasi-steady corrections to the bumblebee's "
                        "CFD derivatives and test them on the dronefly and hawkmoth")
