@@ -30,10 +30,14 @@ from tqdm import tqdm
 
 from mjhover import native
 from mjhover.callbacks import REGISTRY
+from mjhover.registration import IDS
 from mjhover.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec
 from mjhover.stability import Options, analyse
 from mjhover.trim import trim
+
+#: the insects with Gymnasium environments (not every built-in has one)
+ENV_INSECTS = tuple(dict.fromkeys(kwargs["insect"] for kwargs in IDS.values()))
 
 
 def median_time(fn, repeats: int) -> float:
@@ -186,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         ("stability analyses", lambda: result.__setitem__(
             "stability_s", {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS})),
         ("environment wingbeats", lambda: result.__setitem__(
-            "env_wingbeats_per_s", {n: env_wingbeats_per_s(n, 100) for n in BUILTIN_INSECTS})),
+            "env_wingbeats_per_s", {n: env_wingbeats_per_s(n, 100) for n in ENV_INSECTS})),
         ("Hopper-v5 anchor", lambda: result.__setitem__("hopper_v5_steps_per_s",
                                                         hopper_steps_per_s(5000))),
     ]
