@@ -5,8 +5,9 @@
 Prints the step cost of a bare ``mj_step`` of the insect model (no callbacks), the same step
 with the numpy and the compiled aerodynamics, their ratio; the wall time of the stability
 analysis (trim, orbit, Floquet and both averaged models, no validation) per built-in insect;
-the environment's simulated wingbeats per second; and Gymnasium's Hopper-v5 steps per second
-as an outside anchor when gymnasium's MuJoCo environments are importable.
+the wall time per point of a small hawkmoth sweep on all cores (``sweep_s_per_point``); the
+environment's simulated wingbeats per second; and Gymnasium's Hopper-v5 steps per second as
+an outside anchor when gymnasium's MuJoCo environments are importable.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -30,10 +32,12 @@ from tqdm import tqdm
 
 from mjhover import native
 from mjhover.callbacks import REGISTRY
+from mjhover.periods import threads
 from mjhover.registration import IDS
 from mjhover.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec
 from mjhover.stability import Options, analyse
+from mjhover.sweep import run_sweep
 from mjhover.trim import trim
 
 #: the insects with Gymnasium environments (not every built-in has one)
@@ -126,6 +130,25 @@ def stability_seconds(name: str, repeats: int) -> float:
     return median_time(lambda: analyse(spec, options), repeats)
 
 
+def sweep_seconds_per_point(name: str, repeats: int) -> float:
+    """Wall time per point of a planar sweep on all cores: four points per core, the wingbeat
+    frequency within 1 % of the insect's, on the local pool of one worker per core (one
+    rollout thread each; the workers' start-up, about a second, included), each run into a
+    fresh folder; the median of ``repeats`` runs."""
+    spec = load_spec(name)
+    n = 4 * threads()
+    key = "kinematics.frequency_hz"
+    points = [{key: float(f)} for f in np.linspace(0.99, 1.01, n) * spec.kinematics.frequency_hz]
+
+    def run() -> None:
+        with tempfile.TemporaryDirectory() as folder:
+            result = run_sweep(spec, (key,), points, folder)
+        if not result.success:
+            raise RuntimeError(f"the benchmark sweep failed: {result.message}")
+
+    return median_time(run, repeats) / n
+
+
 def env_wingbeats_per_s(name: str, wingbeats: int, blocks: int = 3) -> float | None:
     """Simulated wingbeats per second of the Gymnasium env in this process, zero action: the
     fastest of ``blocks`` runs of ``wingbeats`` env steps (after one warm-up step)."""
@@ -189,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
             "dronefly_step", step_costs("dronefly", 200, 4 * args.repeats))),
         ("stability analyses", lambda: result.__setitem__(
             "stability_s", {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS})),
+        ("sweep, hawkmoth", lambda: result.__setitem__(
+            "sweep_s_per_point", sweep_seconds_per_point("hawkmoth", args.repeats))),
         ("environment wingbeats", lambda: result.__setitem__(
             "env_wingbeats_per_s", {n: env_wingbeats_per_s(n, 100) for n in ENV_INSECTS})),
         ("Hopper-v5 anchor", lambda: result.__setitem__("hopper_v5_steps_per_s",

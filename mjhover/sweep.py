@@ -31,10 +31,11 @@ ones too), when its manifest is the same; a folder holding another sweep is refu
 records travel as JSON, so a resumed sweep writes byte-identical files to an uninterrupted
 one. A point whose trim or orbit fails, or whose worker raises any exception, is recorded
 (``converged: false`` and the message) and the sweep goes on, and so is a point whose worker
-process dies (a crash in C, the out-of-memory killer; a fresh worker takes its place). A
-worker terminated by SIGTERM, SIGINT or SIGHUP stops the sweep (:class:`SweepStopped`)
-without recording its point, so that a rerun resumes it; the local workers ignore SIGINT
-(Ctrl-C is the parent's: it stops the sweep once the points in flight are done).
+process is killed (a crash in C, the out-of-memory killer; a fresh worker takes its place).
+A worker terminated by SIGTERM, SIGINT or SIGHUP, or one that exits (it could not start),
+stops the sweep (:class:`SweepStopped`) without recording its point, so that a rerun
+resumes it; the local workers ignore SIGINT (Ctrl-C is the parent's: it stops the sweep once
+the points in flight are done).
 """
 
 from __future__ import annotations
@@ -78,8 +79,8 @@ RAY_INSTALL = 'pip install -e ".[ray]"'
 
 
 class SweepStopped(MjhoverError, RuntimeError):
-    """A worker process was terminated (SIGTERM, say): the sweep stopped; a rerun resumes
-    it."""
+    """A worker process was terminated (SIGTERM, say) or could not start: the sweep
+    stopped, its completed points kept; a rerun resumes it."""
 
     exit_code = 1
 
@@ -511,19 +512,20 @@ STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SI
 
 
 def _died(processes: Sequence[Any], params: dict[str, float]) -> dict:
-    """The record of a point whose worker process died (a crash in C, the out-of-memory
-    killer); a worker terminated by a stop signal stops the sweep instead (the point is
-    not recorded, so that a rerun resumes it)."""
+    """The record of a point whose worker process was killed by a signal (a crash in C, the
+    out-of-memory killer). A worker terminated by a stop signal stops the sweep instead, and
+    so does one that exited (it could not start: its Python exceptions are records); either
+    way the point is not recorded, so that a rerun resumes it."""
     codes = [p.exitcode for p in processes if p.exitcode is not None]
     code = codes[0] if codes else None
     if code is not None and code < 0 and -code in STOP_SIGNALS:
-        name = signal.Signals(-code).name
-        raise SweepStopped(f"a worker process was terminated by {name}")
-    if code is not None and code < 0:
-        how = f"killed by {signal.Signals(-code).name}"
-    else:
-        how = "ended" if code is None else f"exited with status {code}"
-    return to_jsonable(failed_record(params, f"crashed: the worker process died ({how})"))
+        raise SweepStopped(f"a worker process was terminated by {signal.Signals(-code).name}")
+    if code is None or code >= 0:
+        status = "" if code is None else f" with status {code}"
+        raise SweepStopped(f"a worker process exited{status} before its point was done (it "
+                           "could not start? its error is above)")
+    return to_jsonable(failed_record(
+        params, f"crashed: the worker process was killed by {signal.Signals(-code).name}"))
 
 
 def _affinity() -> set[int]:
