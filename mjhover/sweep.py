@@ -23,7 +23,9 @@ The folder (``out``) receives:
 * ``sweep.json``: the manifest (insect, the spec's values, body, keys, points), written
   before the work starts;
 * ``points.jsonl``: one record per completed point, with its ``index``, in point order,
-  rewritten atomically after each point, so an interrupted sweep leaves a valid file;
+  rewritten atomically after each point (for sweeps of many thousands of points, less
+  often, so that rewriting takes at most about a tenth of the time), and when the sweep is
+  interrupted: an interrupted sweep leaves a valid file;
 * ``points.csv``: the records flattened (:func:`~mjhover.point.flat_record`), at the end.
 
 A sweep is resumable: the points already in the folder's ``points.jsonl`` are skipped (failed
@@ -48,6 +50,7 @@ import multiprocessing
 import os
 import signal
 import tempfile
+import time
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -350,6 +353,29 @@ def _write_records(folder: Path, records: dict[int, dict]) -> Path:
     return write_text_atomic(folder / RECORDS, text)
 
 
+class _RecordsFile:
+    """``points.jsonl``, rewritten (atomically, sorted by index) after each completed point,
+    unless rewriting would cost more than a tenth of the sweep's time (many thousands of
+    points on many cores): then at the first point done after ten times the last rewrite's
+    duration. :meth:`flush` writes what is left (the sweep's end, or an interruption)."""
+
+    def __init__(self, folder: Path, records: dict[int, dict]):
+        self.folder, self.records = folder, records
+        self.last_end, self.last_duration, self.dirty = 0.0, 0.0, True
+
+    def update(self) -> None:
+        self.dirty = True
+        if time.perf_counter() - self.last_end >= 10 * self.last_duration:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.dirty:
+            start = time.perf_counter()
+            _write_records(self.folder, self.records)
+            self.last_end = time.perf_counter()
+            self.last_duration, self.dirty = self.last_end - start, False
+
+
 def _write_table(folder: Path, records: list[dict]) -> Path:
     rows = [{"index": r["index"], **flat_record(r)} for r in records]
     columns = list(dict.fromkeys(name for row in rows for name in row))
@@ -626,9 +652,10 @@ def run_sweep(spec: InsectSpec, keys: Sequence[str], points: Sequence[dict[str, 
     expected = manifest(spec, body, keys, points)
     done = existing_records(folder, expected)
     executor = _RayCluster(ray_address) if ray else _LocalPool(jobs or threads())
+    records_file = _RecordsFile(folder, done)
     try:
         write_text_atomic(folder / MANIFEST, dumps(expected))
-        _write_records(folder, done)
+        records_file.flush()
         tasks = [(i, expected["points"][i]) for i in range(len(points)) if i not in done]
         nskipped = len(done)
         nfailed = sum(not r["converged"] for r in done.values())
@@ -638,7 +665,7 @@ def run_sweep(spec: InsectSpec, keys: Sequence[str], points: Sequence[dict[str, 
             for index, record in (executor.run(spec, tasks, body) if tasks else ()):
                 done[index] = {"index": index, **record}
                 nfailed += not record["converged"]
-                _write_records(folder, done)
+                records_file.update()
                 bar.set_postfix(failed=nfailed, refresh=False)
                 bar.update()
     except SweepStopped as exc:
@@ -646,7 +673,7 @@ def run_sweep(spec: InsectSpec, keys: Sequence[str], points: Sequence[dict[str, 
                            "the same sweep to resume it") from None
     finally:
         executor.close()
-    _write_records(folder, done)
+        records_file.flush()
     records = [done[i] for i in range(len(points))]
     _write_table(folder, records)
     failed = [r["index"] for r in records if not r["converged"]]

@@ -269,3 +269,23 @@ def test_workers_share_the_cores_and_do_not_oversubscribe():
     with _one_core():   # as a Ray task
         assert threads() == 1
     assert os.sched_getaffinity(0) == before
+
+
+def test_the_cli_hands_the_records_to_the_sweep_plots_where_they_exist(swept, tmp_path,
+                                                                       monkeypatch, capsys):
+    """mjhover.plots.sweep_plots(records, keys, folder), the other half of issue 11, is
+    called when plots has it (here a stand-in; a done sweep reruns without work)."""
+    *_, result = swept
+    folder = tmp_path / "plotted"
+    shutil.copytree(result.folder, folder)
+    calls = []
+
+    def sweep_plots(records, keys, where):
+        calls.append((records, keys, where))
+        return [where / "stand_in.png"]
+
+    monkeypatch.setattr("mjhover.plots.sweep_plots", sweep_plots, raising=False)
+    assert main(["sweep", "dronefly", "--param", GRID, "--out", str(folder)]) == 0
+    ((records, keys, where),) = calls
+    assert records == result.records and keys == result.keys and where == folder
+    assert f"wrote {folder / 'stand_in.png'}" in capsys.readouterr().out
