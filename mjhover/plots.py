@@ -116,6 +116,12 @@ STUDY_SERIES = (("floquet", "exponents", FLOQUET_LABEL, "o", "C0"),
                 ("lateral", "exponents", "mjhover Floquet, lateral (QS)", "D", "C3"))
 
 
+def _complex(values) -> np.ndarray:
+    """Values as complex numbers, whether complex already or JSON's {"re": .., "im": ..}."""
+    return np.array([complex(v["re"], v["im"]) if isinstance(v, dict) else complex(v)
+                     for v in values])
+
+
 def _growth(record: dict, theory: str) -> float:
     """The largest growth rate per wingbeat, ln max |mu| (nan where the point failed)."""
     entry = record.get(theory)
@@ -133,7 +139,7 @@ def branch_figure(records: list[dict], key: str, events: list[dict] | None = Non
     for theory, values_key, label, marker, color in STUDY_SERIES:
         if not good or theory not in good[0]:
             continue
-        values = np.array([np.asarray(r[theory][values_key], dtype=complex) for r in good])
+        values = np.array([_complex(r[theory][values_key]) for r in good])
         growth = np.array([_growth(r, theory) for r in good])
         top.plot(x, growth, "-", color=color, label=label, lw=1.6)
         for j in range(values.shape[1]):
