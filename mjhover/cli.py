@@ -108,14 +108,16 @@ def parse_range(text: str) -> tuple[str, float, float]:
 def _cmd_continue(args: argparse.Namespace) -> int:
     from mjhover import plots
     from mjhover.continuation import continue_orbit
+    from mjhover.periods import cores_limited
     from mjhover.point import write_points
 
     spec = _load(args)
     folder = check_output_folder("--out", args.out)
     key, start, stop = args.param
-    result = continue_orbit(spec, key, start, stop, args.step, args.body,
-                            max_points=args.max_points, follow_folds=args.follow_folds,
-                            progress=None)
+    with cores_limited(args.jobs):
+        result = continue_orbit(spec, key, start, stop, args.step, args.body,
+                                max_points=args.max_points, follow_folds=args.follow_folds,
+                                progress=None)
     written = write_points(folder, result.records)
     written.append(write_text_atomic(folder / "events.json", dumps(result.events)))
     written.append(write_text_atomic(folder / "continuation.json", dumps(result.to_dict())))
@@ -441,6 +443,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this many points (default 300)")
     p.add_argument("--follow-folds", action="store_true",
                    help="past a turning point, follow the branch back onto the other orbit")
+    p.add_argument("--jobs", type=_positive_int, default=None,
+                   help="cores for the batched rollouts (default: all); the points of a "
+                        "branch follow each other")
     p.set_defaults(func=_cmd_continue)
 
     p = sub.add_parser("sweep", help="a parameter sweep: the stability of each point of a grid "
