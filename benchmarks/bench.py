@@ -4,8 +4,10 @@
 
 Prints the step cost of a bare ``mj_step`` of the insect model (no callbacks), the same step
 with the numpy and the compiled aerodynamics, their ratio; the wall time of the stability
-analysis (trim, orbit, Floquet and both averaged models, no validation) per built-in insect;
-the wall time per point of a small hawkmoth sweep on all cores (``sweep_s_per_point``); the
+analysis (trim, orbit, Floquet and both averaged models, no validation) per built-in insect,
+and of the whole of ``mjhover stability`` (``stability_full_s``); the wall time per point of a
+hawkmoth continuation (``continuation_s_per_point``) and of a small hawkmoth sweep on all
+cores (``sweep_s_per_point``); the
 environment's simulated wingbeats per second; and Gymnasium's Hopper-v5 steps per second as
 an outside anchor when gymnasium's MuJoCo environments are importable.
 """
@@ -32,6 +34,7 @@ from tqdm import tqdm
 
 from mjhover import native
 from mjhover.callbacks import REGISTRY
+from mjhover.continuation import continue_orbit
 from mjhover.periods import threads
 from mjhover.registration import IDS
 from mjhover.simulator import Simulator
@@ -130,6 +133,30 @@ def stability_seconds(name: str, repeats: int) -> float:
     return median_time(lambda: analyse(spec, options), repeats)
 
 
+def full_stability_seconds(name: str, repeats: int) -> float:
+    """Wall time of what ``mjhover stability INSECT`` computes (the eps sweep, the
+    timestep-halved rerun, the derivative budget and the 6-DoF lateral exponents included)."""
+    spec = load_spec(name)
+    analyse(spec)
+    return median_time(lambda: analyse(spec), repeats)
+
+
+def continuation_seconds_per_point(name: str, repeats: int) -> tuple[float, int]:
+    """Wall time per point of a planar continuation of the hawkmoth's wing-root offset from
+    0.2 to 0 body lengths (events not located), and its number of points."""
+    spec = load_spec(name)
+    key = "body.wing_root_offset_body_lengths"
+    points = []
+
+    def run() -> None:
+        result = continue_orbit(spec, key, 0.2, 0.0, step=0.004, locate=False)
+        if not result.success:
+            raise RuntimeError(f"the benchmark continuation failed: {result.message}")
+        points.append(len(result.records))
+
+    return median_time(run, repeats) / points[-1], points[-1]
+
+
 def sweep_seconds_per_point(name: str, repeats: int) -> float:
     """Wall time per point of a planar sweep on all cores: four points per core, the wingbeat
     frequency within 1 % of the insect's, on the local pool of one worker per core (one
@@ -212,6 +239,13 @@ def main(argv: list[str] | None = None) -> int:
             "dronefly_step", step_costs("dronefly", 200, 4 * args.repeats))),
         ("stability analyses", lambda: result.__setitem__(
             "stability_s", {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS})),
+        ("full stability analyses", lambda: result.__setitem__(
+            "stability_full_s", {n: full_stability_seconds(n, args.repeats)
+                                 for n in BUILTIN_INSECTS})),
+        ("continuation, hawkmoth", lambda: result.update(zip(
+            ("continuation_s_per_point", "continuation_points"),
+            continuation_seconds_per_point("hawkmoth", max(1, args.repeats // 2)),
+            strict=True))),
         ("sweep, hawkmoth", lambda: result.__setitem__(
             "sweep_s_per_point", sweep_seconds_per_point("hawkmoth", args.repeats))),
         ("environment wingbeats", lambda: result.__setitem__(

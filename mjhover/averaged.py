@@ -130,6 +130,10 @@ def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: Reference
     sim.set_kinematics(kinematics, data=d)
     ix = sim.handler.indices
     n = sim.steps_per_wingbeat
+    body_qvel = []   # the held body's joint velocities, one row per velocity (qpos stays 0)
+    for velocity in velocities:
+        sim.set_body_state(velocity, d)
+        body_qvel.append(d.qvel[:3].copy())
     totals = np.zeros((len(velocities), 3))
     for k in range(n):
         t = k * sim.period / n
@@ -138,8 +142,8 @@ def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: Reference
         for side in SIDES:
             d.qacc[ix.wing_dof[side]] = joint_state(d.userdata, side, t, sim.period)[2]
         d.time = t
-        for i, velocity in enumerate(velocities):
-            sim.set_body_state(velocity, d)   # the body's joints only: the wings stay put
+        for i, qvel in enumerate(body_qvel):
+            d.qvel[:3] = qvel           # the body's joints only: the wings stay put
             mujoco.mj_inverse(m, d)   # no callbacks installed: no air loads
             totals[i] += d.qfrc_inverse[:3]
     # planar joints: world x, world z, pitch about -y (nose-up); the load is -(holding force)
@@ -221,18 +225,20 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
     return out
 
 
-def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float]) -> np.ndarray:
+def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
+                  scales: np.ndarray) -> np.ndarray:
     """Non-dimensional d(u+, w+, q+, theta)/dt+ of the planar body at ``state``, with the
-    wings and the time as ``d`` has them (the callbacks installed by the caller)."""
+    wings and the time as ``d`` has them (the callbacks installed by the caller); ``scales``:
+    ``state_scales`` of the longitudinal state."""
     sim.set_body_state(state, d)
     mujoco.mj_forward(sim.model, d)
     th, q = d.qpos[2], d.qvel[2]
+    vx, vz = d.qvel[0], d.qvel[1]
     ax, az = d.qacc[0], d.qacc[1]
     c, s = np.cos(th), np.sin(th)
-    s_now = sim.body_state(d)
-    rates = np.array([ax * c + az * s - q * s_now["w"], ax * s - az * c + q * s_now["u"],
-                      d.qacc[2], q])
-    return rates * sim.period / state_scales(sim.spec, LONGITUDINAL)
+    u, w = vx * c + vz * s, vx * s - vz * c   # bodystate.body_state's u and w
+    rates = np.array([ax * c + az * s - q * w, ax * s - az * c + q * u, d.qacc[2], q])
+    return rates * sim.period / scales
 
 
 def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
@@ -256,7 +262,7 @@ def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
                 hi, lo = dict(base), dict(base)
                 hi[var] += eps * scales[j]
                 lo[var] -= eps * scales[j]
-                total[:, j] += (_vector_field(sim, d, hi) - _vector_field(sim, d, lo)) / (
-                    2 * eps)
+                total[:, j] += (_vector_field(sim, d, hi, scales)
+                                - _vector_field(sim, d, lo, scales)) / (2 * eps)
     return total / n
 

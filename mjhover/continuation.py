@@ -380,9 +380,7 @@ def _record_events(branch: _Branch, a: BranchPoint, b: BranchPoint,
             value, spectrum = b.value, spec_b
             if locate:
                 value, spectrum = _locate(branch, a, b, crossing, key, kind, monotone)
-                entry["type"] = events.crossing_type(
-                    spectrum[int(np.argmin([abs(events.indicator(v, kind))
-                                            for v in spectrum]))], kind)
+                entry["type"] = events.type_at(spectrum, crossing, kind)
             entry["located"] = bool(locate)
             entry["params"] = {branch.key: float(value)}
             entry["multipliers" if kind == "multipliers" else "eigenvalues"] = spectrum
@@ -400,11 +398,7 @@ def _locate(branch: _Branch, a: BranchPoint, b: BranchPoint, crossing: events.Cr
             return _spectrum(branch.point(value, guess, NATURAL, a.jacobian).record, key,
                              kind)
 
-        lo, hi = a.value, b.value
-        if lo < hi:
-            return events.locate(at_value, lo, hi, crossing, kind, EVENT_XTOL)
-        flipped = events.Crossing(crossing.type, crossing.value_b, crossing.value_a)
-        return events.locate(at_value, hi, lo, flipped, kind, EVENT_XTOL)
+        return events.locate(at_value, a.value, b.value, crossing, kind, EVENT_XTOL)
     y_a, y_b = branch.y(a), branch.y(b)
     chord = (y_b - y_a) / np.linalg.norm(y_b - y_a)
     found: dict[float, float] = {}

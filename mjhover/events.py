@@ -7,10 +7,15 @@ Two kinds of spectra (docs/checks.md#5-continuation-and-stability-changes):
 * ``"eigenvalues"`` (the averaged model): a value crosses the imaginary axis. A complex pair is
   a ``hopf`` crossing; a real eigenvalue through 0 a ``real`` one.
 
-:func:`find_crossings` compares the spectra of two points, matched one to one by distance;
-:func:`locate` brackets a crossing and finds the parameter where the tracked value's indicator
-(|mu| - 1, or Re lambda) is zero, with :func:`scipy.optimize.brentq`. Nothing here knows an
-insect: the tests run it on linear periodic systems whose crossing is analytic.
+:func:`find_crossings` compares the spectra of two points by counting the values outside
+(|mu| > 1, or Re lambda > 0): where the count differs, the values have crossed. Each crossing
+is a *level* of the ordered spectrum: with c values outside on one side and c + 1 on the
+other, the (c + 1)-th largest indicator (|mu| - 1, or Re lambda) changes sign, and that order
+statistic is a continuous function of the parameter whatever the values do in between (a
+complex pair that splits into two reals, or two modes that swap places). :func:`locate`
+finds its zero with :func:`scipy.optimize.brentq`; the crossing's type is that of the value at
+that level there. Nothing here knows an insect: the tests run it on linear periodic systems
+whose crossing is analytic.
 """
 
 from __future__ import annotations
@@ -28,9 +33,11 @@ IMAG_TOLERANCE = 1e-9
 
 @dataclass(frozen=True)
 class Crossing:
-    """A value that crosses between two points: its type, and its values at both points."""
+    """A crossing between two points: its type, its level (0: the largest indicator) and the
+    values at that level at both points."""
 
     type: str
+    level: int
     value_a: complex
     value_b: complex
 
@@ -55,57 +62,62 @@ def _check_kind(kind: str) -> None:
         raise ValueError(f"kind: {kind!r} is not one of {', '.join(KINDS)}")
 
 
-def _matched(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Indices into b of the values nearest a, one to one."""
-    rows, cols = optimize.linear_sum_assignment(np.abs(a[:, None] - b[None, :]))
-    return cols[np.argsort(rows)]
+def ordered(values: np.ndarray, kind: str) -> np.ndarray:
+    """The values by indicator, largest first."""
+    values = np.asarray(values, dtype=complex)
+    return values[np.argsort([-indicator(v, kind) for v in values], kind="stable")]
+
+
+def outside(values: np.ndarray, kind: str) -> int:
+    """How many values lie outside the boundary (unstable)."""
+    return sum(indicator(v, kind) > 0 for v in np.asarray(values, dtype=complex))
 
 
 def find_crossings(values_a: np.ndarray, values_b: np.ndarray, kind: str) -> list[Crossing]:
-    """The values that cross the boundary between point a and point b (a complex pair
-    once, by its member with Im >= 0)."""
+    """The crossings between point a and point b, one per level whose indicator changes
+    sign (a complex pair once: its two members share a level's zero)."""
     _check_kind(kind)
-    a = np.asarray(values_a, dtype=complex)
-    b = np.asarray(values_b, dtype=complex)
+    a, b = ordered(values_a, kind), ordered(values_b, kind)
     if a.shape != b.shape:
         raise ValueError(f"values: {a.shape} and {b.shape} differ in shape")
-    out = []
-    for va, vb in zip(a, b[_matched(a, b)], strict=True):
-        if indicator(va, kind) * indicator(vb, kind) >= 0:
-            continue
-        if min(va.imag, vb.imag) < -IMAG_TOLERANCE:
-            continue   # the conjugate of a pair counted by its upper member
-        boundary = vb if abs(indicator(vb, kind)) < abs(indicator(va, kind)) else va
-        out.append(Crossing(crossing_type(boundary, kind), complex(va), complex(vb)))
+    count_a, count_b = outside(a, kind), outside(b, kind)
+    side = a if count_a > count_b else b
+    out: list[Crossing] = []
+    level = min(count_a, count_b)
+    while level < max(count_a, count_b):
+        value = side[level]
+        out.append(Crossing(crossing_type(value, kind), level, complex(a[level]),
+                            complex(b[level])))
+        pair = abs(value.imag) > IMAG_TOLERANCE
+        level += 2 if pair and level + 1 < max(count_a, count_b) else 1
     return out
 
 
 def locate(evaluate: Callable[[float], np.ndarray], lo: float, hi: float,
            crossing: Crossing, kind: str, xtol: float = 1e-7
            ) -> tuple[float, np.ndarray]:
-    """The parameter in [lo, hi] where ``crossing``'s value meets the boundary, and the whole
-    spectrum there.
+    """The parameter between ``lo`` (point a) and ``hi`` (point b) where ``crossing``'s level
+    meets the boundary, and the whole spectrum there.
 
-    ``evaluate(p)`` returns the spectrum at parameter p; ``crossing.value_a`` belongs to
-    ``lo`` and ``value_b`` to ``hi``. At each trial point the tracked value is the one
-    nearest the straight line between the two, so a pair's other member or another mode is
-    never followed. Brent's method stops within ``xtol`` of the root.
+    ``evaluate(p)`` returns the spectrum at parameter p. Brent's method on the level's
+    indicator stops within ``xtol`` of the root; either order of ``lo`` and ``hi`` works.
     """
     _check_kind(kind)
+    ends = {lo: indicator(crossing.value_a, kind), hi: indicator(crossing.value_b, kind)}
     spectra: dict[float, np.ndarray] = {}
 
-    def tracked(p: float) -> float:
-        if p == lo:
-            return indicator(crossing.value_a, kind)
-        if p == hi:
-            return indicator(crossing.value_b, kind)
-        values = np.asarray(evaluate(p), dtype=complex)
-        spectra[p] = values
-        weight = (p - lo) / (hi - lo)
-        guess = (1 - weight) * crossing.value_a + weight * crossing.value_b
-        return indicator(values[int(np.argmin(np.abs(values - guess)))], kind)
+    def level_indicator(p: float) -> float:
+        if p in ends:
+            return ends[p]
+        spectra[p] = np.asarray(evaluate(p), dtype=complex)
+        return indicator(ordered(spectra[p], kind)[crossing.level], kind)
 
-    root = float(optimize.brentq(tracked, lo, hi, xtol=xtol))
+    root = float(optimize.brentq(level_indicator, min(lo, hi), max(lo, hi), xtol=xtol))
     if root not in spectra:
         spectra[root] = np.asarray(evaluate(root), dtype=complex)
     return root, spectra[root]
+
+
+def type_at(spectrum: np.ndarray, crossing: Crossing, kind: str) -> str:
+    """The type of ``crossing`` from the spectrum at its located root."""
+    return crossing_type(ordered(spectrum, kind)[crossing.level], kind)

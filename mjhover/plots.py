@@ -184,9 +184,15 @@ def stability_map_figure(records: list[dict], keys: tuple[str, str], title: str 
                                  ("averaged", "--", AVERAGED_LABEL),
                                  ("averaged_along_orbit", ":", ALONG_ORBIT_LABEL)):
         grid = grids[theory]
+        if not np.isfinite(grid).any():
+            continue
         if len(xs) > 1 and len(ys) > 1 and np.nanmin(grid) < 0 < np.nanmax(grid):
             ax.contour(xs, ys, grid, levels=[0.0], colors="k", linestyles=style)
             handles.append(ax.plot([], [], "k" + style, label=f"{label}: neutral")[0])
+        else:   # no neutral curve on the map: say which side the whole map is on
+            where = "unstable" if np.nanmin(grid) > 0 else "stable"
+            handles.append(ax.plot([], [], "k" + style, alpha=0.3,
+                                   label=f"{label}: {where} everywhere here")[0])
     failed = [r for r in records if not r["converged"]]
     if failed:
         ax.plot([r["params"][keys[0]] for r in failed], [r["params"][keys[1]] for r in failed],

@@ -74,9 +74,20 @@ def test_an_eigenvalue_crossing_is_found_and_located(kind, matrix):
     lo, hi = LAMBDA0 + 0.2, LAMBDA0 - 0.1   # decreasing parameter: either order works
     crossings = events.find_crossings(spectrum(lo), spectrum(hi), "eigenvalues")
     assert [c.type for c in crossings] == [kind]
-    flipped = events.Crossing(kind, crossings[0].value_b, crossings[0].value_a)
-    where, _ = events.locate(spectrum, hi, lo, flipped, "eigenvalues", xtol=1e-9)
+    where, _ = events.locate(spectrum, lo, hi, crossings[0], "eigenvalues", xtol=1e-9)
     assert abs(where - LAMBDA0) < 1e-6
+
+
+def test_a_pair_that_splits_as_a_real_multiplier_leaves_is_one_fold():
+    """The hawkmoth's spectrum behind the centre of mass: a complex pair inside the circle
+    turns into two reals, one of which leaves through +1, while another real joins a pair."""
+    a = np.array([0.9504 + 0.0935j, 0.9504 - 0.0935j, 0.8862, 0.6046])
+    b = np.array([1.0231, 0.8749 + 0.0338j, 0.8749 - 0.0338j, 0.631])
+    (crossing,) = events.find_crossings(a, b, "multipliers")
+    assert crossing.type == "fold" and crossing.level == 0
+    # a pair leaving counts once
+    assert [c.type for c in events.find_crossings(a * 1.1, a * 0.9, "multipliers")] == [
+        "neimark_sacker"]
 
 
 def test_no_crossing_and_bad_kinds():
