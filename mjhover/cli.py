@@ -92,7 +92,7 @@ def parse_assignments(text: str) -> dict[str, float]:
     return out
 
 
-def parse_range(text: str) -> tuple[str, float, float]:
+def parse_interval(text: str) -> tuple[str, float, float]:
     """``"body.mass_mg=1500:1800"`` -> ``("body.mass_mg", 1500.0, 1800.0)``."""
     key, sep, values = text.partition("=")
     parts = values.split(":")
@@ -429,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("continue", help="follow the hover orbit as one spec value changes, "
                        "with Floquet and averaged stability and their changes located")
     p.add_argument("insect", help=INSECT_HELP)
-    p.add_argument("--param", type=parse_range, required=True, metavar="KEY=START:STOP",
+    p.add_argument("--param", type=parse_interval, required=True, metavar="KEY=START:STOP",
                    help="the dotted spec key and its range, e.g. "
                         "body.wing_root_offset_body_lengths=0.2:-0.2")
     p.add_argument("--step", type=_positive_float, default=None,
