@@ -35,6 +35,8 @@ from mjhover.trim import trim
 FIT_INSECT = "bumblebee"
 HELD_OUT = ("dronefly", "hawkmoth")
 COMPONENTS = ("re_rho_1_2", "im_rho_1_2", "rho_3_fast", "rho_4_slow")
+#: the held-out analyses need the exponents only
+HELD_OUT_OPTIONS = Options(checks=False, lateral=False, budget=False, cross_check=False)
 
 
 @dataclass(frozen=True)
@@ -126,11 +128,11 @@ def held_out(values: dict[str, float]) -> dict[str, dict]:
     out = {}
     for name in HELD_OUT:
         try:
-            report = analyse(load_spec(name).with_values(values),
-                             Options(checks=False, lateral=False))
+            report = analyse(load_spec(name).with_values(values), HELD_OUT_OPTIONS)
         except MjhoverError as exc:
             out[name] = {"hovers": False, "message": str(exc)}
             continue
+        report.orbit.sim.close()
         entry: dict = {"hovers": True}
         for theory, ours in (("floquet", report.floquet["exponents"]),
                              ("averaged", report.averaged["eigenvalues"])):
@@ -154,7 +156,13 @@ def experiment(progress: bool | None = False) -> dict:
                "variants": {}}
         bar.update()
         for variant in VARIANTS:
-            result = fit(variant, base)
+            try:
+                result = fit(variant, base)
+            except MjhoverError as exc:   # a trim failed inside the fit: the variant fails
+                out["variants"][variant.name] = {"description": variant.description,
+                                                 "success": False, "message": str(exc)}
+                bar.update(2)
+                continue
             bar.update()
             out["variants"][variant.name] = {
                 "description": variant.description,
@@ -167,13 +175,14 @@ def experiment(progress: bool | None = False) -> dict:
     return out
 
 
-def correction_toml(variant_result: dict, name: str = SHIPPED_SET) -> str:
+def correction_toml(variant_result: dict, name: str = SHIPPED_SET,
+                    variant: str = SHIPPED) -> str:
     """The correction-set file (``assets/corrections_<name>.toml``) of a fitted variant."""
     lines = [f"# Correction set {name!r}: written by `mjhover calibrate`, the fit of variant",
-             f"# {SHIPPED!r} to the bumblebee's CFD derivatives ({SUN_XIONG_SOURCE}).",
+             f"# {variant!r} to the bumblebee's CFD derivatives ({SUN_XIONG_SOURCE}).",
              "# Never applied by default: mjhover stability INSECT --corrections NAME.",
              "# docs/checks.md#4-calibration-against-cfd", "", "[aero]"]
-    source = (f"fitted by mjhover calibrate (variant {SHIPPED}) to Sun & Xiong 2005's "
+    source = (f"fitted by mjhover calibrate (variant {variant}) to Sun & Xiong 2005's "
               f"bumblebee derivatives; residual norm {variant_result['residual_norm']:.4f}")
     for key, value in variant_result["values"].items():
         lines.append(f'{key.split(".", 1)[1]} = {{ value = {value!r}, tag = "calibrated", '

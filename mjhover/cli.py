@@ -132,6 +132,9 @@ def _cmd_continue(args: argparse.Namespace) -> int:
               f"{event['params'][key]:.7g}")
     for path in written:
         print(f"  wrote {path}")
+    if result.interrupted:
+        print("mjhover: interrupted", file=sys.stderr)
+        return 130
     if not result.success:
         print(f"mjhover: error: the branch did not reach {key} = {stop:g}: {result.message}",
               file=sys.stderr)
@@ -161,12 +164,20 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         sys.stdout.write(dumps(result))
     else:
         print(format_calibration(result))
+    shipped = result["variants"][SHIPPED]
+    fitted = shipped["success"]
     if folder is not None:
-        written = [write_text_atomic(folder / "calibration.json", dumps(result)),
-                   write_text_atomic(folder / f"corrections_{result['shipped_set']}.toml",
-                                correction_toml(result["variants"][SHIPPED]))]
+        written = [write_text_atomic(folder / "calibration.json", dumps(result))]
+        if fitted:   # a correction set only from a converged fit
+            written.append(write_text_atomic(
+                folder / f"corrections_{result['shipped_set']}.toml", correction_toml(shipped)))
         for path in written:
             print(f"wrote {path}", file=sys.stderr if args.json else sys.stdout)
+    failed = [name for name, v in result["variants"].items() if not v["success"]]
+    if failed:
+        print(f"mjhover: error: the fit of {', '.join(failed)} did not converge"
+              + ("" if fitted else "; no correction set written"), file=sys.stderr)
+        return 1
     return 0
 
 

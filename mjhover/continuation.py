@@ -81,7 +81,8 @@ class ContinuationResult:
     """The branch, in scipy's result shape: ``success`` (it reached ``stop``), ``message``
     (why it ended), ``records`` (the study records in branch order, each with ``index`` and
     ``mode``), ``events`` (located stability changes), ``last_good`` (the last record),
-    ``nfev`` (analyses run, event location included)."""
+    ``nfev`` (analyses run, event location included), ``interrupted`` (by Ctrl-C: the
+    points so far are kept)."""
 
     key: str
     start: float
@@ -92,6 +93,7 @@ class ContinuationResult:
     records: list[dict] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)
     nfev: int = 0
+    interrupted: bool = False   # Ctrl-C: the points so far are kept
 
     @property
     def last_good(self) -> dict | None:
@@ -207,14 +209,15 @@ def _check_inputs(spec: InsectSpec, key: str, start: float, stop: float,
                   step: float | None, body: str) -> float:
     if body not in BODIES:
         raise SpecError(f"body: {body!r} is not one of {', '.join(BODIES)}")
-    for name, value in (("start", start), ("stop", stop)):
-        if not np.isfinite(value):
-            raise SpecError(f"{key}: the {name} {value!r} must be finite")
-        spec.with_values({key: float(value)})   # the key and its range: SpecError
     section, _, name = key.partition(".")
-    kinds = {f.name: f.metadata["kind"] for f in fields(SECTIONS[section])}
-    if kinds[name] is not float:
+    kinds = {f.name: f.metadata["kind"] for f in fields(SECTIONS[section])} if (
+        section in SECTIONS) else {}
+    if name in kinds and kinds[name] is not float:
         raise SpecError(f"{key}: not a real-valued spec field; continuation follows one")
+    for which, value in (("start", start), ("stop", stop)):
+        if not np.isfinite(value):
+            raise SpecError(f"{key}: the {which} {value!r} must be finite")
+        spec.with_values({key: float(value)})   # the key and its range: SpecError
     if start == stop:
         raise SpecError(f"{key}: start and stop are equal ({start:g}); allowed distinct")
     span = abs(stop - start)
@@ -250,6 +253,10 @@ def continue_orbit(spec: InsectSpec, key: str, start: float, stop: float,
                   disable=None if progress is None else not progress) as bar:
             _follow(branch, points, result, h0, direction, max_points, locate, follow_folds,
                     bar)
+    except KeyboardInterrupt:
+        result.interrupted = True
+        result.message = (f"interrupted after {len(points)} points"
+                          + (f", at {key} = {points[-1].value:g}" if points else ""))
     finally:
         branch.close()
     result.records = [dict(p.record, index=i, mode=p.mode) for i, p in enumerate(points)]
@@ -301,7 +308,12 @@ def _follow(branch: _Branch, points: list[BranchPoint], result: ContinuationResu
             try:
                 value, unknowns, nit = branch.arclength(branch.y(last) + arc * tangent,
                                                         tangent)
-                new = branch.point(value, unknowns, ARCLENGTH, last.jacobian)
+                if (value - branch.stop) * direction >= 0:   # past stop: land on it
+                    weight = (branch.stop - last.value) / (value - last.value)
+                    new = branch.point(branch.stop, last.unknowns + weight * (
+                        unknowns - last.unknowns), NATURAL, last.jacobian)
+                else:
+                    new = branch.point(value, unknowns, ARCLENGTH, last.jacobian)
             except (ConvergenceError, DivergenceError, SpecError) as exc:
                 arc /= 2
                 if arc < arc_min:
@@ -359,8 +371,9 @@ def _turning_point(branch: _Branch, a: BranchPoint, b: BranchPoint, c: BranchPoi
                   np.linalg.norm(ys[1] - ys[0]) + np.linalg.norm(ys[2] - ys[1])])
     c2, c1, c0 = np.polyfit(s, [a.value, b.value, c.value], 2)
     value = c0 - c1 * c1 / (4 * c2) if c2 != 0 else b.value
+    values = (a.value, b.value, c.value, float(value))
     return {"type": "turning_point", "theory": "orbit", "family": "longitudinal",
-            "between": [a.value, c.value], "located": False,
+            "between": [min(values), max(values)], "located": False,
             "params": {branch.key: float(value)},
             "note": "the hover branch folds: the parameter's extremum along it, from a "
                     "parabola through three points"}
@@ -377,11 +390,15 @@ def _record_events(branch: _Branch, a: BranchPoint, b: BranchPoint,
         for crossing in events.find_crossings(spec_a, spec_b, kind):
             entry = {"type": crossing.type, "theory": theory, "family": family,
                      "between": [a.value, b.value]}
-            value, spectrum = b.value, spec_b
+            value, spectrum, located = b.value, spec_b, False
             if locate:
-                value, spectrum = _locate(branch, a, b, crossing, key, kind, monotone)
-                entry["type"] = events.type_at(spectrum, crossing, kind)
-            entry["located"] = bool(locate)
+                try:
+                    value, spectrum = _locate(branch, a, b, crossing, key, kind, monotone)
+                    entry["type"] = events.type_at(spectrum, crossing, kind)
+                    located = True
+                except (ConvergenceError, DivergenceError, SpecError, ValueError) as exc:
+                    entry["message"] = f"not located: {exc}"   # the bracket still holds
+            entry["located"] = located
             entry["params"] = {branch.key: float(value)}
             entry["multipliers" if kind == "multipliers" else "eigenvalues"] = spectrum
             result.events.append(entry)

@@ -129,9 +129,11 @@ def _growth(record: dict, theory: str) -> float:
 
 
 def branch_figure(records: list[dict], key: str, events: list[dict] | None = None,
-                  title: str = "") -> Figure:
+                  title: str = "", lines: bool = True) -> Figure:
     """Exponents against one parameter, in the records' order (a branch may fold back):
-    every exponent's real part, the largest growth rate of each theory, and the events."""
+    every exponent's real part, the largest growth rate of each theory, and the events.
+    ``lines=False`` draws markers only (the points of a grid in more than one key, whose
+    order along this key is not a path)."""
     fig = Figure(figsize=(7.2, 6.4), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True)
     good = [r for r in records if r["converged"]]
@@ -141,7 +143,8 @@ def branch_figure(records: list[dict], key: str, events: list[dict] | None = Non
             continue
         values = np.array([_complex(r[theory][values_key]) for r in good])
         growth = np.array([_growth(r, theory) for r in good])
-        top.plot(x, growth, "-", color=color, label=label, lw=1.6)
+        top.plot(x, growth, "-" if lines else marker, color=color, label=label, lw=1.6,
+                 ms=3)
         for j in range(values.shape[1]):
             bottom.plot(x, values[:, j].real, marker, color=color, ms=2.5, alpha=0.6,
                         label=label if j == 0 else None, linestyle="none")
@@ -207,8 +210,8 @@ def stability_map_figure(records: list[dict], keys: tuple[str, str], title: str 
 
 
 def branch_plot(records: list[dict], key: str, path: Path, events: list[dict] | None = None,
-                title: str = "") -> Path:
-    return _save(branch_figure(records, key, events, title), path)
+                title: str = "", lines: bool = True) -> Path:
+    return _save(branch_figure(records, key, events, title, lines), path)
 
 
 def stability_map(records: list[dict], keys: tuple[str, str], path: Path,
@@ -216,11 +219,22 @@ def stability_map(records: list[dict], keys: tuple[str, str], path: Path,
     return _save(stability_map_figure(records, keys, title), path)
 
 
+def _full_grid(records: list[dict], keys: tuple[str, ...]) -> bool:
+    """Whether the records are every combination of their values in two keys."""
+    xs = {r["params"][keys[0]] for r in records}
+    ys = {r["params"][keys[1]] for r in records}
+    pairs = {(r["params"][keys[0]], r["params"][keys[1]]) for r in records}
+    return len(xs) > 1 and len(ys) > 1 and len(pairs) == len(xs) * len(ys) == len(records)
+
+
 def sweep_plots(records: list[dict], keys: tuple[str, ...], folder: Path) -> list[Path]:
-    """A sweep's pictures: the exponents against the first key; for a 2-D grid, also the
-    stability map with both theories' neutral curves."""
+    """A sweep's pictures: the exponents against the first key (markers only for a grid in
+    two keys); for a full grid in two keys, also the stability map with each theory's
+    neutral curve. Points of CSV rows that change keys jointly are drawn against the first
+    key, in their order."""
     folder = Path(folder)
-    written = [branch_plot(records, keys[0], folder / "exponents.png")]
-    if len(keys) == 2:
+    grid = len(keys) == 2 and _full_grid(records, keys)
+    written = [branch_plot(records, keys[0], folder / "exponents.png", lines=not grid)]
+    if grid:
         written.append(stability_map(records, (keys[0], keys[1]), folder / "stability_map.png"))
     return written

@@ -79,14 +79,19 @@ def analyse_point(spec: InsectSpec, params: dict[str, Any], body: str = "planar"
         report = analyse(modified, STUDY_OPTIONS if body == "planar" else STUDY_OPTIONS_FREE)
     except (ConvergenceError, DivergenceError) as exc:
         return failed_record(params, str(exc))
-    return record_of(report, params)
+    try:
+        return record_of(report, params)
+    finally:
+        report.orbit.sim.close()   # its slot in the compiled backend's table, now
 
 
 def flat_record(record: dict) -> dict[str, Any]:
-    """One CSV row: ``params.KEY``, ``converged``, ``message``, and per theory
+    """One CSV row: ``index`` and ``mode`` where the record has them, ``params.KEY``,
+    ``converged``, ``message``, and per theory
     ``THEORY.max_abs_multiplier``, ``THEORY.stable`` and ``THEORY.re_J``, ``THEORY.im_J``
     for each value J (plain JSON types; a failed point has no theory columns)."""
     row: dict[str, Any] = {"index": record["index"]} if "index" in record else {}
+    row.update({"mode": record["mode"]} if "mode" in record else {})
     row.update({f"params.{k}": v for k, v in record["params"].items()})
     row["converged"] = record["converged"]
     row["message"] = record["message"]

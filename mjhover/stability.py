@@ -148,11 +148,20 @@ def analyse(spec: InsectSpec, options: Options | None = None,
 
 def _analyse(spec: InsectSpec, options: Options, bar: tqdm,
              guess: OrbitGuess | None) -> StabilityReport:
+    sim = Simulator(spec, "planar", backend=options.backend)
+    try:
+        return _analyse_on(sim, spec, options, bar, guess)
+    except BaseException:
+        sim.close()   # a failed analysis frees its table slot now; a report keeps its sim
+        raise
+
+
+def _analyse_on(sim: Simulator, spec: InsectSpec, options: Options, bar: tqdm,
+                guess: OrbitGuess | None) -> StabilityReport:
     def stage(name: str) -> None:
         bar.set_postfix_str(name, refresh=False)
         bar.update()
 
-    sim = Simulator(spec, "planar", backend=options.backend)
     period_s = sim.period * 1e-3
     fixed = trim(sim)
     stage("trim")
@@ -212,8 +221,11 @@ def _analyse(spec: InsectSpec, options: Options, bar: tqdm,
         fine_spec = spec.with_values(
             {"simulation.steps_per_wingbeat": 2 * spec.simulation.steps_per_wingbeat})
         fine = Simulator(fine_spec, "planar", backend=options.backend)
-        fine_orbit = find_orbit(fine, trim(fine), guess=OrbitGuess(orbit_unknowns(orbit)))
-        fine_rho = _floquet_of(fine_orbit, options.eps)[1].exponents
+        try:
+            fine_orbit = find_orbit(fine, trim(fine), guess=OrbitGuess(orbit_unknowns(orbit)))
+            fine_rho = _floquet_of(fine_orbit, options.eps)[1].exponents
+        finally:
+            fine.close()   # its slot in the compiled backend's table
         diagnostics["timestep_halved_exponents"] = fine_rho
         diagnostics["timestep_halving_max_rel_change"] = _rel_change(fl.exponents, fine_rho)
         stage("timestep halved")
@@ -240,8 +252,12 @@ def _lateral(spec: InsectSpec, planar: OrbitResult, longitudinal: np.ndarray,
              options: Options, period_s: float) -> dict:
     """The 6-DoF orbit (shot from the planar one) and its lateral exponents."""
     sim = Simulator(spec, "free", backend=options.backend)
-    orbit = find_orbit(sim, planar.fixed_body_trim, guess=OrbitGuess(orbit_unknowns(planar)))
-    M, _ = _floquet_of(orbit, options.eps)
+    try:
+        orbit = find_orbit(sim, planar.fixed_body_trim,
+                           guess=OrbitGuess(orbit_unknowns(planar)))
+        M, _ = _floquet_of(orbit, options.eps)
+    finally:
+        sim.close()
     names = REDUCED["free"]
     lon = [names.index(x) for x in LONGITUDINAL]
     lat = [names.index(x) for x in LATERAL]

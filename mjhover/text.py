@@ -52,9 +52,10 @@ def format_stability(report: dict) -> str:
         lines += ["", "mjhover Floquet / Wu & Sun Floquet: "
                   + ", ".join(f"{k} {v:.2f}" for k, v in r.items())]
         if report["identity"]["builtin"] == "hawkmoth" and not report["identity"]["model_changes"]:
-            lines.append("  (quasi-steady derivatives give roughly half of CFD's M_u and twice "
-                         "its Z_w: expect a smaller growth rate and a faster slow mode; "
-                         "nothing is tuned to match)")
+            lines.append("  (for the bumblebee, whose CFD derivatives are published, "
+                         "quasi-steady gives 0.44 of CFD's M_u and 1.9 times its Z_w: expect a "
+                         "smaller growth rate and a faster slow mode; nothing is tuned to "
+                         "match)")
         lines.append(f"  source: {ref['source']}")
     elif ref is not None:
         lines += ["", *_sun_xiong_block(report)]
@@ -162,6 +163,9 @@ def format_calibration(result: dict) -> str:
              f"tested out of sample against {result['held_out_against']}.", ""]
     fits = [["uncorrected", "-", f"{result['uncorrected']['residual_norm']:.3f}"]]
     for name, v in result["variants"].items():
+        if "params" not in v:
+            fits.append([name, f"failed: {v['message']}", "-"])
+            continue
         params = ", ".join(f"{k} {x:.3f}" for k, x in v["params"].items())
         fits.append([name, params, f"{v['residual_norm']:.3f}"])
     lines += ["Fit to the bumblebee's nine CFD derivatives (residual norm, Sun's units):",
@@ -170,7 +174,8 @@ def format_calibration(result: dict) -> str:
               "rho_3 / rho_4):"]
     rows = []
     cases = [("uncorrected", result["uncorrected"]["held_out"])]
-    cases += [(name, v["held_out"]) for name, v in result["variants"].items()]
+    cases += [(name, v["held_out"]) for name, v in result["variants"].items()
+              if "held_out" in v]
     for name, held in cases:
         for insect, entry in held.items():
             if not entry["hovers"]:

@@ -180,3 +180,33 @@ def test_continue_cli_writes_its_files(tmp_path, capsys):
               str(out)])
     assert exit_.value.code == 2
     assert "KEY=START:STOP" in capsys.readouterr().err
+
+
+def test_a_branch_in_pseudo_arclength_lands_on_stop(specs, monkeypatch):
+    """With every step counted as steep, the whole branch runs in pseudo-arclength mode and
+    still ends exactly at stop, as a success."""
+    import mjhover.continuation as continuation
+
+    monkeypatch.setattr(continuation, "FOLD_SLOPE", 1.1)
+    key = "kinematics.body_angle_deg"
+    branch = continue_orbit(specs["dronefly"], key, 53.3, 54.3, step=0.25)
+    assert branch.success, branch.message
+    values = [r["params"][key] for r in branch.records]
+    assert values[-1] == 54.3 and max(values) == 54.3
+    assert "arclength" in {r["mode"] for r in branch.records}
+
+
+def test_a_crossing_that_cannot_be_located_is_kept_unlocated(specs, monkeypatch):
+    import mjhover.continuation as continuation
+    from mjhover.errors import ConvergenceError
+
+    def fails(*args, **kwargs):
+        raise ConvergenceError("no orbit here", 1.0)
+
+    monkeypatch.setattr(continuation, "_locate", fails)
+    key = "body.wing_root_offset_body_lengths"
+    branch = continue_orbit(specs["hawkmoth"], key, -0.01, -0.04, step=0.01)
+    assert branch.success
+    (event,) = branch.events
+    assert not event["located"] and "no orbit here" in event["message"]
+    assert event["between"][0] > event["params"][key] >= event["between"][1]

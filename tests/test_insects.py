@@ -94,8 +94,11 @@ def test_derivative_signs_have_their_physical_reasons(budgets, name):
 
 
 def test_published_bumblebee_derivatives_reproduce_the_published_mode_times():
-    """Sun & Xiong's derivatives with their m+, Iy+, g+ in Sun's matrix give their four mode
-    times (independent published numbers: a check of the matrix form and of -g+)."""
+    """Sun & Xiong's derivatives with m+, Iy+, g+ in Sun's matrix give their four published
+    mode times: a check of our matrix form and of the sign of -g+. Not independent of the
+    data: the three parameters are the ones with which those derivatives were found to
+    reproduce the published eigenvalues (docs/insects.md#4-bumblebee), so four times from
+    three parameters and the matrix form is what is checked."""
     ref = SUN_XIONG_2005
     A = system_matrix(ref["derivatives"], ref["m_plus"], ref["Iy_plus"], ref["g_plus"])
     pair, _, fast, slow = display_order(np.linalg.eigvals(A)) / 6.4e-3   # per s, T = 6.4 ms
@@ -199,3 +202,18 @@ def test_cli_runs_the_new_insects(capsys):
         main(["stability", "hawkmoth", "--corrections", "nonsense"])
     assert exit_.value.code == 2
     assert "--corrections" in capsys.readouterr().err
+
+
+def test_calibrate_writes_no_correction_set_from_a_failed_fit(tmp_path, monkeypatch, capsys):
+    import mjhover.calibration as calibration
+    from mjhover.errors import ConvergenceError
+
+    def fails(variant, base=None):
+        raise ConvergenceError("bumblebee: body-fixed trim did not converge", 0.1)
+
+    monkeypatch.setattr(calibration, "fit", fails)
+    monkeypatch.setattr(calibration, "held_out", lambda values: {})
+    assert main(["calibrate", "--out", str(tmp_path)]) == 1
+    assert (tmp_path / "calibration.json").is_file()
+    assert not list(tmp_path.glob("corrections_*.toml"))
+    assert "did not converge" in capsys.readouterr().err
