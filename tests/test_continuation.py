@@ -210,3 +210,14 @@ def test_a_crossing_that_cannot_be_located_is_kept_unlocated(specs, monkeypatch)
     (event,) = branch.events
     assert not event["located"] and "no orbit here" in event["message"]
     assert event["between"][0] > event["params"][key] >= event["between"][1]
+
+
+def test_a_free_body_branch_carries_the_lateral_exponents(specs):
+    key = "kinematics.body_angle_deg"
+    branch = continue_orbit(specs["dronefly"], key, 53.3, 53.8, step=0.5, body="free")
+    assert branch.success and len(branch.records) == 2
+    last = branch.records[-1]
+    fresh = analyse_point(specs["dronefly"], last["params"], body="free")
+    ours = np.asarray(last["lateral"]["exponents"], dtype=complex)
+    assert np.max(np.abs(ours - np.asarray(fresh["lateral"]["exponents"], dtype=complex))) < 1e-8
+    assert not last["lateral"]["stable"]   # the dronefly's lateral divergence (README)
