@@ -30,7 +30,7 @@ limit cycle as one numeric spec value (a dotted key, e.g.
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -49,7 +49,7 @@ from mjhover.orbit import (
 from mjhover.point import BODIES, STUDY_OPTIONS, STUDY_OPTIONS_FREE, record_of
 from mjhover.shooting import newton_broyden
 from mjhover.simulator import Simulator
-from mjhover.spec import SECTIONS, InsectSpec
+from mjhover.spec import InsectSpec, check_numeric_key
 from mjhover.stability import analyse
 
 #: Where the secant's scaled-parameter component falls below this, the branch counts as
@@ -209,11 +209,7 @@ def _check_inputs(spec: InsectSpec, key: str, start: float, stop: float,
                   step: float | None, body: str) -> float:
     if body not in BODIES:
         raise SpecError(f"body: {body!r} is not one of {', '.join(BODIES)}")
-    section, _, name = key.partition(".")
-    kinds = {f.name: f.metadata["kind"] for f in fields(SECTIONS[section])} if (
-        section in SECTIONS) else {}
-    if name in kinds and kinds[name] is not float:
-        raise SpecError(f"{key}: not a real-valued spec field; continuation follows one")
+    check_numeric_key(key, (float,))   # continuation follows a real-valued field
     for which, value in (("start", start), ("stop", stop)):
         if not np.isfinite(value):
             raise SpecError(f"{key}: the {which} {value!r} must be finite")

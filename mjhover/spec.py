@@ -606,6 +606,37 @@ def _check_consistency(spec: InsectSpec) -> None:
                             "the spec's ranges must give a positive finite value")
 
 
+def numeric_keys(section: str | None = None,
+                 kinds: tuple[type, ...] = (int, float)) -> list[str]:
+    """The dotted keys of every spec field of one of ``kinds`` (int and float: the numeric
+    fields; float: the real-valued ones), of one section if given."""
+    return [f"{name}.{f.name}" for name, cls in SECTIONS.items()
+            if section in (None, name) for f in fields(cls) if f.metadata["kind"] in kinds]
+
+
+def check_numeric_key(key: str, kinds: tuple[type, ...] = (int, float)) -> str:
+    """``key`` if it names a spec field of one of ``kinds`` (see :func:`numeric_keys`), else
+    a SpecError naming it and the keys allowed."""
+    section, _, name = key.partition(".")
+    if section not in SECTIONS or not name:
+        raise SpecError(f"{_show_key(key)}: unknown key; a key is SECTION.FIELD with SECTION "
+                        f"one of {', '.join(SECTIONS)}")
+    noun = "numeric" if int in kinds else "real-valued"
+    metas = {f.name: f.metadata for f in fields(SECTIONS[section])}
+    allowed = ", ".join(numeric_keys(section, kinds)) or "none"
+    if name not in metas:
+        raise SpecError(f"{_show_key(key)}: unknown key; the {noun} keys of [{section}] are "
+                        f"{allowed}")
+    meta = metas[name]
+    if meta["kind"] not in kinds:
+        what = ("true or false" if meta["kind"] is bool else
+                "an integer" if meta["kind"] is int else
+                f"one of {', '.join(meta['choices'])}" if meta["choices"] else "text")
+        raise SpecError(f"{key}: not a {noun} field ({what}); the {noun} keys of "
+                        f"[{section}] are {allowed}")
+    return key
+
+
 def resolve_insect(name_or_path: str | Path) -> Path:
     """Path of a built-in insect's spec, or of a user spec file."""
     if not isinstance(name_or_path, str | os.PathLike):
@@ -696,13 +727,14 @@ def _without_stale_provenance(spec: InsectSpec) -> InsectSpec:
     source as the built-in has for that key) while its value differs from the built-in's:
     the source vouches for the built-in's value, not for the edited one."""
     values = flat_values(spec)
+    builtins = {name: (builtin_spec(name), flat_values(builtin_spec(name)))
+                for name in BUILTIN_INSECTS}
     sources = dict(spec.sources)
     for key, had in spec.sources.items():
         if had.tag not in LITERATURE_TAGS:
             continue
-        for name in BUILTIN_INSECTS:
-            builtin = builtin_spec(name)
-            theirs = flat_values(builtin).get(key)
+        for name, (builtin, builtin_values) in builtins.items():
+            theirs = builtin_values.get(key)
             if builtin.sources.get(key) == had and theirs != values.get(key):
                 sources[key] = _user_source(key, theirs, had,
                                             f"edited from the built-in {name}")
@@ -767,10 +799,12 @@ __all__ = [
     "InsectSpec",
     "Source",
     "builtin_spec",
+    "check_numeric_key",
     "correction_set",
     "field_table",
     "flat_values",
     "load_spec",
+    "numeric_keys",
     "resolve_insect",
     "spec_from_dict",
 ]

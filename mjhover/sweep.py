@@ -55,7 +55,7 @@ from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +66,7 @@ from mjhover.errors import MjhoverError, SpecError
 from mjhover.io import check_output_folder, dumps, to_jsonable, write_text_atomic
 from mjhover.periods import threads
 from mjhover.point import BODIES, analyse_point, csv_text, failed_record, jsonl_text
-from mjhover.spec import SECTIONS, InsectSpec
+from mjhover.spec import InsectSpec, check_numeric_key
 
 MANIFEST = "sweep.json"
 RECORDS = "points.jsonl"
@@ -119,33 +119,6 @@ def plural(n: int, word: str = "point") -> str:
 
 # -- keys and points ----------------------------------------------------------------------
 
-def numeric_keys(section: str | None = None) -> list[str]:
-    """The dotted keys of every numeric spec field (of one section, if given)."""
-    return [f"{name}.{f.name}" for name, cls in SECTIONS.items()
-            if section in (None, name) for f in fields(cls)
-            if f.metadata["kind"] in (int, float)]
-
-
-def check_key(key: str) -> str:
-    """``key`` if it is a numeric spec field, else a SpecError naming it and the choices."""
-    section, _, name = key.partition(".")
-    if section not in SECTIONS or not name:
-        raise SpecError(f"{_shown(key)}: unknown key; a key is SECTION.FIELD with SECTION one "
-                        f"of {', '.join(SECTIONS)}")
-    kinds = {f.name: f.metadata for f in fields(SECTIONS[section])}
-    allowed = ", ".join(numeric_keys(section)) or "none"
-    if name not in kinds:
-        raise SpecError(f"{_shown(key)}: unknown key; the numeric keys of [{section}] are "
-                        f"{allowed}")
-    meta = kinds[name]
-    if meta["kind"] not in (int, float):
-        what = ("true or false" if meta["kind"] is bool else
-                f"one of {', '.join(meta['choices'])}" if meta["choices"] else "text")
-        raise SpecError(f"{key}: not a numeric field ({what}); the numeric keys of "
-                        f"[{section}] are {allowed}")
-    return key
-
-
 def _shown(text: str) -> str:
     return text if text.isprintable() and len(text) <= 80 else repr(text[:80])
 
@@ -166,13 +139,14 @@ def _number(text: str) -> float | None:
 
 def parse_range(text: str) -> tuple[str, list[float]]:
     """``"KEY=START:STOP:NUM"`` -> ``(KEY, NUM values from START to STOP)`` (``linspace``;
-    NUM = 1 gives START). The key is checked (:func:`check_key`), the values are not."""
+    NUM = 1 gives START). The key is checked (:func:`~mjhover.spec.check_numeric_key`), the
+    values are not."""
     key, sep, rest = text.partition("=")
     key = key.strip()
     parts = rest.split(":")
     if not sep or not key or len(parts) != 3:
         raise SpecError(f"--param: {_shown(text)} is not of the form {RANGE_FORM}")
-    check_key(key)
+    check_numeric_key(key)
     start, stop = _number(parts[0]), _number(parts[1])
     for name, given, value in (("START", parts[0], start), ("STOP", parts[1], stop)):
         if value is None:
@@ -260,7 +234,7 @@ def _header(cells: list[str], line: str) -> tuple[str, ...]:
         if not key:
             raise SpecError(f"{line}: column {j + 1} of the header has no key")
         try:
-            check_key(key)
+            check_numeric_key(key)
         except SpecError as exc:
             raise SpecError(f"{line}: {exc}") from None
         if key in cells[:j]:
@@ -279,7 +253,7 @@ def check_points(spec: InsectSpec, points: Iterable[dict[str, float]]) -> None:
     """Each point (dotted keys to numbers) gives a valid spec, else the spec's SpecError."""
     for point in points:
         for key in point:
-            check_key(key)
+            check_numeric_key(key)
         _check_point(spec, point)
 
 
@@ -683,11 +657,9 @@ def run_sweep(spec: InsectSpec, keys: Sequence[str], points: Sequence[dict[str, 
 __all__ = [
     "SweepResult",
     "SweepStopped",
-    "check_key",
     "check_points",
     "grid",
     "manifest",
-    "numeric_keys",
     "parse_range",
     "point_task",
     "read_points",
