@@ -29,12 +29,11 @@ from mjhover.floquet import display_order
 from mjhover.reference import SUN_XIONG_2005, SUN_XIONG_SOURCE, WU_SUN_2012, WU_SUN_SOURCE
 from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec, load_spec
-from mjhover.stability import Options, analyse
+from mjhover.stability import Options, analyse, mode_components
 from mjhover.trim import trim
 
 FIT_INSECT = "bumblebee"
 HELD_OUT = ("dronefly", "hawkmoth")
-COMPONENTS = ("re_rho_1_2", "im_rho_1_2", "rho_3_fast", "rho_4_slow")
 #: the held-out analyses need the exponents only
 HELD_OUT_OPTIONS = Options(checks=False, lateral=False, budget=False, cross_check=False)
 
@@ -115,11 +114,9 @@ def fit(variant: Variant, base: InsectSpec | None = None) -> optimize.OptimizeRe
 
 
 def _errors(ours: np.ndarray, theirs: list[complex]) -> dict[str, float]:
-    """|ours - theirs| / |theirs| for the pair's real and imaginary parts, fast, slow."""
-    mine, ref = display_order(np.asarray(ours)), display_order(np.asarray(theirs))
-    pairs = ((mine[0].real, ref[0].real), (mine[0].imag, ref[0].imag),
-             (mine[2].real, ref[2].real), (mine[3].real, ref[3].real))
-    return {k: float(abs(a - b) / abs(b)) for k, (a, b) in zip(COMPONENTS, pairs, strict=True)}
+    """|ours - theirs| / |theirs|, mode by mode (:func:`~mjhover.stability.mode_components`)."""
+    ref = mode_components(theirs)
+    return {k: abs(v - ref[k]) / abs(ref[k]) for k, v in mode_components(ours).items()}
 
 
 def held_out(values: dict[str, float]) -> dict[str, dict]:

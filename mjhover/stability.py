@@ -277,13 +277,18 @@ def _lateral(spec: InsectSpec, planar: OrbitResult, longitudinal: np.ndarray,
     }
 
 
+def mode_components(values: np.ndarray) -> dict[str, float]:
+    """The four numbers a comparison with Table 1 takes from a longitudinal spectrum: the
+    oscillatory pair's real and imaginary parts, the fast and the slow subsidence."""
+    v = display_order(np.asarray(values))
+    return {"re_rho_1_2": float(v[0].real), "im_rho_1_2": float(v[0].imag),
+            "rho_3_fast": float(v[2].real), "rho_4_slow": float(v[3].real)}
+
+
 def _exponent_ratios(ours: np.ndarray, theirs: np.ndarray) -> dict[str, float]:
-    """Ours over theirs, mode by mode: the pair's real and imaginary parts, fast, slow."""
-    mine, ref = display_order(np.asarray(ours)), display_order(np.asarray(theirs))
-    return {"re_rho_1_2": float(mine[0].real / ref[0].real),
-            "im_rho_1_2": float(mine[0].imag / ref[0].imag),
-            "rho_3_fast": float(mine[2].real / ref[2].real),
-            "rho_4_slow": float(mine[3].real / ref[3].real)}
+    """Ours over theirs, mode by mode (:func:`mode_components`)."""
+    ref = mode_components(theirs)
+    return {k: v / ref[k] for k, v in mode_components(ours).items()}
 
 
 def mode_times(exponents_per_s: np.ndarray) -> dict[str, float | None]:
