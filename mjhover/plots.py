@@ -122,7 +122,7 @@ def _complex(values) -> np.ndarray:
                      for v in values])
 
 
-def _growth(record: dict, theory: str) -> float:
+def growth_rate(record: dict, theory: str) -> float:
     """The largest growth rate per wingbeat, ln max |mu| (nan where the point failed)."""
     entry = record.get(theory)
     return float(np.log(entry["max_abs_multiplier"])) if entry else np.nan
@@ -142,7 +142,7 @@ def branch_figure(records: list[dict], key: str, events: list[dict] | None = Non
         if not good or theory not in good[0]:
             continue
         values = np.array([_complex(r[theory][values_key]) for r in good])
-        growth = np.array([_growth(r, theory) for r in good])
+        growth = np.array([growth_rate(r, theory) for r in good])
         top.plot(x, growth, "-" if lines else marker, color=color, label=label, lw=1.6,
                  ms=3)
         for j in range(values.shape[1]):
@@ -174,7 +174,7 @@ def stability_map_figure(records: list[dict], keys: tuple[str, str], title: str 
     for r in records:
         i, j = ys.index(r["params"][keys[1]]), xs.index(r["params"][keys[0]])
         for theory in grids:
-            grids[theory][i, j] = _growth(r, theory)
+            grids[theory][i, j] = growth_rate(r, theory)
     fig = Figure(figsize=(7.2, 5.6), layout="constrained")
     ax = fig.subplots()
     floquet = grids["floquet"]

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from mjhover.plots import growth_rate
+
 HERE = Path(__file__).resolve().parent
 BASE = {"hawkmoth": (26.3, 121.0), "dronefly": (164.0, 112.123)}   # n (Hz), Phi (deg)
 #: n -> k n, Phi -> Phi / k; beyond k = 2.5 (Phi below 48 deg) the hawkmoth has no orbit
@@ -49,10 +51,6 @@ def records(folder: Path) -> list[dict]:
     return [json.loads(line) for line in (folder / "points.jsonl").read_text().splitlines()]
 
 
-def growth(record: dict, theory: str) -> float:
-    return float(np.log(record[theory]["max_abs_multiplier"]))
-
-
 def error_scaling_figure(results: dict[str, list[dict]], path: Path) -> dict:
     """The averaged models' relative error in the largest growth rate against the wingbeat
     frequency relative to the built-in's, log-log, with power laws fitted from the built-in's
@@ -65,8 +63,8 @@ def error_scaling_figure(results: dict[str, list[dict]], path: Path) -> dict:
         good = [r for r in recs if r["converged"]]
         k = np.array([r["params"]["kinematics.frequency_hz"] / n0 for r in good])
         for theory, marker, style in (("averaged", "s", "-"), ("averaged_along_orbit", "^", ":")):
-            err = np.array([abs(growth(r, theory) - growth(r, "floquet"))
-                            / abs(growth(r, "floquet")) for r in good])
+            err = np.array([abs(growth_rate(r, theory) - growth_rate(r, "floquet"))
+                            / abs(growth_rate(r, "floquet")) for r in good])
             upper = k >= 1.0   # the built-in's frequency and above
             slope = np.polyfit(np.log(k[upper]), np.log(err[upper]), 1)[0]
             fits[f"{insect}.{theory}"] = {"slope": float(slope), "k": k.tolist(),
