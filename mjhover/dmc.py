@@ -14,9 +14,9 @@ one wingbeat; the action has the meaning of :class:`mjhover.hover_env.HoverEnv`'
 applied phase-continuously.
 
 A flight MuJoCo flags (a bad acceleration or control: :mod:`mjhover.guard`) ends the episode
-as it does in Gymnasium, instead of raising dm_control's ``PhysicsError``. dm_control chooses
-its OpenGL backend once, on its first import, from ``MUJOCO_GL``: to render headless, set
-``MUJOCO_GL=egl`` before importing it.
+as it does in Gymnasium, instead of raising dm_control's ``PhysicsError``. Rendering
+(``physics.render()``) makes the first GL context, with the backend of :mod:`mjhover.gl`: the
+user's ``MUJOCO_GL``, else EGL on Linux without a display; nothing is loaded before.
 
 Every way dm_control builds a physics on a new model from this one (``physics.copy()``,
 ``copy.copy``/``copy.deepcopy`` and pickling, which go through ``__getstate__``, and the
@@ -34,22 +34,21 @@ from dataclasses import dataclass
 import numpy as np
 from dm_env import specs
 
-from mjhover.gl import quiet_backend_probe
-
-with quiet_backend_probe():   # dm_control picks its GL backend on its first import
-    from dm_control import mujoco
-    from dm_control.mujoco import wrapper
-    from dm_control.rl import control
-    from dm_control.suite import base
-
 from mjhover.callbacks import REGISTRY, compile_xml
 from mjhover.errors import NotAttachedError
+from mjhover.gl import import_dm_control
 from mjhover.guard import DivergenceGuard
 from mjhover.model import BodyJoints, model_xml
 from mjhover.orbit import hover_cycle
 from mjhover.simulator import Simulator
 from mjhover.spec import InsectSpec, load_spec
 from mjhover.task import HoverTask
+
+import_dm_control()   # dm_control's GL backend is chosen at its first frame, not here
+from dm_control import mujoco  # noqa: E402
+from dm_control.mujoco import wrapper  # noqa: E402
+from dm_control.rl import control  # noqa: E402
+from dm_control.suite import base  # noqa: E402
 
 TASKS = ("hover",)
 

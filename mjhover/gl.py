@@ -1,15 +1,27 @@
 """The OpenGL backend for offscreen rendering, chosen when a frame is first asked for.
 
-MuJoCo and Gymnasium read ``MUJOCO_GL`` when they create a GL context. mjhover never sets it
-at import; when a renderer is made and the user chose nothing, :func:`gl_backend` picks EGL on
-Linux without a display (``DISPLAY`` and ``WAYLAND_DISPLAY`` unset) and leaves MuJoCo's default
-(GLFW, CGL on macOS) elsewhere. dm_control picks its backend once, when it is first imported,
-from ``MUJOCO_GL`` alone: to render dm_control environments headless, set ``MUJOCO_GL=egl``
-before importing them.
+No GL library is loaded and no GL context is made until a frame is requested: not on import,
+not when a model or an environment is built. MuJoCo and Gymnasium read ``MUJOCO_GL`` when they
+create a GL context. mjhover never sets it at import; when a renderer is made and the user
+chose nothing, :func:`gl_backend` picks EGL on Linux without a display (``DISPLAY`` and
+``WAYLAND_DISPLAY`` unset) and leaves MuJoCo's default (GLFW, CGL on macOS) elsewhere.
+
+dm_control chooses its backend when it is first imported, and with ``MUJOCO_GL=egl`` opens an
+EGL display right then. mjhover imports dm_control through :func:`import_dm_control`, which
+defers that choice to dm_control's first frame (the same choice: the user's ``MUJOCO_GL`` if
+set, else :func:`gl_backend`'s, else dm_control's own order). A program that imports dm_control
+itself before mjhover keeps dm_control's behaviour.
+
+Why it matters: a Mesa EGL or OSMesa context made before triton (which PyTorch's CUDA build
+brings, and ``torch._dynamo`` loads) crashes the process when triton loads (a segfault, exit
+139). So before making a Mesa context, :func:`prepare_gl_context` imports triton first where
+it is installed (0.3 s, once); then the order of the user's imports no longer matters.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import os
 import sys
 import warnings
@@ -36,7 +48,9 @@ def gl_backend() -> str:
 def default_backend_chosen() -> Iterator[None]:
     """For a library that reads ``MUJOCO_GL`` when it makes a context (Gymnasium's renderer):
     inside the block, ``MUJOCO_GL`` holds :func:`gl_backend`'s choice where the user set none
-    and EGL is the one that works; afterwards it is unset again."""
+    and EGL is the one that works; afterwards it is unset again. Calls
+    :func:`prepare_gl_context` first."""
+    prepare_gl_context()
     if "MUJOCO_GL" in os.environ or gl_backend() != "egl":
         yield
         return
@@ -54,3 +68,66 @@ def quiet_backend_probe() -> Iterator[None]:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", module="glfw")
         yield
+
+
+MESA_BACKENDS = ("egl", "osmesa")
+DM_CONTROL_ORDER = ("glfw", "egl", "osmesa")   # dm_control's own order when nothing is set
+
+
+def prepare_gl_context(backend: str | None = None) -> None:
+    """Call before a GL context is made with ``backend`` (default :func:`gl_backend`): for the
+    Mesa backends (EGL, OSMesa), import triton first where it is installed and not yet loaded,
+    so that a later ``import torch._dynamo`` does not crash the process."""
+    if (backend or gl_backend()) not in MESA_BACKENDS or "triton" in sys.modules:
+        return
+    if importlib.util.find_spec("triton") is not None:
+        importlib.import_module("triton")
+
+
+class _DeferredRenderer:
+    """Stands in for ``dm_control._render.Renderer`` until the first context is made; then
+    chooses the backend as dm_control would have on import, and puts the real class in place."""
+
+    def __new__(cls, *args, **kwargs):
+        from dm_control import _render
+
+        chosen = os.environ.get("MUJOCO_GL", "").strip().lower() or gl_backend()
+        candidates = [(names, importer) for names, importer in _render._ALL_RENDERERS
+                      if chosen == "default" or chosen in names]
+        if not candidates and chosen not in _render.constants.NO_RENDERER:
+            raise RuntimeError(f"MUJOCO_GL: {chosen!r} is not one of "
+                               f"{', '.join(n[0] for n, _ in _render._ALL_RENDERERS)}")
+        for names, importer in candidates:
+            prepare_gl_context(names[0])
+            try:
+                with quiet_backend_probe():
+                    renderer = importer()
+            except ImportError:
+                if chosen != "default":
+                    raise
+                continue
+            _render.BACKEND, _render.Renderer = names[0], renderer
+            _render.USING_GPU = names[0] in ("egl", "glfw")
+            return renderer(*args, **kwargs)
+        raise RuntimeError("No OpenGL rendering backend is available.")
+
+
+def import_dm_control() -> None:
+    """Import dm_control's rendering module with its backend choice deferred to its first frame
+    (see the module docstring); a no-op where dm_control's renderer is already imported."""
+    if "dm_control._render" in sys.modules:
+        return
+    saved = os.environ.get("MUJOCO_GL")
+    os.environ["MUJOCO_GL"] = "disable"   # dm_control's own "no renderer": nothing is loaded
+    try:
+        from dm_control import _render
+    finally:
+        if saved is None:
+            os.environ.pop("MUJOCO_GL", None)
+        else:
+            os.environ["MUJOCO_GL"] = saved
+    chosen = (saved or "").strip().lower() or gl_backend()
+    _render.BACKEND = next((names[0] for names, _ in _render._ALL_RENDERERS if chosen in names),
+                           "glfw")   # the name dm_control would report; set again on the frame
+    _render.USING_GPU = _render.BACKEND in ("egl", "glfw")
+    _render.Renderer = _DeferredRenderer

@@ -33,16 +33,15 @@ from typing import Literal
 
 import numpy as np
 
-from mjhover.gl import quiet_backend_probe
-
-with quiet_backend_probe():   # dm_control picks its GL backend on import; nothing renders here
-    from dm_control import mjcf
-
+from mjhover.gl import import_dm_control
 from mjhover.io import write_text_atomic
 from mjhover.kinematics import JOINT_AXES, SIDES, SPAN_SIGN, USERDATA_SIZE
 from mjhover.planform import WING_THICKNESS_OVER_R, Planform, planform, wing_inertia
 from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec
 from mjhover.units import M_PER_S2_TO_MM_PER_MS2, period_ms
+
+import_dm_control()   # dm_control's GL backend is chosen at its first frame, not here
+from dm_control import mjcf  # noqa: E402
 
 BodyJoints = Literal["planar", "free"]
 WING_JOINTS = ("stroke", "deviation", "pitch")

@@ -24,7 +24,7 @@ import numpy as np
 from mjhover.bodystate import perturbation
 from mjhover.callbacks import REGISTRY
 from mjhover.errors import SpecError
-from mjhover.gl import gl_backend
+from mjhover.gl import gl_backend, prepare_gl_context
 from mjhover.guard import DivergenceGuard
 from mjhover.io import atomic_path, atomic_write
 from mjhover.orbit import hover_cycle
@@ -61,6 +61,7 @@ def overlay_text(time_ms: float, period: float, factor: float | None) -> tuple[s
 
 def _gl_context(width: int, height: int):
     backend = gl_backend()
+    prepare_gl_context(backend)
     if backend == "egl":
         from mujoco.egl import GLContext
     elif backend == "osmesa":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import subprocess
@@ -78,6 +79,44 @@ def test_importing_mjhover_sets_nothing_global():
     proc = run_python(code, MUJOCO_GL=None)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["[]", "None", "False"]
+
+
+GL_DRIVER = r"libLLVM|_dri\.so|libgallium|libOSMesa"   # what a Mesa context loads
+
+
+def test_no_gl_driver_loads_until_a_frame_is_requested():
+    """Building models and both kinds of environment (MUJOCO_GL=egl, as on a headless
+    server) loads no GL driver; the first frame does. MuJoCo's own import may load the EGL
+    client library; the driver (Mesa's LLVM) is what clashes with triton."""
+    code = ("import re, gymnasium as gym, mjhover, mjhover.dmc\n"
+            "def driver():\n"
+            f"    return sorted({{l.split()[-1] for l in open('/proc/self/maps') "
+            f"if re.search({GL_DRIVER!r}, l)}})\n"
+            "env = gym.make('mjhover/DroneflyHover-v0', render_mode='rgb_array')\n"
+            "suite = mjhover.dmc.load('dronefly', 'hover'); suite.reset()\n"
+            "env.reset(seed=0); env.step(env.action_space.sample())\n"
+            "print(len(driver()))\n"
+            "frame = suite.physics.render(48, 48); print(int(frame.std() > 1), len(driver()) > 0)")
+    proc = run_python(code, MUJOCO_GL="egl")
+    assert proc.returncode == 0, proc.stderr
+    before, after = proc.stdout.split("\n", 1)
+    assert before == "0"
+    assert after.split()[0] == "1"   # dm_control rendered, through the deferred backend
+
+
+@pytest.mark.skipif(importlib.util.find_spec("triton") is None,
+                    reason="triton (PyTorch's CUDA build) is not installed here")
+@pytest.mark.parametrize("render_first", [False, True])
+def test_triton_loads_after_an_env_headless(render_first):
+    """The reproduction of issue 12: an env built (or rendered) with MUJOCO_GL=egl, then
+    ``import torch._dynamo`` (which SB3's PPO triggers) used to segfault (exit 139)."""
+    frame = ("env.reset(seed=0); env.render(); " if render_first else "")
+    code = ("import mjhover, gymnasium as gym; "
+            "env = gym.make('mjhover/HawkmothHoverPlanar-v0', render_mode='rgb_array'); "
+            f"{frame}import torch._dynamo; print('ok')")
+    proc = run_python(code, MUJOCO_GL="egl")
+    assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])
+    assert proc.stdout.strip() == "ok"
 
 
 def test_the_gymnasium_env_renders_headless_when_the_user_chose_nothing():
