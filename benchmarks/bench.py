@@ -8,7 +8,9 @@ analysis (trim, orbit, Floquet and both averaged models, no validation) per buil
 and of the whole of ``mjhover stability`` (``stability_full_s``); the wall time per point of a
 hawkmoth continuation (``continuation_s_per_point``) and of a small hawkmoth sweep on all
 cores (``sweep_s_per_point``); the
-environment's simulated wingbeats per second; and Gymnasium's Hopper-v5 steps per second as
+environment's simulated wingbeats per second; the native vector environment's, for N = 1, 2, 8
+and 32 sub-environments, with its speed-up over the single environment
+(``vector_env_wingbeats_per_s``); and Gymnasium's Hopper-v5 steps per second as
 an outside anchor when gymnasium's MuJoCo environments are importable.
 """
 
@@ -202,6 +204,55 @@ def env_wingbeats_per_s(name: str, wingbeats: int, blocks: int = 3) -> float | N
     return best
 
 
+VECTOR_SIZES = (1, 2, 8, 32)
+
+
+def vector_env_wingbeats_per_s(name: str, repeats: int, wingbeats: int = 64
+                               ) -> dict[str, float] | None:
+    """Simulated wingbeats per second of the native vector env (``make_vec``, vector entry
+    point, ``num_envs`` N) for each N in VECTOR_SIZES, and its speed-up over the single env
+    (``gym.make``): zero action, reset noise 0.02, episodes ending and resetting as they do.
+    Each N is timed alternately with the single env (``interleaved_minimum``, at least
+    ``wingbeats`` wingbeats a block), so the ratio compares like with like."""
+    try:
+        import gymnasium as gym
+
+        import mjhover  # noqa: F401  (registers the ids)
+    except ImportError:
+        return None
+    env_id = f"mjhover/{name.capitalize()}Hover-v0"
+    single = gym.make(env_id, reset_noise_scale=0.02)
+    single.reset(seed=0)
+    action = np.zeros(single.action_space.shape, dtype=np.float32)
+
+    def single_block() -> None:
+        for _ in range(wingbeats):
+            _, _, terminated, truncated, _ = single.step(action)
+            if terminated or truncated:
+                single.reset()
+
+    result: dict[str, float] = {}
+    for n in VECTOR_SIZES:
+        envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
+                            reset_noise_scale=0.02)
+        envs.reset(seed=0)
+        actions = np.zeros(envs.action_space.shape, dtype=np.float32)
+        envs.step(actions)
+        steps = max(1, -(-wingbeats // n))
+
+        def vector_block(envs=envs, actions=actions, steps=steps) -> None:
+            for _ in range(steps):
+                envs.step(actions)
+
+        t_single, t_vector = interleaved_minimum(single_block, vector_block, repeats)
+        envs.close()
+        result[f"N={n}"] = round(steps * n / t_vector, 1)
+        result[f"speedup_N={n}"] = round((steps * n / t_vector) / (wingbeats / t_single), 3)
+    result["single_env"] = round(wingbeats / t_single, 1)
+    single.close()
+    return result
+
+
 def hopper_steps_per_s(steps: int) -> float | None:
     try:
         import gymnasium as gym
@@ -250,6 +301,9 @@ def main(argv: list[str] | None = None) -> int:
             "sweep_s_per_point", sweep_seconds_per_point("hawkmoth", args.repeats))),
         ("environment wingbeats", lambda: result.__setitem__(
             "env_wingbeats_per_s", {n: env_wingbeats_per_s(n, 100) for n in ENV_INSECTS})),
+        ("vector environment wingbeats", lambda: result.__setitem__(
+            "vector_env_wingbeats_per_s", {n: vector_env_wingbeats_per_s(n, args.repeats)
+                                           for n in ENV_INSECTS})),
         ("Hopper-v5 anchor", lambda: result.__setitem__("hopper_v5_steps_per_s",
                                                         hopper_steps_per_s(5000))),
     ]

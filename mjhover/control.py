@@ -64,17 +64,24 @@ class PeriodicLQR:
         P = linalg.solve_discrete_are(A_aug, B_aug, Q, R)
         self.K = np.linalg.solve(R + B_aug.T @ P @ B_aug, B_aug.T @ P @ A_aug)
         self.closed_loop_multipliers = np.linalg.eigvals(A_aug - B_aug @ self.K)
-        self.u_prev = np.zeros(n_u)
 
     def reset(self) -> None:
-        self.u_prev = np.zeros_like(self.u_prev)
+        """Nothing to forget: the previous action is read from the environment."""
+
+    def action_for(self, state: dict[str, float], u_prev: np.ndarray,
+                   hover_state: dict[str, float] | None = None) -> np.ndarray:
+        """The action for a body state (simulation units, phase 0) that the action ``u_prev``
+        led to, as a deviation from ``hover_state`` (default: the hover state the gain was
+        computed on; give a perturbed insect's own to fly it with this gain)."""
+        pm = self.period_map
+        x0 = pm.x0 if hover_state is None else pm.nondim(
+            {**dict.fromkeys(pm.names, 0.0), **hover_state})
+        x = pm.nondim(state) - x0
+        u = np.clip(-self.K @ np.concatenate([x, u_prev]), -1.0, 1.0)
+        return u.astype(np.float32)
 
     def __call__(self, env: HoverEnv) -> np.ndarray:
-        """The action for the current state (call at the start of every wingbeat)."""
+        """The action for the environment's current state (call at the start of every
+        wingbeat), around the environment's own hover state."""
         env = getattr(env, "unwrapped", env)
-        state = env.sim.body_state()
-        pm = self.period_map
-        x = pm.nondim(state) - pm.x0
-        u = np.clip(-self.K @ np.concatenate([x, self.u_prev]), -1.0, 1.0)
-        self.u_prev = u
-        return u.astype(np.float32)
+        return self.action_for(env.sim.body_state(), env.last_action, env.hover.state)

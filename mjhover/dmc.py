@@ -202,7 +202,8 @@ class HoverSuiteTask(base.Task):
         sim.schedule_kinematics(left, right, t_switch=sim.data.time)
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
-        parts = self.rules.observation_parts(physics.body_state(), physics.data.time)
+        parts = self.rules.observation_parts(physics.body_state(), physics.data.time,
+                                             self._action)
         return collections.OrderedDict(parts)
 
     def get_reward(self, physics: Physics) -> float:

@@ -46,13 +46,34 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     ``Box(-inf, inf)``, non-dimensional: position error from the hover target in body lengths
     (x, y, z; planar: x, z), body-axis velocity in U = 2 Phi n r2 (u, v, w; planar: u, w),
     attitude in rad (roll, pitch from the reference, yaw; planar: pitch), angular rates times
-    the wingbeat period (p, q, r; planar: q), and the wingbeat phase as (sin, cos).
-    14 values in 6 DoF, 8 planar.
+    the wingbeat period (p, q, r; planar: q), the wingbeat phase as (sin, cos), and the last
+    action (zeros after a reset). 21 values in 6 DoF, 12 planar.
 
     ## Rewards
-    ``alive_reward - position_weight |pos|^2 - attitude_weight |att|^2 - ctrl_weight |a|^2``
-    per step (positions in body lengths, angles in rad); ``info`` carries each term as
-    ``reward_alive``, ``reward_position``, ``reward_attitude``, ``reward_ctrl``.
+    ``alive_reward + position_weight exp(-(|pos|/position_scale)^2) + attitude_weight
+    exp(-(|att|/attitude_scale)^2) - ctrl_weight |a|^2`` per step (positions in body lengths,
+    angles in rad); ``info`` carries each term as ``reward_alive``, ``reward_position``,
+    ``reward_attitude``, ``reward_ctrl``. Every term but the small action cost is positive and
+    largest at hover: staying alive always pays, and the shaping points toward hover.
+
+    ## Changes made for learning (issue 12; the dynamics are unchanged)
+    | change | before | why |
+    |---|---|---|
+    | last action observed | absent | the next state depends on it (see below) |
+    | bounded positive shaping | quadratic penalties | ending early paid (see below) |
+    | ``spec_overrides`` | absent | perturbed insects without a spec file |
+
+    The wings blend from the last action to the new one over the next wingbeat, so without it
+    the observation is not a state (the LQR uses it too). Near the episode-end limits the old
+    penalties ``position_weight |pos|^2 + attitude_weight |att|^2`` (up to 9 + 2.5) outweighed
+    the alive reward (1), so an agent was paid to end an episode early; now every surviving
+    step earns at least ``alive_reward - ctrl_weight |a|^2``.
+
+    The action scale stays 5 deg: the LQR's first corrections after a start at
+    ``reset_noise_scale`` 0.02 reach 0.7 of it on the hawkmoth, and at 1 deg it saturates and
+    loses 2 starts in 10. A vector env of these environments that flies all sub-environments'
+    wingbeats in one threaded rollout is :class:`mjhover.vector_env.HoverVectorEnv`
+    (``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``).
 
     ## Episode End
     Terminates when |pitch| or |roll| exceeds ``max_attitude_deg`` (default 90), the
@@ -73,11 +94,17 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     | ``action_scale_deg`` | 5.0 | angle change of a unit action |
     | ``reset_noise_scale`` | 0.005 | start noise, non-dimensional |
     | ``alive_reward`` | 1.0 | reward per step alive |
-    | ``position_weight`` | 1.0 | weight of the squared position error |
-    | ``attitude_weight`` | 1.0 | weight of the squared attitude error |
+    | ``position_weight`` | 1.0 | weight of the position shaping term |
+    | ``attitude_weight`` | 1.0 | weight of the attitude shaping term |
     | ``ctrl_weight`` | 0.01 | weight of the squared action |
     | ``max_attitude_deg`` | 90.0 | termination attitude |
     | ``max_position_error_body_lengths`` | 3.0 | termination distance |
+    | ``position_scale_body_lengths`` | 0.5 | width of the position shaping term |
+    | ``attitude_scale_deg`` | 10.0 | width of the attitude shaping term |
+    | ``spec_overrides`` | None | dotted spec keys changed (``{"body.mass_mg": 1800}``) |
+
+    With ``spec_overrides`` the changed insect is trimmed and its own limit cycle found: the
+    hover point and kinematics the actions are added to are its own.
     | ``render_mode``, ``width``, ``height`` | | as MujocoEnv |
     | ``camera_name`` | ``"track"`` | the model's camera following the insect |
 
@@ -105,12 +132,15 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
                  alive_reward: float = 1.0, position_weight: float = 1.0,
                  attitude_weight: float = 1.0, ctrl_weight: float = 0.01,
                  max_attitude_deg: float = 90.0, max_position_error_body_lengths: float = 3.0,
+                 position_scale_body_lengths: float = 0.5, attitude_scale_deg: float = 10.0,
+                 spec_overrides: dict[str, Any] | None = None,
                  render_mode: str | None = None, width: int = 480, height: int = 480,
                  camera_name: str | None = "track", **kwargs: Any):
         utils.EzPickle.__init__(self, insect, body, wingbeats_per_step, action_scale_deg,
                                 reset_noise_scale, alive_reward, position_weight,
                                 attitude_weight, ctrl_weight, max_attitude_deg,
-                                max_position_error_body_lengths, render_mode, width, height,
+                                max_position_error_body_lengths, position_scale_body_lengths,
+                                attitude_scale_deg, spec_overrides, render_mode, width, height,
                                 camera_name, **kwargs)
         if body not in ("free", "planar"):
             raise SpecError(f"body: {body!r} is not one of free, planar")
@@ -118,16 +148,20 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
             raise SpecError(f"wingbeats_per_step: must be a whole number >= 1, "
                             f"got {wingbeats_per_step}")
         self.spec = load_spec(insect)
+        if spec_overrides:
+            self.spec = self.spec.with_values(dict(spec_overrides))
         self.body = body
         self.sim = Simulator(self.spec, body)
         self.hover = hover_cycle(self.spec, body, self.sim.backend)
         self.task = HoverTask(self.spec, body, self.hover, action_scale_deg, reset_noise_scale,
                               alive_reward, position_weight, attitude_weight, ctrl_weight,
-                              max_attitude_deg, max_position_error_body_lengths)
+                              max_attitude_deg, max_position_error_body_lengths,
+                              position_scale_body_lengths, attitude_scale_deg)
         self.wingbeats_per_step = int(wingbeats_per_step)
         self.action_scale = self.task.action_scale
         self.period = self.sim.period
         self.guard = self.task.guard(self.sim.data)
+        self.last_action = np.zeros(len(self.task.action_names))
         n_frames = self.wingbeats_per_step * self.sim.steps_per_wingbeat
         dt_s = self.sim.timestep * n_frames * 1e-3
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / dt_s))}
@@ -165,18 +199,30 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         self.sim.set_kinematics(self.hover.kinematics)
         self.sim.reset(start, time=0.0)
         self.guard = self.task.guard(self.data)
+        self.last_action = np.zeros(len(self.task.action_names))
         return self._get_obs()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        action = self.apply_action(action)
+        with REGISTRY.installed():
+            mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        return self.finish_step(action)
+
+    # -- the two halves of a step (the vector env flies the physics between them) ---------
+    def apply_action(self, action: np.ndarray) -> np.ndarray:
+        """Check the action and schedule its wing kinematics from now; the checked action."""
         if self.sim.closed:
             raise NotAttachedError("this environment was closed (create a new one)")
         action = self.task.check_action(action)
         left, right = self.task.kinematics(action)
         self.sim.schedule_kinematics(left, right, t_switch=self.data.time)
-        with REGISTRY.installed():
-            mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        return action
+
+    def finish_step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Observation, reward, termination and info once the physics has flown the step."""
+        self.last_action = action
         state = self.sim.body_state()
-        obs = self.task.observation(state, self.data.time)
+        obs = self.task.observation(state, self.data.time, action)
         terms = self.task.reward_terms(state, action)
         terminated = self.task.terminated(state, self.guard)
         info = {**terms, **self.task.info(state, self.data.time)}
@@ -192,7 +238,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         super().close()
 
     def _get_obs(self) -> np.ndarray:
-        return self.task.observation(self.sim.body_state(), self.data.time)
+        return self.task.observation(self.sim.body_state(), self.data.time, self.last_action)
 
     def render(self) -> np.ndarray | None:
         """Gymnasium's rendering, with the GL backend of :mod:`mjhover.gl` for the first

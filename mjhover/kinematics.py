@@ -21,7 +21,7 @@ wings have the same joint angles when they flap symmetrically.
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -50,7 +50,8 @@ class WingKinematics:
     rotation_timing: float = 0.0
 
     def to_array(self) -> np.ndarray:
-        return np.array(astuple(self), dtype=float)
+        """The parameters in field order (``astuple`` would deep-copy each float)."""
+        return np.array([getattr(self, name) for name in FIELD_NAMES], dtype=float)
 
     @classmethod
     def from_array(cls, values: np.ndarray) -> WingKinematics:
@@ -60,7 +61,8 @@ class WingKinematics:
         return replace(self, **changes)
 
 
-N_PARAMS = len(fields(WingKinematics))
+FIELD_NAMES = tuple(f.name for f in fields(WingKinematics))
+N_PARAMS = len(FIELD_NAMES)
 
 
 def spec_kinematics(spec: InsectSpec) -> WingKinematics:

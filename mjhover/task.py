@@ -8,7 +8,9 @@ non-dimensional observation, the reward terms and the episode end.
 
 Units: body states come in simulation units (mm, ms, rad; :mod:`mjhover.bodystate`); the
 observation is non-dimensional: positions in body lengths, velocities in U = 2 Phi n r2,
-angles in rad, rates times the wingbeat period T, and the wingbeat phase as (sin, cos).
+angles in rad, rates times the wingbeat period T, the wingbeat phase as (sin, cos), and the
+last action (the wings blend from it to the new one over the next wingbeat, so the next
+state depends on it).
 """
 
 from __future__ import annotations
@@ -35,9 +37,9 @@ ACTIONS = {
 OBSERVATION_PARTS = {
     "free": {"position_error": ("x", "y", "z"), "velocity": ("u", "v", "w"),
              "attitude": ("phi", "theta", "psi"), "rates": ("p", "q", "r"),
-             "phase": ("sin", "cos")},
+             "phase": ("sin", "cos"), "last_action": ACTIONS["free"]},
     "planar": {"position_error": ("x", "z"), "velocity": ("u", "w"), "attitude": ("theta",),
-               "rates": ("q",), "phase": ("sin", "cos")},
+               "rates": ("q",), "phase": ("sin", "cos"), "last_action": ACTIONS["planar"]},
 }
 
 
@@ -66,10 +68,12 @@ def action_to_kinematics(hover: WingKinematics, action: np.ndarray,
 class HoverTask:
     """Hold a flapping insect at the hover point of its limit cycle (see the module docstring).
 
-    Reward per step: ``alive_reward - position_weight |pos|^2 - attitude_weight |att|^2 -
-    ctrl_weight |a|^2`` (positions in body lengths, angles in rad). The episode ends when
-    |pitch| or |roll| exceeds ``max_attitude_deg``, the position error exceeds
-    ``max_position_error_body_lengths``, or the state is no longer finite.
+    Reward per step: ``alive_reward + position_weight exp(-(|pos|/position_scale)^2) +
+    attitude_weight exp(-(|att|/attitude_scale)^2) - ctrl_weight |a|^2`` (positions in body
+    lengths, angles in rad): every term but the small action cost is positive and largest at
+    hover, so staying alive always pays and the shaping points toward the hover point. The
+    episode ends when |pitch| or |roll| exceeds ``max_attitude_deg``, the position error
+    exceeds ``max_position_error_body_lengths``, or the state is no longer finite.
     """
 
     def __init__(self, spec: InsectSpec, body: BodyJoints, hover: HoverCycle,
@@ -77,7 +81,8 @@ class HoverTask:
                  alive_reward: float = 1.0, position_weight: float = 1.0,
                  attitude_weight: float = 1.0, ctrl_weight: float = 0.01,
                  max_attitude_deg: float = 90.0,
-                 max_position_error_body_lengths: float = 3.0):
+                 max_position_error_body_lengths: float = 3.0,
+                 position_scale_body_lengths: float = 0.5, attitude_scale_deg: float = 10.0):
         if body not in ACTIONS:
             raise SpecError(f"body: {body!r} is not one of free, planar")
         self.spec = spec
@@ -91,6 +96,10 @@ class HoverTask:
         self.max_attitude_deg = require_positive("max_attitude_deg", max_attitude_deg)
         self.max_position_error = require_positive("max_position_error_body_lengths",
                                                    max_position_error_body_lengths)
+        self.position_scale = require_positive("position_scale_body_lengths",
+                                               position_scale_body_lengths)
+        self.attitude_scale = np.radians(require_positive("attitude_scale_deg",
+                                                          attitude_scale_deg))
         self.body_length = spec.body.length_mm
         self.U = reference_velocity(spec)
         self.period = period_ms(spec.kinematics.frequency_hz)
@@ -138,9 +147,10 @@ class HoverTask:
         """Attitude angles (rad): roll, pitch from the reference, heading; planar: pitch."""
         return np.array([state[k] for k in OBSERVATION_PARTS[self.body]["attitude"]])
 
-    def observation_parts(self, state: dict[str, float], time_ms: float
-                          ) -> dict[str, np.ndarray]:
-        """The observation by part (see OBSERVATION_PARTS), non-dimensional."""
+    def observation_parts(self, state: dict[str, float], time_ms: float,
+                          last_action: np.ndarray) -> dict[str, np.ndarray]:
+        """The observation by part (see OBSERVATION_PARTS), non-dimensional; ``last_action``
+        is the checked action of the step that led here (zeros after a reset)."""
         parts = OBSERVATION_PARTS[self.body]
         phase = 2 * np.pi * (time_ms / self.period)
         return {
@@ -149,20 +159,25 @@ class HoverTask:
             "attitude": self.attitude(state),
             "rates": np.array([state[k] for k in parts["rates"]]) * self.period,
             "phase": np.array([np.sin(phase), np.cos(phase)]),
+            "last_action": np.asarray(last_action, dtype=float),
         }
 
-    def observation(self, state: dict[str, float], time_ms: float) -> np.ndarray:
+    def observation(self, state: dict[str, float], time_ms: float,
+                    last_action: np.ndarray) -> np.ndarray:
         """The observation vector: the parts concatenated in their order."""
-        return np.concatenate(list(self.observation_parts(state, time_ms).values()))
+        return np.concatenate(list(self.observation_parts(state, time_ms,
+                                                          last_action).values()))
 
     def reward_terms(self, state: dict[str, float], action: np.ndarray) -> dict[str, float]:
         """The reward's terms (their sum is the reward), named as in ``info``."""
         pos_err = self.position_error(state)
         att = self.attitude(state)
+        position = float(pos_err @ pos_err) / self.position_scale ** 2
+        attitude = float(att @ att) / self.attitude_scale ** 2
         return {
             "reward_alive": self.weights["alive"],
-            "reward_position": -self.weights["position"] * float(pos_err @ pos_err),
-            "reward_attitude": -self.weights["attitude"] * float(att @ att),
+            "reward_position": self.weights["position"] * float(np.exp(-position)),
+            "reward_attitude": self.weights["attitude"] * float(np.exp(-attitude)),
             "reward_ctrl": -self.weights["ctrl"] * float(action @ action),
         }
 

@@ -31,7 +31,7 @@ def test_make_without_prior_import():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=300, env={**os.environ, "MUJOCO_GL": "egl"})
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().endswith("(14,)")
+    assert proc.stdout.strip().endswith("(21,)")
 
 
 def rollout(env, steps=6, seed=3):
@@ -67,10 +67,10 @@ def test_same_seed_same_trajectory_and_isolation():
 def test_vector_envs_with_four_copies(vector):
     envs = vector([lambda: gym.make("mjhover/DroneflyHoverPlanar-v0") for _ in range(4)])
     obs, _ = envs.reset(seed=0)
-    assert obs.shape == (4, 8)
+    assert obs.shape == (4, 12)
     for _ in range(3):
         obs, reward, *_ = envs.step(envs.action_space.sample())
-    assert obs.shape == (4, 8) and reward.shape == (4,) and np.all(np.isfinite(obs))
+    assert obs.shape == (4, 12) and reward.shape == (4,) and np.all(np.isfinite(obs))
     assert len(set(map(tuple, np.round(obs, 12)))) == 4   # seeds 0..3: distinct episodes
     envs.close()
 
@@ -130,7 +130,8 @@ def test_dm_control_env_matches_the_gymnasium_env(body):
     env = dmc.load("hawkmoth", "hover", body=body, task_kwargs={"reset_noise_scale": 0.0})
     assert isinstance(env, dm_env.Environment)
     ts = env.reset()
-    assert list(ts.observation) == ["position_error", "velocity", "attitude", "rates", "phase"]
+    assert list(ts.observation) == ["position_error", "velocity", "attitude", "rates", "phase",
+                                    "last_action"]
     suffix = "" if body == "free" else "Planar"
     g = gym.make(f"mjhover/HawkmothHover{suffix}-v0", reset_noise_scale=0.0)
     obs, _ = g.reset(seed=0)
@@ -153,10 +154,36 @@ def test_render_command_writes_a_gif(tmp_path, capsys):
     assert "slow motion 26.2x" in capsys.readouterr().out
 
 
-def test_train_ppo_smoke():
+def test_train_script_smoke(tmp_path):
+    """A few hundred steps of the training recipe write every file evaluate.py reads, and
+    the saved policy flies the evaluation."""
     pytest.importorskip("stable_baselines3")
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "envs"))
+    import evaluate
     import train_ppo
 
-    train_ppo.main(["--env", "mjhover/DroneflyHoverPlanar-v0", "--timesteps", "64",
-                    "--n-steps", "32"])
+    out = tmp_path / "policy"
+    assert train_ppo.main(["--insect", "dronefly", "--timesteps", "300", "--envs", "2",
+                           "--eval-every", "200", "--out", str(out)]) == 0
+    assert {p.name for p in out.iterdir()} >= {"policy.zip", "vecnormalize.pkl",
+                                               "settings.json", "curve.csv", "curve.png"}
+    result = evaluate.evaluate(str(out), "dronefly", episodes=2)
+    assert 0.0 <= result["success_rate"] <= 1.0 and result["wingbeats_survived_median"] >= 1
+
+
+def test_reward_is_positive_and_largest_at_hover():
+    """The shaping reward: every surviving step earns at least alive - ctrl; at the hover
+    point with no action, the most there is."""
+    env = gym.make("mjhover/DroneflyHover-v0", reset_noise_scale=0.0)
+    env.reset(seed=0)
+    _, at_hover, *_ = env.step(np.zeros(7, dtype=np.float32))
+    assert at_hover == pytest.approx(3.0, abs=0.01)    # alive 1 + position 1 + attitude 1
+    env = gym.make("mjhover/DroneflyHover-v0", reset_noise_scale=0.05)
+    env.reset(seed=0)
+    ones = np.ones(7, dtype=np.float32)
+    for _ in range(30):
+        _, reward, terminated, _, info = env.step(ones)
+        assert 1.0 - 0.07 <= reward < at_hover
+        assert info["reward_position"] >= 0 and info["reward_attitude"] >= 0
+        if terminated:
+            break

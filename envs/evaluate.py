@@ -1,0 +1,241 @@
+"""Evaluate a hover policy on held-out starts: a trained PPO policy, the periodic LQR, or zero.
+
+    python envs/evaluate.py --policy envs/policies/hawkmoth|lqr|zero --insect hawkmoth
+                            [--body free|planar] [--episodes 50] [--seed 1000]
+                            [--perturb mass+10%] [--json]
+
+Every policy flies the same starts: episode k starts from ``reset(seed=SEED + k)`` with
+``reset_noise_scale=0.02`` and lasts at most 200 wingbeats, in the environment of the
+registered id with its default rewards and episode ends (|pitch| or |roll| beyond 90 deg, the
+position error beyond 3 body lengths, MuJoCo flagging the flight). The training recipes start
+from the streams of seeds 0 to 7, so the default seeds 1000 and up are held out.
+
+Printed (``--json``: one JSON object) per policy:
+
+- ``success_rate``: the share of episodes not terminated within 200 wingbeats;
+- ``mean_max_position_error_body_lengths`` and ``mean_max_attitude_error_deg``: the largest
+  position error (body lengths) and attitude angle (deg) of each episode, averaged over the
+  episodes (a failed episode counts with the errors it reached);
+- ``mean_abs_action``: the mean |action| (normalised units) over the wingbeats flown;
+- ``wingbeats_survived_median``: the median episode length in wingbeats.
+
+``--perturb`` flies an insect changed by a spec value that the policy never saw: body mass
++-10 %, wingbeat frequency +-5 %, or the wing-root offset l1 +-0.05 body lengths. The perturbed
+insect hovers around its own limit cycle (the environment trims it: the trim is feedforward),
+and the feedback is the nominal one: the LQR's gain is computed on the nominal insect, and a
+learned policy is used as trained.
+
+A trained policy is a folder written by ``envs/train_ppo.py`` (``policy.zip``,
+``vecnormalize.pkl``, ``settings.json``); loading it needs the ``rl`` extra. The episodes fly
+together in mjhover's vector environment (batches of at most 50).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+try:   # torch (with triton, in its CUDA build) before any GL library may load
+    import torch  # noqa: F401
+except ImportError:
+    pass
+
+import gymnasium as gym
+
+from mjhover.control import PeriodicLQR
+from mjhover.errors import SpecError
+from mjhover.registration import IDS
+from mjhover.spec import flat_values, load_spec
+
+RESET_NOISE = 0.02
+WINGBEATS = 200
+BATCH = 50
+#: name: (spec key, how the value changes, amount)
+PERTURBATIONS = {
+    "mass+10%": ("body.mass_mg", "scale", 1.10),
+    "mass-10%": ("body.mass_mg", "scale", 0.90),
+    "frequency+5%": ("kinematics.frequency_hz", "scale", 1.05),
+    "frequency-5%": ("kinematics.frequency_hz", "scale", 0.95),
+    "l1+0.05": ("body.wing_root_offset_body_lengths", "add", 0.05),
+    "l1-0.05": ("body.wing_root_offset_body_lengths", "add", -0.05),
+}
+
+
+def env_id(insect: str, body: str) -> str:
+    """The registered id of an insect and body; SpecError if there is none."""
+    ids = {(kw["insect"], kw["body"]): i for i, kw in IDS.items()}
+    if (insect, body) not in ids:
+        names = sorted({k[0] for k in ids})
+        raise SpecError(f"--insect: {insect!r} has no {body} environment; one of "
+                        f"{', '.join(names)}")
+    return ids[(insect, body)]
+
+
+def perturbed_values(insect: str, name: str | None) -> dict[str, float]:
+    """The spec overrides of a named perturbation (empty for None)."""
+    if name is None:
+        return {}
+    if name not in PERTURBATIONS:
+        raise SpecError(f"--perturb: {name!r} is not one of {', '.join(PERTURBATIONS)}")
+    key, how, amount = PERTURBATIONS[name]
+    value = flat_values(load_spec(insect))[key]
+    return {key: value * amount if how == "scale" else value + amount}
+
+
+class LearnedPolicy:
+    """A PPO policy folder of ``envs/train_ppo.py``: observation normalisation, then the
+    deterministic action."""
+
+    def __init__(self, folder: Path):
+        try:
+            from stable_baselines3 import PPO, SAC
+        except ImportError:
+            raise SpecError("--policy: a trained policy needs stable-baselines3: "
+                            "pip install -e \".[rl]\"") from None
+        self.settings = json.loads((folder / "settings.json").read_text())
+        algorithms = {"ppo": PPO, "sac": SAC}
+        name = self.settings.get("algorithm")
+        if name not in algorithms:
+            raise SpecError(f"--policy: {folder}/settings.json: algorithm {name!r} is not one "
+                            f"of {', '.join(algorithms)}")
+        self.model = algorithms[name].load(folder / "policy.zip", device="cpu")
+        with open(folder / "vecnormalize.pkl", "rb") as f:
+            self.normalize = pickle.load(f)
+        self.normalize.training = False
+
+    def __call__(self, obs: np.ndarray, envs: Any) -> np.ndarray:
+        action, _ = self.model.predict(self.normalize.normalize_obs(obs), deterministic=True)
+        return action
+
+
+class LqrPolicy:
+    """The periodic LQR of the nominal insect, flown on each sub-environment around its own
+    hover state."""
+
+    def __init__(self, ident: str, env_kwargs: dict[str, Any]):
+        nominal = gym.make(ident, **env_kwargs)
+        self.lqr = PeriodicLQR(nominal)
+        nominal.close()
+
+    def __call__(self, obs: np.ndarray, envs: Any) -> np.ndarray:
+        return np.stack([self.lqr.action_for(env.sim.body_state(), env.last_action,
+                                             env.hover.state) for env in envs.envs])
+
+
+def zero_policy(obs: np.ndarray, envs: Any) -> np.ndarray:
+    return np.zeros(envs.action_space.shape, dtype=np.float32)
+
+
+def load_policy(policy: str, ident: str, env_kwargs: dict[str, Any]):
+    """A callable (observations, vector env) -> actions for ``lqr``, ``zero`` or a folder."""
+    if policy == "zero":
+        return zero_policy
+    if policy == "lqr":
+        return LqrPolicy(ident, env_kwargs)
+    folder = Path(policy)
+    folder = folder.parent if folder.suffix == ".zip" else folder
+    missing = [n for n in ("policy.zip", "vecnormalize.pkl", "settings.json")
+               if not (folder / n).is_file()]
+    if missing:
+        raise SpecError(f"--policy: {policy!r} is not lqr, zero or a folder of "
+                        f"envs/train_ppo.py (missing {', '.join(missing)})")
+    return LearnedPolicy(folder)
+
+
+def fly(policy, ident: str, env_kwargs: dict[str, Any], seeds: list[int]) -> list[dict]:
+    """One record per seed: wingbeats flown, terminated, worst errors, mean |action|."""
+    envs = gym.make_vec(ident, num_envs=len(seeds), vectorization_mode="vector_entry_point",
+                        max_episode_steps=None, **env_kwargs)
+    obs, _ = envs.reset(seed=seeds)
+    n = len(seeds)
+    alive = np.ones(n, dtype=bool)
+    flown = np.zeros(n, dtype=int)
+    worst_pos, worst_att, action_sum = np.zeros(n), np.zeros(n), np.zeros(n)
+    for _ in range(WINGBEATS):
+        actions = np.asarray(policy(obs, envs), dtype=np.float32)
+        obs, _, terminated, _, info = envs.step(actions)
+        was_alive = alive.copy()
+        flown += was_alive
+        action_sum += was_alive * np.abs(np.clip(actions, -1, 1)).mean(axis=1)
+        worst_pos = np.where(was_alive, np.maximum(worst_pos,
+                                                   info["position_error_body_lengths"]),
+                             worst_pos)
+        worst_att = np.where(was_alive, np.maximum(worst_att, info["attitude_error_deg"]),
+                             worst_att)
+        alive &= ~terminated
+        if not alive.any():
+            break
+    envs.close()
+    return [{"seed": s, "wingbeats": int(flown[i]), "terminated": bool(not alive[i]),
+             "max_position_error_body_lengths": float(worst_pos[i]),
+             "max_attitude_error_deg": float(worst_att[i]),
+             "mean_abs_action": float(action_sum[i] / max(flown[i], 1))}
+            for i, s in enumerate(seeds)]
+
+
+def evaluate(policy: str, insect: str, body: str = "free", episodes: int = 50,
+             seed: int = 1000, perturb: str | None = None) -> dict[str, Any]:
+    """The evaluation figures of the module docstring, as a dict."""
+    ident = env_id(insect, body)
+    overrides = perturbed_values(insect, perturb)
+    nominal_kwargs = {"reset_noise_scale": RESET_NOISE}
+    agent = load_policy(policy, ident, nominal_kwargs)
+    if isinstance(agent, LearnedPolicy) and agent.settings["env_id"] != ident:
+        raise SpecError(f"--policy: trained on {agent.settings['env_id']}, not {ident}")
+    env_kwargs = {**nominal_kwargs, **({"spec_overrides": overrides} if overrides else {})}
+    seeds = [seed + k for k in range(episodes)]
+    records = []
+    for start in range(0, episodes, BATCH):
+        records += fly(agent, ident, env_kwargs, seeds[start:start + BATCH])
+    return {
+        "policy": policy, "insect": insect, "body": body, "env_id": ident,
+        "episodes": episodes, "seed": seed, "reset_noise_scale": RESET_NOISE,
+        "wingbeats": WINGBEATS, "perturbation": perturb, "spec_overrides": overrides,
+        "success_rate": float(np.mean([not r["terminated"] for r in records])),
+        "mean_max_position_error_body_lengths": float(np.mean(
+            [r["max_position_error_body_lengths"] for r in records])),
+        "mean_max_attitude_error_deg": float(np.mean(
+            [r["max_attitude_error_deg"] for r in records])),
+        "mean_abs_action": float(np.mean([r["mean_abs_action"] for r in records])),
+        "wingbeats_survived_median": float(np.median([r["wingbeats"] for r in records])),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", required=True, help="lqr, zero, or a policy folder")
+    parser.add_argument("--insect", default="hawkmoth")
+    parser.add_argument("--body", default="free", choices=["free", "planar"])
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--perturb", default=None, help=", ".join(PERTURBATIONS))
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        if args.episodes < 1:
+            raise SpecError(f"--episodes: must be >= 1, got {args.episodes}")
+        if args.seed < 0:
+            raise SpecError(f"--seed: must be >= 0, got {args.seed}")
+        result = evaluate(args.policy, args.insect, args.body, args.episodes, args.seed,
+                          args.perturb)
+    except SpecError as exc:
+        print(f"evaluate.py: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key in ("success_rate", "mean_max_position_error_body_lengths",
+                    "mean_max_attitude_error_deg", "mean_abs_action",
+                    "wingbeats_survived_median"):
+            print(f"{key:>38}: {result[key]:.4g}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
