@@ -187,3 +187,41 @@ def test_reward_is_positive_and_largest_at_hover():
         assert info["reward_position"] >= 0 and info["reward_attitude"] >= 0
         if terminated:
             break
+
+
+SCRIPTS = os.path.join(os.path.dirname(__file__), "..", "envs")
+
+
+@pytest.mark.parametrize("script, args, field", [
+    ("evaluate.py", ["--policy", "zero", "--episodes", "0"], "--episodes"),
+    ("evaluate.py", ["--policy", "nowhere/at/all"], "--policy"),
+    ("evaluate.py", ["--policy", "zero", "--perturb", "mass+50%"], "--perturb"),
+    ("evaluate.py", ["--policy", "zero", "--insect", "fruitfly"], "--insect"),
+    ("train_ppo.py", ["--insect", "bumblebee"], "--insect"),
+    ("train_ppo.py", ["--minutes", "0"], "--minutes"),
+    ("train_ppo.py", ["--out", __file__], "--out"),
+])
+def test_learning_scripts_reject_bad_input_in_one_line(script, args, field):
+    """Exit 2 and one line naming the field, before any training or flight."""
+    if script == "train_ppo.py":
+        pytest.importorskip("stable_baselines3")
+    proc = subprocess.run([sys.executable, os.path.join(SCRIPTS, script), *args],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and field in lines[0], proc.stderr
+
+
+@pytest.mark.parametrize("insect", ["hawkmoth", "dronefly"])
+def test_shipped_policies_hold_hover_that_open_loop_loses(insect):
+    """The shipped learned policy, on held-out starts it never saw, keeps the insect flying
+    for 200 wingbeats where doing nothing loses it."""
+    pytest.importorskip("stable_baselines3")
+    sys.path.insert(0, SCRIPTS)
+    import evaluate
+
+    folder = os.path.join(SCRIPTS, "policies", insect)
+    learned = evaluate.evaluate(folder, insect, episodes=6, seed=5000)
+    zero = evaluate.evaluate("zero", insect, episodes=6, seed=5000)
+    assert zero["success_rate"] == 0.0
+    assert learned["success_rate"] >= 5 / 6, learned

@@ -3,6 +3,8 @@ autoreset mode, with seeding, masks, rendering and closing as Gymnasium's vector
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -158,3 +160,27 @@ def test_the_sb3_adapter_hands_over_final_observations():
     with pytest.raises(ValueError, match="SAME_STEP"):
         Sb3VecEnv(gym.make_vec(ENV_ID, num_envs=1, vectorization_mode="vector_entry_point"))
     venv.close()
+
+
+@pytest.mark.slow   # the numpy backend finds the hover orbit 100 times slower
+def test_the_numpy_backend_flies_serially_and_bitwise():
+    """Python callbacks must not run in rollout threads: on the numpy backend the vector env
+    steps its sub-environments one by one, and still matches SyncVectorEnv bitwise."""
+    code = ("import gymnasium as gym, numpy as np, mjhover\n"
+            "from gymnasium.utils.env_checker import data_equivalence\n"
+            "from mjhover.callbacks import REGISTRY\n"
+            "kw = dict(num_envs=2, reset_noise_scale=0.05)\n"
+            "a = gym.make_vec('mjhover/DroneflyHoverPlanar-v0', "
+            "vectorization_mode='vector_entry_point', **kw)\n"
+            "b = gym.make_vec('mjhover/DroneflyHoverPlanar-v0', vectorization_mode='sync', **kw)\n"
+            "assert not REGISTRY.dispatches_natively()\n"
+            "assert data_equivalence(a.reset(seed=2), b.reset(seed=2), exact=True)\n"
+            "act = np.full(a.action_space.shape, 0.3, dtype=np.float32)\n"
+            "for _ in range(2):\n"
+            "    assert data_equivalence(a.step(act), b.step(act), exact=True)\n"
+            "print('ok')\n")
+    proc = subprocess.run([sys.executable, "-W", "ignore", "-c", code], capture_output=True,
+                          text=True, timeout=600,
+                          env={**os.environ, "MJHOVER_BACKEND": "numpy"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "ok"
