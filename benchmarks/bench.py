@@ -38,7 +38,7 @@ from mjhover import native
 from mjhover.callbacks import REGISTRY
 from mjhover.continuation import continue_orbit
 from mjhover.periods import threads
-from mjhover.registration import IDS
+from mjhover.registration import IDS, env_id
 from mjhover.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec
 from mjhover.stability import Options, analyse
@@ -220,8 +220,8 @@ def vector_env_wingbeats_per_s(name: str, repeats: int, wingbeats: int = 64
         import mjhover  # noqa: F401  (registers the ids)
     except ImportError:
         return None
-    env_id = f"mjhover/{name.capitalize()}Hover-v0"
-    single = gym.make(env_id, reset_noise_scale=0.02)
+    ident = env_id(name)
+    single = gym.make(ident, reset_noise_scale=0.02)
     single.reset(seed=0)
     action = np.zeros(single.action_space.shape, dtype=np.float32)
 
@@ -233,8 +233,10 @@ def vector_env_wingbeats_per_s(name: str, repeats: int, wingbeats: int = 64
 
     result: dict[str, float] = {}
     for n in VECTOR_SIZES:
-        envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
-                            reset_noise_scale=0.02)
+        # SAME_STEP: every step flies all n (NEXT_STEP would count reset-only steps)
+        envs = gym.make_vec(ident, num_envs=n, vectorization_mode="vector_entry_point",
+                            reset_noise_scale=0.02,
+                            autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
         envs.reset(seed=0)
         actions = np.zeros(envs.action_space.shape, dtype=np.float32)
         envs.step(actions)
@@ -248,7 +250,7 @@ def vector_env_wingbeats_per_s(name: str, repeats: int, wingbeats: int = 64
         envs.close()
         result[f"N={n}"] = round(steps * n / t_vector, 1)
         result[f"speedup_N={n}"] = round((steps * n / t_vector) / (wingbeats / t_single), 3)
-    result["single_env"] = round(wingbeats / t_single, 1)
+        result[f"single_env_beside_N={n}"] = round(wingbeats / t_single, 1)
     single.close()
     return result
 

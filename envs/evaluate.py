@@ -1,4 +1,4 @@
-"""Evaluate a hover policy on held-out starts: a trained PPO policy, the periodic LQR, or zero.
+"""Evaluate a hover policy on held-out starts: a trained policy, the periodic LQR, or zero.
 
     python envs/evaluate.py --policy envs/policies/hawkmoth|lqr|zero --insect hawkmoth
                             [--body free|planar] [--episodes 50] [--seed 1000]
@@ -14,9 +14,11 @@ Printed (``--json``: one JSON object) per policy:
 
 - ``success_rate``: the share of episodes not terminated within 200 wingbeats;
 - ``mean_max_position_error_body_lengths`` and ``mean_max_attitude_error_deg``: the largest
-  position error (body lengths) and attitude angle (deg) of each episode, averaged over the
-  episodes (a failed episode counts with the errors it reached);
-- ``mean_abs_action``: the mean |action| (normalised units) over the wingbeats flown;
+  position error (body lengths) and attitude angle (deg; the largest of |roll|, |pitch
+  from the reference| and |heading|) of each episode, averaged over the episodes (a failed
+  episode counts with the errors it reached);
+- ``mean_abs_action``: the mean |action| (normalised units, all components) over every
+  wingbeat flown by every episode;
 - ``wingbeats_survived_median``: the median episode length in wingbeats.
 
 ``--perturb`` flies an insect changed by a spec value that the policy never saw: body mass
@@ -36,6 +38,7 @@ import argparse
 import json
 import pickle
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +53,7 @@ import gymnasium as gym
 
 from mjhover.control import PeriodicLQR
 from mjhover.errors import SpecError
-from mjhover.registration import IDS
+from mjhover.registration import env_id
 from mjhover.spec import flat_values, load_spec
 
 RESET_NOISE = 0.02
@@ -67,16 +70,6 @@ PERTURBATIONS = {
 }
 
 
-def env_id(insect: str, body: str) -> str:
-    """The registered id of an insect and body; SpecError if there is none."""
-    ids = {(kw["insect"], kw["body"]): i for i, kw in IDS.items()}
-    if (insect, body) not in ids:
-        names = sorted({k[0] for k in ids})
-        raise SpecError(f"--insect: {insect!r} has no {body} environment; one of "
-                        f"{', '.join(names)}")
-    return ids[(insect, body)]
-
-
 def perturbed_values(insect: str, name: str | None) -> dict[str, float]:
     """The spec overrides of a named perturbation (empty for None)."""
     if name is None:
@@ -89,8 +82,8 @@ def perturbed_values(insect: str, name: str | None) -> dict[str, float]:
 
 
 class LearnedPolicy:
-    """A PPO policy folder of ``envs/train_ppo.py``: observation normalisation, then the
-    deterministic action."""
+    """A policy folder of ``envs/train_ppo.py`` (SAC or PPO): observation normalisation, then
+    the deterministic action."""
 
     def __init__(self, folder: Path):
         try:
@@ -129,10 +122,14 @@ class LqrPolicy:
 
 
 def zero_policy(obs: np.ndarray, envs: Any) -> np.ndarray:
+    """Open loop: the hover kinematics, unchanged."""
     return np.zeros(envs.action_space.shape, dtype=np.float32)
 
 
-def load_policy(policy: str, ident: str, env_kwargs: dict[str, Any]):
+Policy = Callable[[np.ndarray, Any], np.ndarray]
+
+
+def load_policy(policy: str, ident: str, env_kwargs: dict[str, Any]) -> Policy:
     """A callable (observations, vector env) -> actions for ``lqr``, ``zero`` or a folder."""
     if policy == "zero":
         return zero_policy
@@ -148,7 +145,7 @@ def load_policy(policy: str, ident: str, env_kwargs: dict[str, Any]):
     return LearnedPolicy(folder)
 
 
-def fly(policy, ident: str, env_kwargs: dict[str, Any], seeds: list[int]) -> list[dict]:
+def fly(policy: Policy, ident: str, env_kwargs: dict[str, Any], seeds: list[int]) -> list[dict]:
     """One record per seed: wingbeats flown, terminated, worst errors, mean |action|."""
     envs = gym.make_vec(ident, num_envs=len(seeds), vectorization_mode="vector_entry_point",
                         max_episode_steps=None, **env_kwargs)
@@ -202,7 +199,8 @@ def evaluate(policy: str, insect: str, body: str = "free", episodes: int = 50,
             [r["max_position_error_body_lengths"] for r in records])),
         "mean_max_attitude_error_deg": float(np.mean(
             [r["max_attitude_error_deg"] for r in records])),
-        "mean_abs_action": float(np.mean([r["mean_abs_action"] for r in records])),
+        "mean_abs_action": float(sum(r["mean_abs_action"] * r["wingbeats"] for r in records)
+                                 / sum(r["wingbeats"] for r in records)),
         "wingbeats_survived_median": float(np.median([r["wingbeats"] for r in records])),
     }
 

@@ -23,6 +23,7 @@ import numpy as np
 
 import mjhover  # noqa: F401  (registers the environments)
 from mjhover.control import PeriodicLQR
+from mjhover.registration import env_id
 from mjhover.render import StepFilm, describe_slow_motion, video_writer
 
 
@@ -61,8 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--fps", type=int, default=30, help="video frames per second")
     parser.add_argument("--camera", default="track", choices=["track", "portrait"])
     args = parser.parse_args(argv)
-    env_id = f"mjhover/{args.insect.capitalize()}Hover-v0"
-    env = gym.make(env_id, reset_noise_scale=args.noise, max_episode_steps=None)
+    env = gym.make(env_id(args.insect), reset_noise_scale=args.noise, max_episode_steps=None)
     open_loop = fly(env, None, args.wingbeats, args.seed)
     print(f"open loop:   {open_loop}")
     policy = PeriodicLQR(env)

@@ -14,9 +14,10 @@ episodes stayed at 12 wingbeats (the open-loop survival) through 27k steps, whil
 reached the full 200 within 10k (README, learning to hover). The script keeps its name,
 which the README's commands and older notes use.
 
-Every ``--eval-every`` steps the deterministic policy flies 8 validation starts (seeds 500
-and up; training draws from seeds 0 to 7, ``envs/evaluate.py`` from 1000 up), and the best
-so far is kept. Training stops after ``--timesteps`` steps or ``--minutes`` of wall time,
+Every ``--eval-every`` steps the deterministic policy flies the same 8 validation starts
+(seeds 500 to 507; training draws its starts from the streams of seeds ``--seed`` to
+``--seed`` + ``--envs`` - 1, 0 to 7 by default; ``envs/evaluate.py`` from 1000 up), and the
+best so far is kept. Training stops after ``--timesteps`` steps or ``--minutes`` of wall time,
 whichever comes first, and writes into ``--out`` (checked before training starts, each file
 written atomically):
 
@@ -38,6 +39,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 # torch (with triton, in its CUDA build) is imported before any GL library may load
 try:
@@ -58,7 +60,7 @@ import mjhover
 from mjhover.errors import SpecError
 from mjhover.io import atomic_path, check_output_folder, write_csv_atomic, write_json_atomic
 from mjhover.periods import threads
-from mjhover.registration import IDS
+from mjhover.registration import env_id
 
 #: the environment the recipes train on (the env's defaults except the episode and the start)
 TRAIN_ENV = {"reset_noise_scale": 0.02}
@@ -74,14 +76,6 @@ ALGORITHMS = {
                   "batch_size": 256, "gamma": 0.99, "tau": 0.005, "train_freq": 1,
                   "gradient_steps": -1, "policy_kwargs": {"net_arch": [128, 128]}}),
 }
-
-
-def env_id(insect: str, body: str) -> str:
-    ids = {(kw["insect"], kw["body"]): i for i, kw in IDS.items()}
-    if (insect, body) not in ids:
-        names = sorted({k[0] for k in ids})
-        raise SpecError(f"--insect: {insect!r} has no environment; one of {', '.join(names)}")
-    return ids[(insect, body)]
 
 
 class Curve(BaseCallback):
@@ -143,19 +137,23 @@ class SaveBest(BaseCallback):
         return True
 
 
-def save(model, out: Path) -> None:
+def save(model: Any, out: Path) -> None:
+    """The policy and its observation normalisation, each written atomically."""
     with atomic_path(out / "policy.zip") as tmp:
         model.save(tmp)
     with atomic_path(out / "vecnormalize.pkl") as tmp:
         model.get_vec_normalize_env().save(tmp)
 
 
-def make_venv(ident: str, n: int, episode: int, training: bool):
+def make_venv(ident: str, n: int, episode: int, training: bool,
+              reset_seed: int | None = None) -> VecNormalize:
+    """The SB3 stack on mjhover's vector env: normalisation over episode statistics over the
+    adapter (``reset_seed``: every reset starts from the same seeds, for validation)."""
     vector = gym.make_vec(ident, num_envs=n, vectorization_mode="vector_entry_point",
                           max_episode_steps=episode,
                           autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, **TRAIN_ENV)
-    return VecNormalize(VecMonitor(Sb3VecEnv(vector)), training=training, norm_obs=True,
-                        norm_reward=training)
+    return VecNormalize(VecMonitor(Sb3VecEnv(vector, reset_seed=reset_seed)),
+                        training=training, norm_obs=True, norm_reward=training)
 
 
 def curve_png(rows: list[dict[str, float]], title: str, path: Path) -> None:
@@ -211,8 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     venv.seed(args.seed)
     # model selection on validation starts (seeds 500 + k), apart from training (0 to 7)
     # and from evaluate.py's held-out starts (1000 + k)
-    validation = make_venv(ident, VALIDATION_EPISODES, args.episode_wingbeats, training=False)
-    validation.seed(VALIDATION_SEED)
+    validation = make_venv(ident, VALIDATION_EPISODES, args.episode_wingbeats, training=False,
+                           reset_seed=VALIDATION_SEED)
     best = SaveBest(out)
     algorithm, settings = ALGORITHMS[args.algo]
     model = algorithm("MlpPolicy", venv, seed=args.seed, device="cpu", verbose=0,
@@ -241,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
                              "gymnasium": gym.__version__, "mjhover": mjhover.__version__},
                 "machine": {"platform": platform.platform(), "cores": threads()}}
     write_json_atomic(out / "settings.json", record)
-    curve_png(curve.rows, f"PPO, {ident}", out / "curve.png")
+    curve_png(curve.rows, f"{args.algo.upper()}, {ident}", out / "curve.png")
     venv.close()
     validation.close()
     print(json.dumps({"out": str(out), "timesteps": record["timesteps"],

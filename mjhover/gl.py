@@ -27,6 +27,7 @@ import sys
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 
 def display_available() -> bool:
@@ -77,33 +78,50 @@ DM_CONTROL_ORDER = ("glfw", "egl", "osmesa")   # dm_control's own order when not
 def prepare_gl_context(backend: str | None = None) -> None:
     """Call before a GL context is made with ``backend`` (default :func:`gl_backend`): for the
     Mesa backends (EGL, OSMesa), import triton first where it is installed and not yet loaded,
-    so that a later ``import torch._dynamo`` does not crash the process."""
+    so that a later ``import torch._dynamo`` does not crash the process. A triton that fails
+    to import is warned about, not raised: rendering goes on."""
     if (backend or gl_backend()) not in MESA_BACKENDS or "triton" in sys.modules:
         return
-    if importlib.util.find_spec("triton") is not None:
+    if importlib.util.find_spec("triton") is None:
+        return
+    try:
         importlib.import_module("triton")
+    except Exception as exc:   # a broken triton must not stop a frame
+        warnings.warn(f"mjhover: triton is installed but does not import ({exc}); a later "
+                      "'import torch._dynamo' may crash after this GL context", stacklevel=2)
 
 
 class _DeferredRenderer:
     """Stands in for ``dm_control._render.Renderer`` until the first context is made; then
-    chooses the backend as dm_control would have on import, and puts the real class in place."""
+    chooses the backend as dm_control would have on import (the user's ``MUJOCO_GL``; where
+    none is set, EGL then OSMesa on Linux without a display, dm_control's own order
+    elsewhere), and puts the real class in place."""
 
-    def __new__(cls, *args, **kwargs):
+    def __new__(cls, *args: Any, **kwargs: Any) -> Any:
         from dm_control import _render
 
-        chosen = os.environ.get("MUJOCO_GL", "").strip().lower() or gl_backend()
-        candidates = [(names, importer) for names, importer in _render._ALL_RENDERERS
-                      if chosen == "default" or chosen in names]
-        if not candidates and chosen not in _render.constants.NO_RENDERER:
-            raise RuntimeError(f"MUJOCO_GL: {chosen!r} is not one of "
-                               f"{', '.join(n[0] for n, _ in _render._ALL_RENDERERS)}")
-        for names, importer in candidates:
+        user = os.environ.get("MUJOCO_GL")
+        if user is not None and user.strip().lower() in _render.constants.NO_RENDERER:
+            raise RuntimeError("No OpenGL rendering backend is available.")
+        if user is not None and user.strip():
+            order = [(names, importer) for names, importer in _render._ALL_RENDERERS
+                     if user.strip().lower() in names]
+            if not order:
+                known = sorted({n for names, _ in _render._ALL_RENDERERS for n in names if n}
+                               | set(_render.constants.NO_RENDERER))
+                raise RuntimeError(f"MUJOCO_GL: {user!r} is not one of {', '.join(known)}")
+        else:
+            preferred = ("egl", "osmesa") if gl_backend() == "egl" else DM_CONTROL_ORDER
+            order = sorted((item for item in _render._ALL_RENDERERS
+                            if item[0][0] in preferred),
+                           key=lambda item: preferred.index(item[0][0]))
+        for names, importer in order:
             prepare_gl_context(names[0])
             try:
                 with quiet_backend_probe():
                     renderer = importer()
             except ImportError:
-                if chosen != "default":
+                if len(order) == 1:
                     raise
                 continue
             _render.BACKEND, _render.Renderer = names[0], renderer
@@ -127,7 +145,8 @@ def import_dm_control() -> None:
         else:
             os.environ["MUJOCO_GL"] = saved
     chosen = (saved or "").strip().lower() or gl_backend()
-    _render.BACKEND = next((names[0] for names, _ in _render._ALL_RENDERERS if chosen in names),
-                           "glfw")   # the name dm_control would report; set again on the frame
+    # the name dm_control would report (set again at the first frame)
+    _render.BACKEND = next((names[0] for names, _ in _render._ALL_RENDERERS + _render._NO_RENDERER
+                            if chosen in names), "glfw")
     _render.USING_GPU = _render.BACKEND in ("egl", "glfw")
     _render.Renderer = _DeferredRenderer

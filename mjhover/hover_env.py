@@ -102,11 +102,11 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     | ``position_scale_body_lengths`` | 0.5 | width of the position shaping term |
     | ``attitude_scale_deg`` | 10.0 | width of the attitude shaping term |
     | ``spec_overrides`` | None | dotted spec keys changed (``{"body.mass_mg": 1800}``) |
+    | ``render_mode``, ``width``, ``height`` | | as MujocoEnv |
+    | ``camera_name`` | ``"track"`` | the model's camera following the insect |
 
     With ``spec_overrides`` the changed insect is trimmed and its own limit cycle found: the
     hover point and kinematics the actions are added to are its own.
-    | ``render_mode``, ``width``, ``height`` | | as MujocoEnv |
-    | ``camera_name`` | ``"track"`` | the model's camera following the insect |
 
     The observation, action mapping, reward and episode end are those of
     :class:`mjhover.task.HoverTask`, shared with the dm_control task. An action of the wrong

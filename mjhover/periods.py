@@ -99,6 +99,20 @@ def run_period(sim: Simulator, start: dict[str, float],
                      samples=np.array(rows) if record else None, names=names)
 
 
+def rollouts_completed(x0: np.ndarray, ends: np.ndarray, nstep: int,
+                       timestep: float) -> np.ndarray:
+    """Which rollouts of one ``mujoco.rollout`` call flew all ``nstep`` steps cleanly, from
+    their full-physics start states ``x0`` and end states ``ends`` (rows; time first).
+
+    MuJoCo clears each worker's warning counters at the start of every rollout, so the
+    counters cannot say which rollout of a batch warned; but a warning's reset of the data
+    (or the end of a trajectory) leaves the time short of ``nstep`` steps, or the state not
+    finite, and that is what this checks. (A warning that leaves the state finite at the full
+    time, such as a bad control that MuJoCo zeroes, is not seen.)"""
+    expected = x0[:, 0] + nstep * timestep
+    return (np.abs(ends[:, 0] - expected) < 0.5 * timestep) & np.all(np.isfinite(ends), axis=1)
+
+
 def run_periods(sim: Simulator, starts: list[dict[str, float]],
                 kinematics: list[WingKinematics | np.ndarray]) -> list[PeriodRun]:
     """:func:`run_period` for many starts at once: one threaded ``mujoco.rollout`` call.
@@ -124,15 +138,15 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
         controls[i, 0] = scratch.userdata
     workers = sim.rollout_workers(min(threads(), len(starts)))
     n = sim.steps_per_wingbeat
-    warnings0 = sum(warning_counts(w).sum() for w in workers)
     with REGISTRY.installed():
         states, _ = rollout.rollout(m, workers, x0, controls, nstep=n,
                                     control_spec=mujoco.mjtState.mjSTATE_USERDATA)
-    if sum(warning_counts(w).sum() for w in workers) > warnings0:
-        # MuJoCo flagged a rollout; find out which one, serially
-        return [run_period(sim, st, k) for st, k in zip(starts, kinematics, strict=True)]
+    completed = rollouts_completed(x0, states[:, -1], n, m.opt.timestep)
     runs = []
     for i in range(len(starts)):
+        if not completed[i]:   # MuJoCo flagged it: fly it alone, where its guard sees why
+            runs.append(run_period(sim, starts[i], kinematics[i]))
+            continue
         qpos = np.vstack([x0[i, 1:1 + m.nq], states[i, :, 1:1 + m.nq]])
         theta = pitch_series(sim.body_joints, qpos)
         mean_theta = (0.5 * (theta[0] + theta[-1]) + theta[1:-1].sum()) / n

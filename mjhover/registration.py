@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
+from mjhover.errors import SpecError
+
 IDS = {
     "mjhover/DroneflyHover-v0": {"insect": "dronefly", "body": "free"},
     "mjhover/HawkmothHover-v0": {"insect": "hawkmoth", "body": "free"},
@@ -25,3 +27,15 @@ for env_id, kwargs in IDS.items():
         register(id=env_id, entry_point="mjhover.hover_env:HoverEnv",
                  vector_entry_point="mjhover.vector_env:HoverVectorEnv", kwargs=kwargs,
                  max_episode_steps=MAX_EPISODE_WINGBEATS)
+
+
+def env_id(insect: str, body: str = "free") -> str:
+    """The registered id of a built-in insect and body; SpecError naming ``--insect`` (or
+    ``--body``) with the choices if there is none."""
+    if body not in ("free", "planar"):
+        raise SpecError(f"--body: {body!r} is not one of free, planar")
+    ids = {(kw["insect"], kw["body"]): i for i, kw in IDS.items()}
+    if (insect, body) not in ids:
+        names = sorted({insect for insect, _ in ids})
+        raise SpecError(f"--insect: {insect!r} has no environment; one of {', '.join(names)}")
+    return ids[(insect, body)]

@@ -14,12 +14,18 @@ sub-environment i with s + i), ``render`` (a tuple of frames), ``call``/``get_at
 ``set_attr`` and ``close``.
 
 Each sub-environment's trajectory is bitwise that of ``gymnasium.make(id)`` reset with the
-same seed: the rollout steps the same model from the same full physics state with the same
+same seed (observations, rewards, ends, infos, and the physics state: time, qpos, qvel,
+userdata): the rollout steps the same model from the same full physics state with the same
 ``mj_step`` as the single environment, and its end state is written back into the
-sub-environment's data. A rollout in which MuJoCo raises a warning (a diverging flight), and
-any step whose aerodynamics run as Python callbacks (the numpy backend, which must not run in
-rollout threads), is flown serially instead, sub-environment by sub-environment, so that the
-warning lands in that sub-environment's data and its guard ends its episode.
+sub-environment's data. Quantities MuJoCo derives from the state (``xpos``, ``qacc``, ...)
+are not written back; with a ``render_mode`` the vector env recomputes them with
+``mj_forward`` for the frame, which shows the state at the end of the wingbeat.
+
+A rollout that MuJoCo flags (a diverging flight: its time falls short or its state is not
+finite, :func:`mjhover.periods.rollouts_completed`) is flown again serially from the untouched
+sub-environment data, so that the warning lands there and its guard ends the episode; so is
+every step whose aerodynamics run as Python callbacks (the numpy backend, which must not run
+in rollout threads).
 
 Episodes are truncated after ``max_episode_steps`` steps (the registered ids: 500), as
 ``TimeLimit`` does for the single environment, and sub-environments reset automatically in
@@ -33,41 +39,42 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from mujoco import rollout
 
 from mjhover.callbacks import REGISTRY
-from mjhover.guard import warning_counts
+from mjhover.errors import NotAttachedError
 from mjhover.hover_env import HoverEnv
-from mjhover.periods import threads
+from mjhover.periods import rollouts_completed, threads
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
 def fly_wingbeats(envs: list[HoverEnv], workers: list[mujoco.MjData]) -> None:
     """Advance each environment's data by its ``frame_skip`` steps, with the kinematics already
-    scheduled in its ``userdata``: one threaded rollout over ``workers`` (one per thread), or
-    serially where a rollout cannot or did not fly cleanly (see the module docstring)."""
-    if not envs:
-        return
-    nstep = envs[0].frame_skip
-    if not REGISTRY.dispatches_natively() or len(envs) == 1:
+    scheduled in its ``userdata``: one threaded rollout over ``workers`` (one per thread), and
+    serially those that a rollout cannot fly or did not fly cleanly (see the module
+    docstring)."""
+    if not REGISTRY.dispatches_natively() or len(envs) <= 1:
         _fly_serially(envs)
         return
-    models = [env.model for env in envs]
+    nstep = envs[0].frame_skip
     x0 = np.stack([_full_state(env) for env in envs])
     controls = np.stack([env.data.userdata for env in envs])[:, None, :]
-    before = sum(warning_counts(w).sum() for w in workers)
     with REGISTRY.installed():
-        states, _ = rollout.rollout(models, workers, x0, controls, nstep=nstep,
-                                    control_spec=mujoco.mjtState.mjSTATE_USERDATA,
+        states, _ = rollout.rollout([env.model for env in envs], workers, x0, controls,
+                                    nstep=nstep, control_spec=mujoco.mjtState.mjSTATE_USERDATA,
                                     persistent_pool=True)
-    if sum(warning_counts(w).sum() for w in workers) > before:
-        _fly_serially(envs)   # the sub-environments' data are untouched: fly them as single envs
-        return
-    for env, end in zip(envs, states[:, -1], strict=True):
+    completed = rollouts_completed(x0, states[:, -1], nstep, envs[0].model.opt.timestep)
+    # a rollout MuJoCo flagged: its sub-environment's data are untouched, so fly it alone,
+    # where the warning lands in its own data and its guard ends the episode
+    _fly_serially([env for env, done in zip(envs, completed, strict=True) if not done])
+    for env, end, done in zip(envs, states[:, -1], completed, strict=True):
+        if not done:
+            continue
         mujoco.mj_setState(env.model, env.data, end, STATE)
-        if env.render_mode is not None:   # positions of bodies for the renderer
+        if env.render_mode is not None:   # the bodies' positions, for the renderer
             with REGISTRY.installed():
                 mujoco.mj_forward(env.model, env.data)
 
@@ -95,7 +102,7 @@ class HoverVectorEnv(SyncVectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-                 copy: bool = True, **env_kwargs: Any):
+                 copy: bool = True, **env_kwargs: Any) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs: must be a whole number >= 1, got {num_envs}")
         if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps
@@ -106,6 +113,7 @@ class HoverVectorEnv(SyncVectorEnv):
                          autoreset_mode=autoreset_mode)
         self.max_episode_steps = max_episode_steps
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
+        self._has_reset = False   # step before reset is Gymnasium's ResetNeeded, as for gym.make
         self._workers = [mujoco.MjData(self.envs[0].model)
                          for _ in range(min(threads(), self.num_envs))]
 
@@ -114,10 +122,13 @@ class HoverVectorEnv(SyncVectorEnv):
         mask = None if options is None else options.get("reset_mask")
         obs, infos = super().reset(seed=seed, options=options)
         self._elapsed[np.ones(self.num_envs, bool) if mask is None else mask] = 0
+        self._has_reset = True
         return obs, infos
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray, dict[str, Any]]:
+        if not self._has_reset:
+            raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions: expected shape {self.action_space.shape} "
@@ -126,6 +137,11 @@ class HoverVectorEnv(SyncVectorEnv):
         if self.autoreset_mode == AutoresetMode.DISABLED:
             assert not self._autoreset_envs.any(), f"{self._autoreset_envs=}"
         flying = [i for i in range(self.num_envs) if not (next_step and self._autoreset_envs[i])]
+        # every action is checked before any sub-environment's kinematics change
+        for i in flying:
+            if self.envs[i].sim.closed:
+                raise NotAttachedError("this vector environment was closed (create a new one)")
+            self.envs[i].task.check_action(actions[i])
         checked = {i: self.envs[i].apply_action(actions[i]) for i in flying}
         fly_wingbeats([self.envs[i] for i in flying], self._workers)
         infos: dict[str, Any] = {}
@@ -135,10 +151,10 @@ class HoverVectorEnv(SyncVectorEnv):
                 self._elapsed[i] = 0
                 self._rewards[i], self._terminations[i], self._truncations[i] = 0.0, False, False
             else:
-                obs, reward, terminated, _, env_info = env.finish_step(checked[i])
-                self._elapsed[i] += 1
-                truncated = (self.max_episode_steps is not None
-                             and self._elapsed[i] >= self.max_episode_steps)
+                obs, reward, terminated, truncated, env_info = env.finish_step(checked[i])
+                self._elapsed[i] += 1   # as TimeLimit counts
+                truncated = truncated or (self.max_episode_steps is not None
+                                          and self._elapsed[i] >= self.max_episode_steps)
                 self._env_obs[i], self._rewards[i] = obs, reward
                 self._terminations[i], self._truncations[i] = terminated, truncated
                 if self.autoreset_mode == AutoresetMode.SAME_STEP and (terminated or truncated):

@@ -101,7 +101,28 @@ def test_no_gl_driver_loads_until_a_frame_is_requested():
     assert proc.returncode == 0, proc.stderr
     before, after = proc.stdout.split("\n", 1)
     assert before == "0"
-    assert after.split()[0] == "1"   # dm_control rendered, through the deferred backend
+    assert after.split() == ["1", "True"]   # dm_control rendered, and only now a driver
+
+
+def test_triton_is_imported_before_the_first_mesa_context(tmp_path):
+    """Where triton is installed, mjhover imports it before it makes a Mesa context, so the
+    order of the user's imports cannot crash torch. A stand-in triton package records whether
+    a GL driver was already loaded when it was imported."""
+    (tmp_path / "triton").mkdir()
+    (tmp_path / "triton" / "__init__.py").write_text(
+        "import re\n"
+        f"DRIVER_BEFORE = any(re.search({GL_DRIVER!r}, l) for l in open('/proc/self/maps'))\n")
+    code = ("import sys, gymnasium as gym, mjhover\n"
+            "env = gym.make('mjhover/DroneflyHoverPlanar-v0', render_mode='rgb_array')\n"
+            "env.reset(seed=0); assert 'triton' not in sys.modules\n"
+            "env.render(); import triton; print(triton.__file__.startswith(sys.argv[1]), "
+            "triton.DRIVER_BEFORE)\n")
+    environ = {**os.environ, "MUJOCO_GL": "egl",
+               "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
+                          text=True, timeout=300, env=environ)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["True", "False"]
 
 
 @pytest.mark.skipif(importlib.util.find_spec("triton") is None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -167,8 +168,17 @@ def test_train_script_smoke(tmp_path):
                            "--eval-every", "200", "--out", str(out)]) == 0
     assert {p.name for p in out.iterdir()} >= {"policy.zip", "vecnormalize.pkl",
                                                "settings.json", "curve.csv", "curve.png"}
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["timesteps"] >= 300 and settings["algorithm"] == "sac"
+    assert settings["env_id"] == "mjhover/DroneflyHover-v0"
+    assert settings["saved_policy"]["timesteps"] in (200, 300, 400)   # validated, or the last
+    # the saved policy loads and acts; after 300 steps it need not hover yet
     result = evaluate.evaluate(str(out), "dronefly", episodes=2)
-    assert 0.0 <= result["success_rate"] <= 1.0 and result["wingbeats_survived_median"] >= 1
+    zero = evaluate.evaluate("zero", "dronefly", episodes=2)
+    assert result["mean_abs_action"] > 0 and zero["mean_abs_action"] == 0
+    for key in ("success_rate", "mean_max_position_error_body_lengths",
+                "mean_max_attitude_error_deg", "wingbeats_survived_median"):
+        assert np.isfinite(result[key])
 
 
 def test_reward_is_positive_and_largest_at_hover():

@@ -147,15 +147,26 @@ def test_the_sb3_adapter_hands_over_final_observations():
     venv.seed(3)
     obs = venv.reset()
     rng = np.random.default_rng(2)
+    # a single env beside each sub-env, flown with the same actions, knows the true last
+    # observation of every episode (SAME_STEP: the adapter's obs is already the next start)
+    singles = [gym.make(ENV_ID, **KWARGS) for _ in range(2)]
+    for i, env in enumerate(singles):
+        env.reset(seed=3 + i)
     seen = 0
     for _ in range(30):
-        venv.step_async(rng.uniform(-1, 1, (2, 7)))
+        actions = rng.uniform(-1, 1, (2, 7)).astype(np.float32)
+        venv.step_async(actions)
         obs, _, dones, infos = venv.step_wait()
-        for done, info in zip(dones, infos, strict=True):
+        for i, (done, info) in enumerate(zip(dones, infos, strict=True)):
+            last, _, terminated, truncated, single_info = singles[i].step(actions[i])
+            assert info["wingbeats"] == single_info["wingbeats"]   # per-step infos too
+            assert done == (terminated or truncated)
             if done:
                 seen += 1
-                assert info["terminal_observation"].shape == obs.shape[1:]
-                assert isinstance(info["TimeLimit.truncated"], bool)
+                assert np.array_equal(info["terminal_observation"], last)
+                assert not np.array_equal(obs[i], last)
+                assert info["TimeLimit.truncated"] == (truncated and not terminated)
+                singles[i].reset()
     assert seen > 0
     with pytest.raises(ValueError, match="SAME_STEP"):
         Sb3VecEnv(gym.make_vec(ENV_ID, num_envs=1, vectorization_mode="vector_entry_point"))
@@ -184,3 +195,43 @@ def test_the_numpy_backend_flies_serially_and_bitwise():
                           env={**os.environ, "MJHOVER_BACKEND": "numpy"})
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip() == "ok"
+
+
+def test_a_diverging_sub_env_ends_as_the_single_env_does():
+    """A sub-environment MuJoCo flags mid-batch (a blown-up velocity) is flown again alone:
+    its guard ends the episode exactly as the single env's does, and the others fly on
+    bitwise as their single envs."""
+    n = 3
+    envs = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
+    singles = [gym.make(ENV_ID) for _ in range(n)]
+    envs.reset(seed=11)
+    for i, env in enumerate(singles):
+        env.reset(seed=11 + i)
+    for data in (envs.envs[1].data, singles[1].unwrapped.data):
+        data.qvel[:] = 1e12
+    zero = np.zeros(envs.action_space.shape, dtype=np.float32)
+    got = envs.step(zero)
+    want = [env.step(zero[i]) for i, env in enumerate(singles)]
+    assert got[2].tolist() == [False, True, False]
+    for i in range(n):
+        assert np.array_equal(got[0][i], want[i][0], equal_nan=True)
+        assert got[2][i] == want[i][2]
+        assert np.array_equal(envs.envs[i].data.qpos, singles[i].unwrapped.data.qpos,
+                              equal_nan=True)
+    envs.close()
+
+
+def test_order_and_all_or_nothing_actions():
+    envs = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point")
+    zero = np.zeros(envs.action_space.shape, dtype=np.float32)
+    with pytest.raises(gym.error.ResetNeeded):
+        envs.step(zero)
+    envs.reset(seed=0)
+    before = [env.data.userdata.copy() for env in envs.envs]
+    bad = zero.copy()
+    bad[1, 0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        envs.step(bad)
+    for env, userdata in zip(envs.envs, before, strict=True):   # nothing was scheduled
+        assert np.array_equal(env.data.userdata, userdata)
+    envs.close()
