@@ -22,10 +22,11 @@ Printed (``--json``: one JSON object) per policy:
 - ``wingbeats_survived_median``: the median episode length in wingbeats.
 
 ``--perturb`` flies an insect changed by a spec value that the policy never saw: body mass
-+-10 %, wingbeat frequency +-5 %, or the wing-root offset l1 +-0.05 body lengths. The perturbed
-insect hovers around its own limit cycle (the environment trims it: the trim is feedforward),
-and the feedback is the nominal one: the LQR's gain is computed on the nominal insect, and a
-learned policy is used as trained.
++-10 %, wingbeat frequency +-5 %, or the wing-root offset l1 +-0.05 body lengths. Nothing
+else changes: the changed insect starts from the nominal hover state and flies the nominal
+hover kinematics plus the policy's changes, toward the nominal hover point (the env's
+``spec_overrides``; no new trim), so the controller must make up the difference, feedforward
+included: the LQR's gain is the nominal insect's, and a learned policy is used as trained.
 
 A trained policy is a folder written by ``envs/train_ppo.py`` (``policy.zip``,
 ``vecnormalize.pkl``, ``settings.json``); loading it needs the ``rl`` extra. The episodes fly

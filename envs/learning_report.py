@@ -107,11 +107,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.episodes < 1:
             raise SpecError(f"--episodes: must be >= 1, got {args.episodes}")
         out = check_output_folder("--out", args.out)
-        runs = {}
-        for name, folder in zip(("PPO", "SAC"), args.compare or (), strict=True):
-            if not (Path(folder) / "curve.csv").is_file():
-                raise SpecError(f"--compare: {folder!r} has no curve.csv")
-            runs[name] = Path(folder)
+        runs = dict(zip(("PPO", "SAC"), map(Path, args.compare or ()), strict=False))
+        for folder in runs.values():
+            if not (folder / "curve.csv").is_file():
+                raise SpecError(f"--compare: {str(folder)!r} has no curve.csv")
     except SpecError as exc:
         print(f"learning_report.py: error: {exc}", file=sys.stderr)
         return 2

@@ -156,7 +156,9 @@ def make_venv(ident: str, n: int, episode: int, training: bool,
                         training=training, norm_obs=True, norm_reward=training)
 
 
-def curve_png(rows: list[dict[str, float]], title: str, path: Path) -> None:
+def curve_png(rows: list[dict[str, float]], title: str, path: Path,
+              saved_at: int | None = None) -> None:
+    """The learning curve's two panels, and a dotted line where the kept policy was saved."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -170,6 +172,11 @@ def curve_png(rows: list[dict[str, float]], title: str, path: Path) -> None:
     bottom.set_ylabel("share of full episodes")
     bottom.set_xlabel("training steps (wingbeats)")
     bottom.set_ylim(-0.02, 1.02)
+    if saved_at is not None:
+        for axis in (top, bottom):
+            axis.axvline(saved_at, color="gray", ls=":", lw=1)
+        top.annotate("kept (best on validation)", (saved_at, 0.05), color="gray",
+                     xycoords=("data", "axes fraction"), ha="right", fontsize=8)
     top.set_title(title)
     fig.tight_layout()
     with atomic_path(path) as tmp:
@@ -239,7 +246,8 @@ def main(argv: list[str] | None = None) -> int:
                              "gymnasium": gym.__version__, "mjhover": mjhover.__version__},
                 "machine": {"platform": platform.platform(), "cores": threads()}}
     write_json_atomic(out / "settings.json", record)
-    curve_png(curve.rows, f"{args.algo.upper()}, {ident}", out / "curve.png")
+    curve_png(curve.rows, f"{args.algo.upper()}, {ident}", out / "curve.png",
+              record["saved_policy"]["timesteps"])
     venv.close()
     validation.close()
     print(json.dumps({"out": str(out), "timesteps": record["timesteps"],

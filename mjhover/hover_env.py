@@ -61,7 +61,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     |---|---|---|
     | last action observed | absent | the next state depends on it (see below) |
     | bounded positive shaping | quadratic penalties | ending early paid (see below) |
-    | ``spec_overrides`` | absent | perturbed insects without a spec file |
+    | ``spec_overrides`` | absent | a changed insect under the nominal controller |
 
     The wings blend from the last action to the new one over the next wingbeat, so without it
     the observation is not a state (the LQR uses it too). Near the episode-end limits the old
@@ -105,8 +105,11 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     | ``render_mode``, ``width``, ``height`` | | as MujocoEnv |
     | ``camera_name`` | ``"track"`` | the model's camera following the insect |
 
-    With ``spec_overrides`` the changed insect is trimmed and its own limit cycle found: the
-    hover point and kinematics the actions are added to are its own.
+    ``spec_overrides`` changes the insect that flies, not what the controller knows: the hover
+    kinematics the actions are added to, the start and the hover target stay those of the
+    nominal insect's limit cycle (no new trim), so a policy or controller flown on it must make
+    up the difference itself. A changed insect need not be able to hover on the nominal
+    kinematics at all (a 10 % heavier dronefly does not trim at its stroke amplitude).
 
     The observation, action mapping, reward and episode end are those of
     :class:`mjhover.task.HoverTask`, shared with the dm_control task. An action of the wrong
@@ -147,12 +150,12 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         if int(wingbeats_per_step) != wingbeats_per_step or wingbeats_per_step < 1:
             raise SpecError(f"wingbeats_per_step: must be a whole number >= 1, "
                             f"got {wingbeats_per_step}")
-        self.spec = load_spec(insect)
-        if spec_overrides:
-            self.spec = self.spec.with_values(dict(spec_overrides))
+        nominal = load_spec(insect)
+        self.spec = nominal.with_values(dict(spec_overrides)) if spec_overrides else nominal
         self.body = body
         self.sim = Simulator(self.spec, body)
-        self.hover = hover_cycle(self.spec, body, self.sim.backend)
+        # the hover the actions are added to is the nominal insect's (see spec_overrides)
+        self.hover = hover_cycle(nominal, body, self.sim.backend)
         self.task = HoverTask(self.spec, body, self.hover, action_scale_deg, reset_noise_scale,
                               alive_reward, position_weight, attitude_weight, ctrl_weight,
                               max_attitude_deg, max_position_error_body_lengths,
