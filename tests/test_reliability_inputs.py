@@ -82,7 +82,7 @@ def test_a_relative_spec_path_works_in_gymnasium_make(tmp_path, monkeypatch):
     for path in ("my.toml", "./my.toml", os.path.join("..", tmp_path.name, "my.toml")):
         env = gym.make("mjhover/DroneflyHoverPlanar-v0", insect=path)
         obs, _ = env.reset(seed=0)
-        assert obs.shape == (8,)
+        assert obs.shape == (12,)   # planar: 8 state and phase values, 4 last actions
         env.close()
 
 
