@@ -72,7 +72,7 @@ class PeriodicLQR:
                    hover_state: dict[str, float] | None = None) -> np.ndarray:
         """The action for a body state (simulation units, phase 0) that the action ``u_prev``
         led to, as a deviation from ``hover_state`` (default: the hover state the gain was
-        computed on; give a perturbed insect's own to fly it with this gain)."""
+        computed on; :meth:`__call__` gives the environment's own)."""
         pm = self.period_map
         x0 = pm.x0 if hover_state is None else pm.nondim(
             {**dict.fromkeys(pm.names, 0.0), **hover_state})
