@@ -28,7 +28,7 @@ Indices = int | Sequence[int] | None
 def entries(info: dict[str, Any], i: int) -> dict[str, Any]:
     """Sub-environment ``i``'s entries of a Gymnasium vector info dict (masks honoured)."""
     return {key: value[i] for key, value in info.items()
-            if not key.startswith("_") and info.get(f"_{key}", np.ones(i + 1, bool))[i]}
+            if not key.startswith("_") and (f"_{key}" not in info or info[f"_{key}"][i])}
 
 
 class Sb3VecEnv(VecEnv):

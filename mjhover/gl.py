@@ -101,11 +101,12 @@ class _DeferredRenderer:
         from dm_control import _render
 
         user = os.environ.get("MUJOCO_GL")
-        if user is not None and user.strip().lower() in _render.constants.NO_RENDERER:
+        chosen = user.strip().lower() if user is not None else ""
+        if user is not None and chosen in _render.constants.NO_RENDERER:
             raise RuntimeError("No OpenGL rendering backend is available.")
-        if user is not None and user.strip():
+        if chosen:
             order = [(names, importer) for names, importer in _render._ALL_RENDERERS
-                     if user.strip().lower() in names]
+                     if chosen in names]
             if not order:
                 known = sorted({n for names, _ in _render._ALL_RENDERERS for n in names if n}
                                | set(_render.constants.NO_RENDERER))
@@ -124,10 +125,15 @@ class _DeferredRenderer:
                 if len(order) == 1:
                     raise
                 continue
-            _render.BACKEND, _render.Renderer = names[0], renderer
-            _render.USING_GPU = names[0] in ("egl", "glfw")
+            _set_backend(_render, names[0], renderer)
             return renderer(*args, **kwargs)
         raise RuntimeError("No OpenGL rendering backend is available.")
+
+
+def _set_backend(render_module: Any, name: str, renderer: Any) -> None:
+    """What dm_control's ``_render`` sets on import: its backend, renderer and GPU flag."""
+    render_module.BACKEND, render_module.Renderer = name, renderer
+    render_module.USING_GPU = name in render_module.constants.EGL + render_module.constants.GLFW
 
 
 def import_dm_control() -> None:
@@ -146,7 +152,6 @@ def import_dm_control() -> None:
             os.environ["MUJOCO_GL"] = saved
     chosen = (saved or "").strip().lower() or gl_backend()
     # the name dm_control would report (set again at the first frame)
-    _render.BACKEND = next((names[0] for names, _ in _render._ALL_RENDERERS + _render._NO_RENDERER
-                            if chosen in names), "glfw")
-    _render.USING_GPU = _render.BACKEND in ("egl", "glfw")
-    _render.Renderer = _DeferredRenderer
+    name = next((names[0] for names, _ in _render._ALL_RENDERERS + _render._NO_RENDERER
+                 if chosen in names), "glfw")
+    _set_backend(_render, name, _DeferredRenderer)

@@ -206,20 +206,25 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         return self._get_obs()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        action = self.apply_action(action)
+        action = self.checked_action(action)
+        self.schedule_action(action)
         with REGISTRY.installed():
             mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         return self.finish_step(action)
 
-    # -- the two halves of a step (the vector env flies the physics between them) ---------
-    def apply_action(self, action: np.ndarray) -> np.ndarray:
-        """Check the action and schedule its wing kinematics from now; the checked action."""
+    # -- the parts of a step (the vector env checks all actions, schedules them all, flies the
+    # -- physics together, then finishes each step) -----------------------------------------
+    def checked_action(self, action: np.ndarray) -> np.ndarray:
+        """The action as the task takes it; NotAttachedError once closed, ValueError if it
+        has the wrong shape or is not finite. Changes nothing."""
         if self.sim.closed:
             raise NotAttachedError("this environment was closed (create a new one)")
-        action = self.task.check_action(action)
+        return self.task.check_action(action)
+
+    def schedule_action(self, action: np.ndarray) -> None:
+        """Schedule a checked action's wing kinematics from now (phase-continuous)."""
         left, right = self.task.kinematics(action)
         self.sim.schedule_kinematics(left, right, t_switch=self.data.time)
-        return action
 
     def finish_step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Observation, reward, termination and info once the physics has flown the step."""

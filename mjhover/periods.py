@@ -152,7 +152,7 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
         mean_theta = (0.5 * (theta[0] + theta[-1]) + theta[1:-1].sum()) / n
         mujoco.mj_setState(m, scratch, states[i, -1], STATE)
         end = sim.body_state(scratch)
-        if blown[i] or not np.all(np.isfinite(states[i, -1])):
+        if blown[i]:   # (a completed rollout's state is finite)
             end = dict.fromkeys(end, np.nan)
         runs.append(PeriodRun(end=end, mean_theta=mean_theta))
     return runs

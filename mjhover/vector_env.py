@@ -44,7 +44,6 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from mujoco import rollout
 
 from mjhover.callbacks import REGISTRY
-from mjhover.errors import NotAttachedError
 from mjhover.hover_env import HoverEnv
 from mjhover.periods import rollouts_completed, threads
 
@@ -138,11 +137,9 @@ class HoverVectorEnv(SyncVectorEnv):
             assert not self._autoreset_envs.any(), f"{self._autoreset_envs=}"
         flying = [i for i in range(self.num_envs) if not (next_step and self._autoreset_envs[i])]
         # every action is checked before any sub-environment's kinematics change
-        for i in flying:
-            if self.envs[i].sim.closed:
-                raise NotAttachedError("this vector environment was closed (create a new one)")
-            self.envs[i].task.check_action(actions[i])
-        checked = {i: self.envs[i].apply_action(actions[i]) for i in flying}
+        checked = {i: self.envs[i].checked_action(actions[i]) for i in flying}
+        for i, action in checked.items():
+            self.envs[i].schedule_action(action)
         fly_wingbeats([self.envs[i] for i in flying], self._workers)
         infos: dict[str, Any] = {}
         for i, env in enumerate(self.envs):
