@@ -1,4 +1,4 @@
-"""Build step for the optional compiled aerodynamics (mjhover/_qsaero.c).
+"""Build step for the optional compiled aerodynamics (mjhover/physics/_qsaero.c).
 
 Everything else is declared in pyproject.toml. The extension is optional: without a C
 compiler (or MuJoCo's headers) the build skips it and mjhover runs on its numpy backend.
@@ -27,9 +27,9 @@ def mujoco_include() -> list[str]:
 setup(
     ext_modules=[
         Extension(
-            "mjhover._qsaero",
-            sources=["mjhover/_qsaero.c"],
-            depends=["mjhover/_qsaero.h", "mjhover/_qsaero_kernels.h"],
+            "mjhover.physics._qsaero",
+            sources=["mjhover/physics/_qsaero.c"],
+            depends=["mjhover/physics/_qsaero.h", "mjhover/physics/_qsaero_kernels.h"],
             include_dirs=mujoco_include(),
             extra_compile_args=["-O3", "-std=c99", "-D_GNU_SOURCE", "-fno-fast-math",
                                 "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=fast"],

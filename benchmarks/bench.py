@@ -34,16 +34,16 @@ import numpy as np
 from mujoco import rollout
 from tqdm import tqdm
 
-from mjhover import native
-from mjhover.callbacks import REGISTRY
-from mjhover.continuation import continue_orbit
-from mjhover.periods import threads
-from mjhover.registration import IDS, env_id
-from mjhover.simulator import Simulator
+from mjhover.analysis.periods import threads
+from mjhover.analysis.stability import Options, analyse
+from mjhover.analysis.trim import body_fixed_trim
+from mjhover.physics import native
+from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.simulator import Simulator
+from mjhover.rl.registration import IDS, env_id
 from mjhover.spec import BUILTIN_INSECTS, load_spec
-from mjhover.stability import Options, analyse
-from mjhover.sweep import run_sweep
-from mjhover.trim import trim
+from mjhover.studies.continuation import continue_orbit
+from mjhover.studies.sweep import run_sweep
 
 #: the insects with Gymnasium environments (not every built-in has one)
 ENV_INSECTS = tuple(dict.fromkeys(kwargs["insect"] for kwargs in IDS.values()))
@@ -82,7 +82,7 @@ def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
     fastest of each counts; the numpy step, whose callbacks are Python, from a Python loop.
     """
     spec = load_spec(name)
-    kin = trim(Simulator(spec)).kinematics
+    kin = body_fixed_trim(Simulator(spec)).kinematics
     out: dict[str, float | None] = {"c_aero_step_us": None}
     for backend in ("numpy", "c"):
         if backend == "c" and native.library() is None:

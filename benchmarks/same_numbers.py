@@ -3,9 +3,10 @@
     python benchmarks/same_numbers.py capture DIR     # with the venv of the tree to capture
     python benchmarks/same_numbers.py compare DIR_A DIR_B
 
-A capture holds ``mjhover stability X --json`` and ``mjhover trim X --json`` of both built-in
-insects, and trajectories through public entry points only: the four Gymnasium ids (seeds 0
-to 2, 15 sampled actions: observations, rewards, final qpos) and two dm_control
+A capture holds ``mjhover stability X --json`` and ``mjhover trim X --json`` of every
+built-in insect, and trajectories through public entry points only: the four Gymnasium ids
+(seeds 0 to 2, 15 sampled actions: observations, rewards, final qpos), the same ids as
+native vector envs (``gymnasium.make_vec``, 3 sub-envs, seed 0) and two dm_control
 environments (seeds 0 to 2: observations, rewards, the physics state at every step).
 ``compare`` prints, per JSON file, the count of numbers and the largest relative difference,
 and which trajectory arrays are not bitwise equal.
@@ -21,17 +22,22 @@ from pathlib import Path
 
 import numpy as np
 
-INSECTS = ("dronefly", "hawkmoth")
+INSECTS = ("dronefly", "hawkmoth", "bumblebee", "fruitfly")
 GYM_IDS = ("mjhover/HawkmothHover-v0", "mjhover/DroneflyHoverPlanar-v0",
            "mjhover/HawkmothHoverPlanar-v0", "mjhover/DroneflyHover-v0")
 STEPS = 15
 
 
 def capture(out: Path) -> None:
+    import importlib
+
     import gymnasium as gym
 
-    import mjhover
-    import mjhover.dmc
+
+    try:   # the dm_control module's path since the package has subpackages, and before
+        dmc = importlib.import_module("mjhover.rl.dmc")
+    except ImportError:
+        dmc = importlib.import_module("mjhover.dmc")
 
     out.mkdir(parents=True, exist_ok=True)
     exe = Path(sys.executable).with_name("mjhover")
@@ -57,9 +63,22 @@ def capture(out: Path) -> None:
             arrays[f"gym {env_id} {seed} rew"] = np.array(rewards)
             arrays[f"gym {env_id} {seed} qpos"] = env.unwrapped.data.qpos.copy()
         env.close()
+        envs = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
+        obs, _ = envs.reset(seed=0)
+        envs.action_space.seed(0)
+        rows, rewards, ends = [obs], [], []
+        for _ in range(STEPS):
+            obs, reward, terminated, truncated, _ = envs.step(envs.action_space.sample())
+            rows.append(obs)
+            rewards.append(reward)
+            ends.append(np.concatenate([terminated, truncated]))
+        arrays[f"vec {env_id} obs"] = np.array(rows)
+        arrays[f"vec {env_id} rew"] = np.array(rewards)
+        arrays[f"vec {env_id} ends"] = np.array(ends)
+        envs.close()
     for insect, body in (("hawkmoth", "free"), ("dronefly", "planar")):
         for seed in range(3):
-            env = mjhover.dmc.load(insect, "hover", body=body, task_kwargs={"random": seed})
+            env = dmc.load(insect, "hover", body=body, task_kwargs={"random": seed})
             step = env.reset()
             rng = np.random.default_rng(seed)
             spec = env.action_spec()

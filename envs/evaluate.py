@@ -52,9 +52,9 @@ except ImportError:
 
 import gymnasium as gym
 
-from mjhover.control import PeriodicLQR
-from mjhover.errors import SpecError
-from mjhover.registration import env_id
+from mjhover.core.errors import SpecError
+from mjhover.rl.control import PeriodicLQR
+from mjhover.rl.registration import env_id
 from mjhover.spec import flat_values, load_spec
 
 RESET_NOISE = 0.02

@@ -26,8 +26,14 @@ import numpy as np
 from evaluate import PERTURBATIONS, evaluate
 from tqdm import tqdm
 
-from mjhover.errors import SpecError
-from mjhover.io import atomic_path, check_output_folder, dumps, write_json_atomic, write_text_atomic
+from mjhover.core.errors import SpecError
+from mjhover.core.io import (
+    atomic_path,
+    check_output_folder,
+    dumps,
+    write_json_atomic,
+    write_text_atomic,
+)
 
 POLICIES = Path(__file__).parent / "policies"
 CONDITIONS = (None, *PERTURBATIONS)

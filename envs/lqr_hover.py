@@ -3,12 +3,12 @@
     python envs/lqr_hover.py [--insect hawkmoth] [--wingbeats 200] [--noise 0.02]
                              [--video lqr_hawkmoth.mp4] [--frames-per-wingbeat 8] [--fps 30]
 
-The controller is mjhover.control.PeriodicLQR: a discrete LQR on the once-per-wingbeat map
+The controller is mjhover.rl.control.PeriodicLQR: a discrete LQR on the once-per-wingbeat map
 of the hover limit cycle (monodromy matrix; input matrices from finite differences of the
 period map). The same start is flown open loop first, for comparison.
 
 The video shows the closed-loop flight with ``--frames-per-wingbeat`` frames inside each
-wingbeat (one environment step), so the wings flap: mjhover.render.StepFilm replays each
+wingbeat (one environment step), so the wings flap: mjhover.viz.render.StepFilm replays each
 step on a scratch copy of the state and checks that the replay ends bitwise where the
 environment did; the environment, its dynamics and the policy's timing are untouched. The
 camera follows the insect; the ground grid below shows its motion.
@@ -22,9 +22,9 @@ import gymnasium as gym
 import numpy as np
 
 import mjhover  # noqa: F401  (registers the environments)
-from mjhover.control import PeriodicLQR
-from mjhover.registration import env_id
-from mjhover.render import StepFilm, describe_slow_motion, video_writer
+from mjhover.rl.control import PeriodicLQR
+from mjhover.rl.registration import env_id
+from mjhover.viz.render import StepFilm, describe_slow_motion, video_writer
 
 
 def fly(env, policy, wingbeats: int, seed: int, film: StepFilm | None = None) -> dict:

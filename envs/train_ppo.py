@@ -5,7 +5,7 @@
 
 Needs the optional extra: ``pip install -e ".[rl]"`` (see the README for the torch build).
 Each environment step is one wingbeat; ``--envs`` sub-environments (default 8) fly together in
-one threaded rollout per wingbeat (:mod:`mjhover.vector_env`), reset at
+one threaded rollout per wingbeat (:mod:`mjhover.rl.vector_env`), reset at
 ``reset_noise_scale=0.02`` and truncated at ``--episode-wingbeats`` (200). Observations (and,
 in training, rewards) are normalised by SB3's ``VecNormalize``.
 
@@ -57,10 +57,10 @@ from sb3_vec import Sb3VecEnv
 from tqdm import tqdm
 
 import mjhover
-from mjhover.errors import SpecError
-from mjhover.io import atomic_path, check_output_folder, write_csv_atomic, write_json_atomic
-from mjhover.periods import threads
-from mjhover.registration import env_id
+from mjhover.analysis.periods import threads
+from mjhover.core.errors import SpecError
+from mjhover.core.io import atomic_path, check_output_folder, write_csv_atomic, write_json_atomic
+from mjhover.rl.registration import env_id
 
 #: the environment the recipes train on (the env's defaults except the episode and the start)
 TRAIN_ENV = {"reset_noise_scale": 0.02}

@@ -9,7 +9,7 @@ Exit codes, each failure reported as one line on stderr:
   option value, or an output path that cannot be written, found before any work starts;
 * 130 interrupted (SIGINT); 128 + N terminated by signal N (SIGTERM, SIGHUP).
 
-Outputs are written atomically (:mod:`mjhover.io`): an interrupted or terminated run leaves
+Outputs are written atomically (:mod:`mjhover.core.io`): an interrupted or terminated run leaves
 no partial file and no temporary one.
 """
 
@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from mjhover import __version__
-from mjhover.errors import MjhoverError
-from mjhover.io import (
+from mjhover.core.errors import MjhoverError
+from mjhover.core.io import (
     check_output_file,
     check_output_folder,
     dumps,
@@ -106,10 +106,10 @@ def parse_interval(text: str) -> tuple[str, float, float]:
 
 
 def _cmd_continue(args: argparse.Namespace) -> int:
-    from mjhover import plots
-    from mjhover.continuation import continue_orbit
-    from mjhover.periods import cores_limited
-    from mjhover.point import write_points
+    from mjhover.analysis.periods import cores_limited
+    from mjhover.studies.continuation import continue_orbit
+    from mjhover.studies.point import write_points
+    from mjhover.viz import plots
 
     spec = _load(args)
     folder = check_output_folder("--out", args.out)
@@ -155,8 +155,8 @@ def _load(args: argparse.Namespace) -> InsectSpec:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from mjhover.calibration import SHIPPED, correction_toml, experiment
-    from mjhover.text import format_calibration
+    from mjhover.studies.calibration import SHIPPED, correction_toml, experiment
+    from mjhover.viz.text import format_calibration
 
     folder = None if args.out is None else check_output_folder("--out", args.out)
     result = experiment(progress=None)
@@ -182,8 +182,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_trim(args: argparse.Namespace) -> int:
-    from mjhover.text import table
-    from mjhover.trim import resolve_stroke_amplitude, trim
+    from mjhover.analysis.trim import body_fixed_trim, resolve_stroke_amplitude
+    from mjhover.viz.text import table
 
     spec = _load(args)
     if args.resolve_stroke_amplitude:
@@ -191,7 +191,7 @@ def _cmd_trim(args: argparse.Namespace) -> int:
         print(f"{spec.name}: smallest stroke amplitude >= 107 deg with max alpha <= 40 deg: "
               f"{amplitude:.3f} deg")
         return 0
-    result = trim(spec, raise_on_failure=False)
+    result = body_fixed_trim(spec, raise_on_failure=False)
     if args.json:
         sys.stdout.write(dumps({"insect": spec.name, **result.to_dict()}))
     else:
@@ -210,8 +210,8 @@ def _cmd_trim(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from mjhover.flight import simulate
-    from mjhover.simulator import Simulator
+    from mjhover.analysis.flight import simulate
+    from mjhover.physics.simulator import Simulator
 
     spec = load_spec(args.insect)
     if args.out is not None:
@@ -229,8 +229,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:
-    from mjhover.stability import Options, analyse
-    from mjhover.text import format_stability
+    from mjhover.analysis.stability import Options, analyse
+    from mjhover.viz.text import format_stability
 
     spec = _load(args)
     folder = None if args.plot is None else check_output_folder("--plot", args.plot)
@@ -243,7 +243,7 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     else:
         print(format_stability(report))
     if folder is not None:
-        from mjhover import plots
+        from mjhover.viz import plots
 
         stem = safe_file_stem(spec.name)
         written = [plots.exponent_plane(report, folder / f"{stem}_exponents.png")]
@@ -260,7 +260,7 @@ def _cmd_stability(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import time
 
-    from mjhover.sweep import MANIFEST, RECORDS, TABLE, grid, plural, read_points, run_sweep
+    from mjhover.studies.sweep import MANIFEST, RECORDS, TABLE, grid, plural, read_points, run_sweep
 
     spec = load_spec(args.insect)
     if args.points is not None:
@@ -275,7 +275,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     folder = result.folder
     written = [folder / MANIFEST, folder / RECORDS, folder / TABLE]
-    from mjhover import plots
+    from mjhover.viz import plots
 
     if any(r["converged"] for r in result.records):
         written += plots.sweep_plots(result.records, result.keys, folder)
@@ -292,7 +292,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from mjhover.render import describe_slow_motion, flight_slow_motion, render_flight
+    from mjhover.viz.render import describe_slow_motion, flight_slow_motion, render_flight
 
     spec = load_spec(args.insect)
     check_output_file("--out", args.out, (".mp4", ".gif"), _inputs(spec))
@@ -308,9 +308,9 @@ GALLERY_PLOT_INSECT = "hawkmoth"
 
 
 def _cmd_gallery(args: argparse.Namespace) -> int:
-    from mjhover import plots
-    from mjhover.render import render_still
-    from mjhover.stability import Options, analyse
+    from mjhover.analysis.stability import Options, analyse
+    from mjhover.viz import plots
+    from mjhover.viz.render import render_still
 
     folder = check_output_folder("--out", args.out)
     written = [render_still(load_spec(name), folder / f"{name}.png")
@@ -324,7 +324,7 @@ def _cmd_gallery(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from mjhover.viewer import check_view_options, run_viewer
+    from mjhover.viz.viewer import check_view_options, run_viewer
 
     spec = load_spec(args.insect)
     if args.screenshot is not None:
@@ -347,12 +347,13 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
     import mujoco
 
-    from mjhover import native
-    from mjhover.gl import gl_backend
+    from mjhover.core.gl import gl_backend
+    from mjhover.physics import native
 
     print(f"mjhover {__version__}, MuJoCo {mujoco.__version__}")
     if native.library() is not None:
-        print("aerodynamics backend: c (compiled mjcb_passive/mjcb_control, mjhover/_qsaero.c; "
+        print("aerodynamics backend: c (compiled mjcb_passive/mjcb_control, "
+              "mjhover/physics/_qsaero.c; "
               f"{native.instruction_set()}; interface {native.INTERFACE_VERSION})")
     else:
         print(f"aerodynamics backend: numpy (Python callbacks; compiled backend unavailable: "
@@ -374,7 +375,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_build_assets(args: argparse.Namespace) -> int:
-    from mjhover.model import write_assets
+    from mjhover.insect.model import write_assets
 
     for path in write_assets():
         print(f"wrote {path}")

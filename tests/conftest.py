@@ -5,10 +5,10 @@ from __future__ import annotations
 import mujoco
 import pytest
 
-from mjhover.callbacks import REGISTRY
-from mjhover.simulator import Simulator
+from mjhover.analysis.trim import body_fixed_trim
+from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec
-from mjhover.trim import trim
 
 
 @pytest.fixture(autouse=True)
@@ -30,4 +30,4 @@ def specs():
 @pytest.fixture(scope="session")
 def trims(specs):
     """Body-fixed trims of the built-in insects (computed once per session)."""
-    return {name: trim(Simulator(spec)) for name, spec in specs.items()}
+    return {name: body_fixed_trim(Simulator(spec)) for name, spec in specs.items()}

@@ -14,7 +14,7 @@ import grimp
 import numpy as np
 import pytest
 
-from mjhover.shooting import CONVERGED, ITERATION_LIMIT, NOT_FINITE, newton_broyden
+from mjhover.numerics.shooting import CONVERGED, ITERATION_LIMIT, NOT_FINITE, newton_broyden
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC_REFERENCE = re.compile(r"docs/([A-Za-z0-9_.-]+\.md)(?:#([a-z0-9-]+))?")
@@ -31,36 +31,58 @@ def test_no_import_cycle_counting_imports_inside_functions():
     assert not cycles, cycles
 
 
-def test_the_layers_contract_names_every_module():
-    """import-linter's `exhaustive` option is on, so a new module must be given a layer."""
+def contracts() -> dict[str, list[str]]:
+    """pyproject.toml's layers contracts: container -> its layers, top first."""
     import tomllib
 
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
-    (contract,) = config["contracts"]
-    assert contract["type"] == "layers" and contract["exhaustive"] is True
-    listed = {name.strip() for layer in contract["layers"] for name in layer.split("|")}
-    modules = {p.stem for p in (ROOT / "mjhover").glob("*.py") if p.stem != "__init__"}
-    assert listed == modules
+    found = {}
+    for contract in config["contracts"]:
+        assert contract["type"] == "layers" and contract["exhaustive"] is True, contract["name"]
+        (container,) = contract["containers"]
+        found[container] = [" | ".join(n.strip() for n in layer.split("|"))
+                            for layer in contract["layers"]]
+    return found
 
 
-def test_the_readme_architecture_is_the_contract():
-    """The README lists the layers of pyproject.toml's contract, in order, as they are."""
-    import tomllib
+def children(folder: Path) -> set[str]:
+    """The modules and subpackages directly inside a package folder."""
+    return ({p.stem for p in folder.glob("*.py") if p.stem != "__init__"}
+            | {p.name for p in folder.iterdir() if (p / "__init__.py").is_file()})
 
-    (contract,) = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"][
-        "contracts"]
-    expected = [" | ".join(n.strip() for n in layer.split("|")) for layer in contract["layers"]]
+
+def test_every_subpackage_and_module_has_a_layer():
+    """import-linter's `exhaustive` option is on, so a new module must be given a layer; and
+    every subpackage with modules has a contract of its own."""
+    found = contracts()
+    package = ROOT / "mjhover"
+    subpackages = {p.name for p in package.iterdir() if (p / "__init__.py").is_file()}
+    assert set(found) == {"mjhover"} | {f"mjhover.{name}" for name in subpackages
+                                        if children(package / name)}
+    for container, layers in found.items():
+        listed = {name.strip() for layer in layers for name in layer.split("|")}
+        folder = package.joinpath(*container.split(".")[1:])
+        assert listed == children(folder), container
+
+
+def test_the_readme_architecture_is_the_contracts():
+    """The README's architecture block lists every contract of pyproject.toml, its layers in
+    order, as they are."""
     text = (ROOT / "README.md").read_text()
-    block = text[text.index("    presentation  "):text.index("Each line is one layer")]
-    layers, pending = [], ""
+    block = text[text.index("\n    mjhover      "):text.index("\nThe paths of mjhover 0.1")]
+    listed: dict[str, list[str]] = {}
+    pending = ""
     for line in block.splitlines():
-        names = line[18:47].strip()
-        if names:
+        if line.startswith("    mjhover"):
+            container = line.split()[0]
+            listed[container] = []
+        elif line.startswith("      ") and line[6] != " ":
+            names = line[6:37].strip()
             pending = f"{pending} {names}"
             if not names.endswith("|"):
-                layers.append(" ".join(pending.split()))
+                listed[container].append(" ".join(pending.split()))
                 pending = ""
-    assert layers == expected
+    assert listed == contracts()
 
 
 def run_python(code: str, **env: str | None) -> subprocess.CompletedProcess:
@@ -70,10 +92,24 @@ def run_python(code: str, **env: str | None) -> subprocess.CompletedProcess:
                           timeout=300, env=environ)
 
 
+def test_old_module_paths_name_the_new_one():
+    """mjhover 0.1's flat modules moved into subpackages: importing an old path says where."""
+    import importlib
+
+    from mjhover.core.moved import MOVED
+
+    for old, package in MOVED.items():
+        importlib.import_module(f"mjhover.{package}.{old}")   # the new path exists
+        with pytest.raises(ModuleNotFoundError, match=re.escape(f"mjhover.{package}.{old}")):
+            importlib.import_module(f"mjhover.{old}")
+    with pytest.raises(ModuleNotFoundError, match=r"No module named 'mjhover\.nonexistent'"):
+        importlib.import_module("mjhover.nonexistent")   # other names: Python's own error
+
+
 def test_importing_mjhover_sets_nothing_global():
     """No environment variable (Gymnasium's own, set when it is imported, aside), no pyplot."""
     code = ("import os, sys, gymnasium; before = dict(os.environ); "
-            "import mjhover, mjhover.cli, mjhover.plots, mjhover.render, mjhover.dmc; "
+            "import mjhover, mjhover.cli, mjhover.viz.plots, mjhover.viz.render, mjhover.rl.dmc; "
             "print(sorted(set(os.environ.items()) ^ set(before.items()))); "
             "print(os.environ.get('MUJOCO_GL')); print('matplotlib.pyplot' in sys.modules)")
     proc = run_python(code, MUJOCO_GL=None)
@@ -88,12 +124,12 @@ def test_no_gl_driver_loads_until_a_frame_is_requested():
     """Building models and both kinds of environment (MUJOCO_GL=egl, as on a headless
     server) loads no GL driver; the first frame does. MuJoCo's own import may load the EGL
     client library; the driver (Mesa's LLVM) is what clashes with triton."""
-    code = ("import re, gymnasium as gym, mjhover, mjhover.dmc\n"
+    code = ("import re, gymnasium as gym, mjhover, mjhover.rl.dmc\n"
             "def driver():\n"
             f"    return sorted({{l.split()[-1] for l in open('/proc/self/maps') "
             f"if re.search({GL_DRIVER!r}, l)}})\n"
             "env = gym.make('mjhover/DroneflyHover-v0', render_mode='rgb_array')\n"
-            "suite = mjhover.dmc.load('dronefly', 'hover'); suite.reset()\n"
+            "suite = mjhover.rl.dmc.load('dronefly', 'hover'); suite.reset()\n"
             "env.reset(seed=0); env.step(env.action_space.sample())\n"
             "print(len(driver()))\n"
             "frame = suite.physics.render(48, 48); print(int(frame.std() > 1), len(driver()) > 0)")
@@ -172,7 +208,12 @@ def test_the_cli_leaves_the_warning_state_as_it_found_it(capsys):
 
 
 def test_the_hover_cache_is_bounded_and_clearable(specs):
-    from mjhover.orbit import HOVER_CACHE_SIZE, _hover_cycle, clear_hover_cache, hover_cycle
+    from mjhover.analysis.orbit import (
+        HOVER_CACHE_SIZE,
+        _hover_cycle,
+        clear_hover_cache,
+        hover_cycle,
+    )
 
     first = hover_cycle(specs["dronefly"], "planar")
     assert _hover_cycle.cache_info().maxsize == HOVER_CACHE_SIZE
@@ -261,7 +302,7 @@ def test_no_file_refers_outside_the_repository():
 
 
 def test_the_dm_control_physics_flies_its_own_model(specs):
-    import mjhover.dmc as dmc
+    import mjhover.rl.dmc as dmc
 
     env = dmc.load("dronefly", "hover", body="planar")
     physics = env.physics

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from mjhover.plots import growth_rate
+from mjhover.viz.plots import growth_rate
 
 HERE = Path(__file__).resolve().parent
 BASE = {"hawkmoth": (26.3, 121.0), "dronefly": (164.0, 112.123)}   # n (Hz), Phi (deg)

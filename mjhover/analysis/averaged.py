@@ -1,0 +1,268 @@
+"""The classical averaged model of hover stability (docs/equations.md#3-the-averaged-model).
+
+(a) Sun's procedure: the body is held fixed at the hover reference with the body-fixed trim
+kinematics and given a small constant extra velocity u, w or pitch rate q, one at a time; the
+cycle-mean aerodynamic force and moment give central-difference derivatives in Sun's
+non-dimensional convention (x forward, z down, pitch nose-up; X+ = X / (0.5 rho U^2 S_t),
+M+ = M / (0.5 rho U^2 S_t c), u+ = u / U, q+ = q T, with S_t the area of both wings). The
+system matrix :func:`system_matrix` then gives eigenvalues per wingbeat.
+
+(b) The cycle average of the Floquet system matrix A(t) along the periodic orbit of the free
+body: the Jacobian of the non-dimensional vector field d(u+, w+, q+, theta)/dt+ at the orbit,
+averaged over one period.
+
+m+ uses the total mass; Iy is the pitch inertia of the whole insect (body and wings, the
+wings' part averaged over the stroke) about the centre of mass of the body without its wings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mjhover.analysis.orbit import OrbitResult
+from mjhover.analysis.trim import cycle_mean
+from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
+from mjhover.insect.bodystate import LONGITUDINAL, reference_velocity, state_scales
+from mjhover.insect.kinematics import SIDES, WingKinematics, joint_state
+from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.simulator import Simulator
+
+DERIVATIVE_NAMES = ("Xu", "Xw", "Xq", "Zu", "Zw", "Zq", "Mu", "Mw", "Mq")
+
+
+def system_matrix(derivatives: dict[str, float], m_plus: float, Iy_plus: float,
+                  g_plus: float) -> np.ndarray:
+    """Sun's averaged-model matrix for x = [u+, w+, q+, theta] (time in wingbeats).
+
+    ``derivatives`` holds Xu, Xw, Xq, Zu, Zw, Zq, Mu, Mw, Mq (non-dimensional, e.g. published
+    CFD values); its eigenvalues are exponents per wingbeat.
+    """
+    missing = [k for k in DERIVATIVE_NAMES if k not in derivatives]
+    if missing:
+        raise ValueError(f"derivatives: missing {', '.join(missing)}")
+    d = derivatives
+    return np.array([
+        [d["Xu"] / m_plus, d["Xw"] / m_plus, d["Xq"] / m_plus, -g_plus],
+        [d["Zu"] / m_plus, d["Zw"] / m_plus, d["Zq"] / m_plus, 0.0],
+        [d["Mu"] / Iy_plus, d["Mw"] / Iy_plus, d["Mq"] / Iy_plus, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ])
+
+
+@dataclass(frozen=True)
+class ReferenceScales:
+    """Sun's reference quantities (simulation units) and the non-dimensional parameters."""
+
+    U: float                 # mm/ms
+    T: float                 # ms
+    chord: float             # mm
+    force: float             # 0.5 rho U^2 S_t, mN
+    m_plus: float
+    Iy_plus: float
+    g_plus: float
+    Iy_body: float           # mg mm^2, body alone about its CoM
+    Iy_insect: float         # mg mm^2, body + stroke-averaged wings about the body CoM
+
+
+def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, float]:
+    """(body alone, body + stroke-averaged wings) pitch inertia about the body CoM."""
+    m, d = sim.model, mujoco.MjData(sim.model)
+    sim.set_kinematics(kinematics, data=d)
+    body = sim.handler.indices.body_id
+    y_axis = np.array([0.0, 1.0, 0.0])
+
+    def inertia_about_centre(b: int) -> float:
+        rot = d.ximat[b].reshape(3, 3)
+        own = y_axis @ rot @ np.diag(m.body_inertia[b]) @ rot.T @ y_axis
+        arm = d.xipos[b] - d.xpos[body]
+        return own + m.body_mass[b] * (arm[0] ** 2 + arm[2] ** 2)
+
+    n = sim.steps_per_wingbeat
+    total = 0.0
+    for k in range(n):
+        sim.place_wings(k * sim.period / n, data=d)
+        mujoco.mj_kinematics(m, d)
+        total += sum(inertia_about_centre(sim.handler.indices.wing_id[s]) for s in SIDES)
+    mujoco.mj_kinematics(m, d)
+    body_only = inertia_about_centre(body)
+    return body_only, body_only + total / n
+
+
+def reference_scales(sim: Simulator, kinematics: WingKinematics) -> ReferenceScales:
+    """Sun's reference quantities of an insect flying ``kinematics`` (see ReferenceScales)."""
+    spec = sim.spec
+    U, T, c = reference_velocity(spec), sim.period, spec.wing.mean_chord_mm
+    rho = spec.aero.air_density_kg_m3 * KG_PER_M3_TO_MG_PER_MM3
+    s_t = 2 * spec.wing.length_mm * c
+    force = 0.5 * rho * U**2 * s_t
+    iy_body, iy_insect = pitch_inertia(sim, kinematics)
+    g = spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2
+    return ReferenceScales(
+        U=U, T=T, chord=c, force=force,
+        m_plus=spec.body.mass_mg / (0.5 * rho * U * s_t * T),
+        Iy_plus=iy_insect / (0.5 * rho * U**2 * s_t * c * T**2),
+        g_plus=g * T / U, Iy_body=iy_body, Iy_insect=iy_insect)
+
+
+def nondim_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                 velocity: dict[str, float]) -> np.ndarray:
+    """Cycle-mean (X+, Z+, M+) on the held body (Sun's axes: z down, pitch nose-up)."""
+    mean = cycle_mean(sim, kinematics, velocity)
+    pitch = -mean.aero_moment[1]
+    return np.array([mean.aero_force[0], -mean.aero_force[2], pitch / scales.chord]) / (
+        scales.force)
+
+
+def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                   velocities: list[dict[str, float]]) -> list[np.ndarray]:
+    """Cycle-mean (X+, Z+, M+) of the wings' inertia and of gravity on the held body, for
+    each of ``velocities``.
+
+    At each of the N phases the body is held at the reference with the constant velocity
+    while the wings follow their kinematics exactly (angles, rates and accelerations);
+    ``mj_inverse`` without the air loads gives the generalized force that holds the body,
+    whose opposite is the load of the wings' inertia and of the weights.
+    """
+    m, d = sim.model, mujoco.MjData(sim.model)
+    sim.set_kinematics(kinematics, data=d)
+    ix = sim.handler.indices
+    n = sim.steps_per_wingbeat
+    body_qvel = []   # the held body's joint velocities, one row per velocity (qpos stays 0)
+    for velocity in velocities:
+        sim.set_body_state(velocity, d)
+        body_qvel.append(d.qvel[:3].copy())
+    totals = np.zeros((len(velocities), 3))
+    for k in range(n):
+        t = k * sim.period / n
+        sim.place_wings(t, data=d)
+        d.qacc[:] = 0.0
+        for side in SIDES:
+            d.qacc[ix.wing_dof[side]] = joint_state(d.userdata, side, t, sim.period)[2]
+        d.time = t
+        for i, qvel in enumerate(body_qvel):
+            d.qvel[:3] = qvel           # the body's joints only: the wings stay put
+            mujoco.mj_inverse(m, d)   # no callbacks installed: no air loads
+            totals[i] += d.qfrc_inverse[:3]
+    # planar joints: world x, world z, pitch about -y (nose-up); the load is -(holding force)
+    return [np.array([-x, z, -pitch / scales.chord]) / (n * scales.force)
+            for x, z, pitch in totals]
+
+
+def _central_differences(loads, scales: ReferenceScales, delta: float) -> dict[str, float]:
+    """Derivatives w.r.t. u+, w+ and q+ of ``loads(velocities) -> [(X+, Z+, M+), ...]``."""
+    unit = {"u": scales.U, "w": scales.U, "q": 1 / scales.T}
+    names = ("u", "w", "q")
+    velocities = [{var: sign * delta * unit[var]} for var in names for sign in (1, -1)]
+    values = loads(velocities)
+    out = {}
+    for i, var in enumerate(names):
+        deriv = (values[2 * i] - values[2 * i + 1]) / (2 * delta)
+        for load, value in zip("XZM", deriv, strict=True):
+            out[f"{load}{var}"] = float(value)
+    return {k: out[k] for k in DERIVATIVE_NAMES}
+
+
+def _air_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales):
+    return lambda velocities: [nondim_loads(sim, kinematics, scales, v) for v in velocities]
+
+
+#: The inertial loads are quadratic in the body's velocity (the bias forces of rigid bodies),
+#: so their central difference is exact at any step: a step of 1 (u = U, q = 1/T) keeps
+#: rounding far below the aerodynamic derivatives' (docs/equations.md#35-the-derivative-budget).
+INERTIAL_DELTA = 1.0
+
+
+def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                    delta: float = 1e-4) -> dict[str, float]:
+    """Central-difference derivatives of the cycle-mean loads on the held body w.r.t. u+, w+
+    and q+: the air loads (step ``delta``) plus the wings' inertia and gravity
+    (:func:`inertial_loads`, whose derivatives vanish: see :func:`derivative_budget`)."""
+    if sim.body_joints != "planar":
+        raise ValueError("Sun's derivatives use the planar (longitudinal) model")
+    air = _central_differences(_air_loads(sim, kinematics, scales), scales, delta)
+    inertia = _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
+                                   scales, INERTIAL_DELTA)
+    return {k: air[k] + inertia[k] for k in DERIVATIVE_NAMES}
+
+
+#: The quasi-steady ingredients of the air loads, each alone: the spec values that switch the
+#: others off (aero.py: the terms add, so the parts sum to the whole).
+AIR_INGREDIENTS = {
+    "translational": {"aero.rotational_force": False, "aero.added_mass": "none"},
+    "rotational": {"aero.lift_scale": 0.0, "aero.drag_scale": 0.0, "aero.added_mass": "none"},
+    "added_mass": {"aero.lift_scale": 0.0, "aero.drag_scale": 0.0,
+                   "aero.rotational_force": False},
+}
+BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity")
+
+
+def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                      delta: float = 1e-4) -> dict[str, dict[str, float]]:
+    """Each of the nine derivatives of :func:`sun_derivatives`, split by the ingredient
+    that makes it: translational lift and drag, rotational force, added mass (each computed
+    alone, on the same kinematics and scales), and the wings' inertia and gravity.
+
+    Returns ``{ingredient: {"Xu": ..., ...}}``; the ingredients sum to the derivatives
+    (to rounding). Two ingredients vanish, and the budget measures how closely: the
+    reference model's added mass does not depend on the body's velocity at all, and the
+    wings' inertia and gravity have no cycle-mean derivative (Galilean invariance for u and
+    w; for q, the Coriolis pitch moment is the time derivative of a periodic quantity), see
+    docs/equations.md#35-the-derivative-budget.
+    """
+    out = {}
+    for ingredient, switches in AIR_INGREDIENTS.items():
+        part = Simulator(sim.spec.with_values(switches), "planar", backend=sim.backend)
+        try:
+            out[ingredient] = _central_differences(_air_loads(part, kinematics, scales),
+                                                   scales, delta)
+        finally:
+            part.close()
+    out["wing_inertia_and_gravity"] = _central_differences(
+        lambda v: inertial_loads(sim, kinematics, scales, v), scales, INERTIAL_DELTA)
+    return out
+
+
+def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
+                  scales: np.ndarray) -> np.ndarray:
+    """Non-dimensional d(u+, w+, q+, theta)/dt+ of the planar body at ``state``, with the
+    wings and the time as ``d`` has them (the callbacks installed by the caller); ``scales``:
+    ``state_scales`` of the longitudinal state."""
+    sim.set_body_state(state, d)
+    mujoco.mj_forward(sim.model, d)
+    th, q = d.qpos[2], d.qvel[2]
+    vx, vz = d.qvel[0], d.qvel[1]
+    ax, az = d.qacc[0], d.qacc[1]
+    c, s = np.cos(th), np.sin(th)
+    u, w = vx * c + vz * s, vx * s - vz * c   # bodystate.body_state's u and w
+    rates = np.array([ax * c + az * s - q * w, ax * s - az * c + q * u, d.qacc[2], q])
+    return rates * sim.period / scales
+
+
+def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
+    """Cycle average of the Floquet system matrix A(t) along the orbit (per wingbeat)."""
+    sim = orbit.sim
+    if sim.body_joints != "planar":
+        raise ValueError("the averaged A(t) is computed on the planar model")
+    d = mujoco.MjData(sim.model)
+    sim.set_kinematics(orbit.kinematics, data=d)
+    names = orbit.period_run.names
+    scales = state_scales(sim.spec, LONGITUDINAL)
+    n = sim.steps_per_wingbeat
+    total = np.zeros((4, 4))
+    with REGISTRY.installed():
+        for k in range(n):
+            base = dict(zip(names, orbit.period_run.samples[k], strict=True))
+            t = k * sim.period / n
+            sim.place_wings(t, data=d)   # once per phase: the body's state moves the body only
+            d.time = t
+            for j, var in enumerate(LONGITUDINAL):
+                hi, lo = dict(base), dict(base)
+                hi[var] += eps * scales[j]
+                lo[var] -= eps * scales[j]
+                total[:, j] += (_vector_field(sim, d, hi, scales)
+                                - _vector_field(sim, d, lo, scales)) / (2 * eps)
+    return total / n
+

@@ -1,0 +1,165 @@
+"""The monodromy matrix of a hover orbit, by two independent routes.
+
+:func:`finite_difference_monodromy`: central differences of the period map (non-dimensional
+reduced + position coordinates, columns flown as one batch).
+
+:func:`product_monodromy`: the second, independent route
+(docs/checks.md#23-two-routes-to-the-monodromy): the
+product of the Jacobians of every timestep, in the body's generalized coordinates (tangent
+space for a free joint's quaternion), mapped to the non-dimensional reduced coordinates at
+phase 0. ``mjd_transitionFD`` would give these Jacobians but rejects the RK4 integrator the
+simulator uses; the same central differences of ``mj_step`` are taken here instead (on an
+Euler copy of a model the two agree, see the tests). Only the body block is needed: the wing
+drive makes the wing state independent of the body state, so the body block of the product
+is the product of the body blocks.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from mjhover.analysis.orbit import OrbitResult
+from mjhover.analysis.periods import STATE, PeriodMap, threads
+from mjhover.numerics.floquet import monodromy_matrix
+from mjhover.physics.callbacks import REGISTRY
+
+
+def finite_difference_monodromy(orbit: OrbitResult, eps: float,
+                                names: tuple[str, ...] | None = None) -> np.ndarray:
+    """Monodromy by central differences of the period map (step ``eps``, non-dimensional)."""
+    pm = PeriodMap(orbit.sim, orbit.kinematics, orbit.state, names)
+    return monodromy_matrix(pm, pm.x0, eps, batch_map=pm.batch)
+
+
+def _perturbed(m, qpos: np.ndarray, qvel: np.ndarray, j: int, h: float, nb: int,
+               body_dofs: np.ndarray):
+    qp, qv = qpos.copy(), qvel.copy()
+    if j < nb:
+        dq = np.zeros(m.nv)
+        dq[body_dofs[j]] = h
+        mujoco.mj_integratePos(m, qp, dq, 1.0)
+    else:
+        qv[body_dofs[j - nb]] += h
+    return qp, qv
+
+
+def _body_vector(m, qpos0: np.ndarray, qpos: np.ndarray, qvel: np.ndarray,
+                 body_dofs: np.ndarray) -> np.ndarray:
+    """Body generalized state as a tangent vector relative to ``qpos0``."""
+    dq = np.zeros(m.nv)
+    mujoco.mj_differentiatePos(m, dq, 1.0, qpos0, qpos)
+    return np.concatenate([dq[body_dofs], qvel[body_dofs]])
+
+
+def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:
+    """Central-difference Jacobian of one ``mj_step`` w.r.t. the body state at ``d``."""
+    m = sim.model
+    body = sim.handler.indices.body_dofs
+    nb = len(body)
+    qpos, qvel, time = d.qpos.copy(), d.qvel.copy(), d.time
+    scratch = mujoco.MjData(m)
+    scratch.userdata[:] = d.userdata
+    ref = None
+    cols = []
+    with REGISTRY.installed():
+        for j in range(2 * nb):
+            pair = []
+            for sign in (1.0, -1.0):
+                qp, qv = _perturbed(m, qpos, qvel, j, sign * h, nb, body)
+                scratch.qpos[:], scratch.qvel[:], scratch.time = qp, qv, time
+                mujoco.mj_step(m, scratch)
+                if ref is None:
+                    ref = scratch.qpos.copy()
+                pair.append(_body_vector(m, ref, scratch.qpos, scratch.qvel, body))
+            cols.append((pair[0] - pair[1]) / (2 * h))
+    return np.array(cols).T
+
+
+def product_monodromy(orbit: OrbitResult, h: float = 1e-7) -> np.ndarray:
+    """Monodromy (reduced + position coordinates, non-dimensional) from one-step Jacobians."""
+    sim = orbit.sim
+    m = sim.model
+    nb = len(sim.handler.indices.body_dofs)
+    d = mujoco.MjData(m)
+    sim.set_kinematics(orbit.kinematics, data=d)
+    sim.reset(orbit.state, time=0.0, data=d)
+    qpos0, qvel0 = d.qpos.copy(), d.qvel.copy()
+    if REGISTRY.dispatches_natively():
+        jacobians = _batched_step_jacobians(sim, d, h)
+    else:
+        jacobians = []
+        for _ in range(sim.steps_per_wingbeat):
+            jacobians.append(step_jacobian(sim, d, h))
+            sim.step(data=d)
+    product = np.eye(2 * nb)
+    for jac in jacobians:
+        product = jac @ product
+    G = _reduced_jacobian(orbit, qpos0, qvel0)
+    return G @ product @ np.linalg.inv(G)
+
+
+def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]:
+    """Every one-step Jacobian of a period in two threaded rollouts: the nominal period,
+    then one step from each perturbed state along it."""
+    m = sim.model
+    body = sim.handler.indices.body_dofs
+    nb = len(body)
+    n = sim.steps_per_wingbeat
+    spec = STATE
+    x0 = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, x0, spec)
+    control = d.userdata.copy()[None, None, :]
+    workers = sim.rollout_workers(threads())
+    with REGISTRY.installed():
+        nominal, _ = rollout.rollout(m, workers, x0[None], control, nstep=n,
+                                     control_spec=mujoco.mjtState.mjSTATE_USERDATA)
+    path = np.vstack([x0[None], nominal[0, :-1]])        # state at the start of each step
+    scratch = mujoco.MjData(m)
+    probes = np.zeros((n, 2 * nb, 2, path.shape[1]))
+    for k in range(n):
+        mujoco.mj_setState(m, scratch, path[k], spec)
+        qpos, qvel = scratch.qpos.copy(), scratch.qvel.copy()
+        for j in range(2 * nb):
+            for i, sign in enumerate((1.0, -1.0)):
+                scratch.qpos[:], scratch.qvel[:] = _perturbed(m, qpos, qvel, j, sign * h, nb,
+                                                              body)
+                mujoco.mj_getState(m, scratch, probes[k, j, i], spec)
+    with REGISTRY.installed():
+        after, _ = rollout.rollout(m, workers, probes.reshape(-1, path.shape[1]), control,
+                                   nstep=1, control_spec=mujoco.mjtState.mjSTATE_USERDATA)
+    after = after.reshape(n, 2 * nb, 2, -1)
+    out = []
+    for k in range(n):
+        mujoco.mj_setState(m, scratch, after[k, 0, 0], spec)
+        ref = scratch.qpos.copy()
+        cols = []
+        for j in range(2 * nb):
+            pair = []
+            for i in range(2):
+                mujoco.mj_setState(m, scratch, after[k, j, i], spec)
+                pair.append(_body_vector(m, ref, scratch.qpos, scratch.qvel, body))
+            cols.append((pair[0] - pair[1]) / (2 * h))
+        out.append(np.array(cols).T)
+    return out
+
+
+def _reduced_jacobian(orbit: OrbitResult, qpos0: np.ndarray, qvel0: np.ndarray,
+                      h: float = 1e-7) -> np.ndarray:
+    """d(non-dimensional reduced + position state) / d(body tangent state) at phase 0."""
+    sim = orbit.sim
+    m = sim.model
+    body = sim.handler.indices.body_dofs
+    nb = len(body)
+    pm = PeriodMap(orbit.sim, orbit.kinematics, orbit.state)
+    d = mujoco.MjData(m)
+    cols = []
+    for j in range(2 * nb):
+        pair = []
+        for sign in (1.0, -1.0):
+            d.qpos[:], d.qvel[:] = _perturbed(m, qpos0, qvel0, j, sign * h, nb, body)
+            state = sim.body_state(d)
+            pair.append(pm.nondim(state))
+        cols.append((pair[0] - pair[1]) / (2 * h))
+    return np.array(cols).T

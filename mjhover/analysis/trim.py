@@ -1,0 +1,251 @@
+"""Hover trim with the body held fixed at the reference attitude.
+
+See docs/equations.md#41-body-fixed-trim.
+
+The body is held at the reference attitude, optionally with a constant velocity (u, w, q) as
+in Sun's derivative procedure, while the wings follow the prescribed kinematics. At
+``steps_per_wingbeat`` uniform phases the wing joints are set to the analytic kinematics
+(exact rates), MuJoCo computes positions and velocities, and the aerodynamic wrench is taken
+from the same maths the passive callback applies. The cycle mean is the average over those
+phases (a trapezoidal rule, spectrally accurate for periodic integrands).
+
+Trim solves for (alpha_d, alpha_u, phi_bar) so that the mean aerodynamic vertical force equals
+the weight, and the mean horizontal force and the mean pitch moment about the body's centre
+of mass (the wings' weight included; their mean inertial moment vanishes for periodic
+motion) are zero. Residuals are non-dimensional: forces over the weight W, the moment over
+W times the mean chord.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from scipy import optimize
+
+from mjhover.core.errors import ConvergenceError, require_positive
+from mjhover.insect.kinematics import SIDES, WingKinematics, spec_kinematics
+from mjhover.physics import native
+from mjhover.physics.simulator import Simulator
+from mjhover.spec import InsectSpec
+
+TRIM_TOLERANCE = 1e-10
+
+
+@dataclass(frozen=True)
+class CycleMean:
+    """Cycle-mean loads on the held body, body axes at the reference attitude (MuJoCo axes:
+    x forward, y left, z up). ``aero_*``: aerodynamic force (mN) and moment about the body
+    CoM (mN mm); ``wing_weight_moment``: mean moment of the wings' weight about the CoM."""
+
+    aero_force: np.ndarray
+    aero_moment: np.ndarray
+    wing_weight_moment: np.ndarray
+    per_wing_force: dict[str, np.ndarray]
+
+    @property
+    def pitch_moment(self) -> float:
+        """Nose-up moment (about -y), aero plus wing weight, mN mm."""
+        return float(-(self.aero_moment[1] + self.wing_weight_moment[1]))
+
+
+def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinematics],
+               body_velocity: dict[str, float] | None = None) -> CycleMean:
+    """Cycle-mean wrench on the body held at the reference with constant ``body_velocity``.
+
+    Works on a scratch MjData: the simulator's own state is left as it was.
+    """
+    d = mujoco.MjData(sim.model)
+    if isinstance(kinematics, WingKinematics):
+        sim.set_kinematics(kinematics, data=d)
+    else:
+        sim.set_kinematics(kinematics["left"], kinematics["right"], data=d)
+    sim.set_body_state(body_velocity or {}, d)
+    n = sim.steps_per_wingbeat
+    if sim.handler.native:
+        out = native.cycle_mean(sim.model, d, n)
+        return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],
+                         wing_weight_moment=out[6:9],
+                         per_wing_force={"left": out[9:12], "right": out[12:15]})
+    return _numpy_cycle_mean(sim, d, n)
+
+
+def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> CycleMean:
+    """The numpy reference of the compiled cycle mean (same phases, same sums)."""
+    force = np.zeros(3)
+    moment = np.zeros(3)
+    weight_moment = np.zeros(3)
+    per_wing = {s: np.zeros(3) for s in SIDES}
+    g = sim.model.opt.gravity
+    body = sim.handler.indices.body_id
+    for k in range(n):
+        t = k * sim.period / n
+        d.time = t
+        sim.place_wings(t, data=d)
+        wrenches = sim.aero_wrenches(d)
+        for side, wr in wrenches.items():
+            force += wr.force
+            moment += wr.moment
+            per_wing[side] += wr.force
+            wid = sim.handler.indices.wing_id[side]
+            arm = d.xipos[wid] - d.xpos[body]
+            weight_moment += np.cross(arm, sim.model.body_mass[wid] * g)
+    return CycleMean(aero_force=force / n, aero_moment=moment / n,
+                     wing_weight_moment=weight_moment / n,
+                     per_wing_force={s: f / n for s, f in per_wing.items()})
+
+
+@dataclass(frozen=True)
+class TrimResult:
+    """Outcome of :func:`trim`, in scipy's result shape (angles in rad).
+
+    ``success`` says whether the residual is finite and below the tolerance with physical
+    angles of attack; ``nfev`` counts residual evaluations; ``history`` holds max |residual|
+    per evaluation. :meth:`to_dict` gives the JSON form (whose ``"iterations"`` key carries
+    ``nfev``, as it always has).
+    """
+
+    success: bool
+    nfev: int
+    kinematics: WingKinematics
+    residual: dict[str, float]
+    frequency_hz: float
+    message: str = ""
+    history: list[float] = field(default_factory=list)
+
+    @property
+    def max_residual(self) -> float:
+        return max(abs(v) for v in self.residual.values())
+
+    def to_dict(self) -> dict:
+        k = self.kinematics
+        return {
+            "converged": self.success,
+            "iterations": self.nfev,
+            "message": self.message,
+            "kinematics": {
+                "stroke_amplitude_deg": np.degrees(k.stroke_amplitude),
+                "mean_stroke_angle_deg": np.degrees(k.mean_stroke),
+                "alpha_down_deg": np.degrees(k.alpha_down),
+                "alpha_up_deg": np.degrees(k.alpha_up),
+                "rotation_fraction": k.rotation_fraction,
+                "rotation_timing": k.rotation_timing,
+                "frequency_hz": self.frequency_hz,
+            },
+            "residual": dict(self.residual),
+            "residual_history": list(self.history),
+        }
+
+
+def trim_residual(sim: Simulator, kinematics: WingKinematics) -> dict[str, float]:
+    """Non-dimensional trim residuals of the body-fixed cycle mean (not finite where the
+    weight is zero or overflows: :func:`trim` then reports no convergence)."""
+    mean = cycle_mean(sim, kinematics)
+    weight = np.float64(sim.weight)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return {
+            "vertical_force_over_weight": float(mean.aero_force[2] / weight - 1.0),
+            "horizontal_force_over_weight": float(mean.aero_force[0] / weight),
+            "pitch_moment_over_weight_chord": float(
+                mean.pitch_moment / (weight * sim.spec.wing.mean_chord_mm)),
+        }
+
+
+def body_fixed_trim(spec_or_sim: InsectSpec | Simulator, initial: WingKinematics | None = None,
+         tolerance: float = TRIM_TOLERANCE, raise_on_failure: bool = True) -> TrimResult:
+    """Solve the body-fixed hover trim for alpha_d, alpha_u and phi_bar.
+
+    Raises :class:`ConvergenceError` (with the residual) if the solver fails or the residual
+    stays above ``tolerance``, unless ``raise_on_failure`` is False.
+    """
+    tolerance = require_positive("tolerance", tolerance)
+    sim = spec_or_sim if isinstance(spec_or_sim, Simulator) else Simulator(spec_or_sim)
+    base = initial or spec_kinematics(sim.spec)
+    history: list[float] = []
+
+    def kin(x: np.ndarray) -> WingKinematics:
+        return base.with_changes(alpha_down=x[0], alpha_up=x[1], mean_stroke=x[2])
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        res = np.array(list(trim_residual(sim, kin(x)).values()))
+        history.append(float(np.max(np.abs(res))))
+        return res
+
+    x0 = np.array([base.alpha_down, base.alpha_up, base.mean_stroke])
+    sol = optimize.root(fun, x0, method="hybr", options={"xtol": 1e-13})
+    final = kin(sol.x)
+    residual = trim_residual(sim, final)
+    worst = max(abs(v) for v in residual.values())
+    physical = 0 < final.alpha_down < np.pi / 2 and 0 < final.alpha_up < np.pi / 2
+    ok = bool(np.isfinite(worst) and worst < tolerance and physical)
+    if ok:
+        message = "converged"
+    elif not np.isfinite(worst):
+        message = "trim did not converge: the residual is not finite"
+    elif worst >= tolerance:
+        message = f"trim did not converge: {trim_guidance(residual, final)}"
+    else:
+        message = ("trim did not converge: it needs angles of attack outside (0, 90) deg "
+                   f"(alpha_d {np.degrees(final.alpha_down):.1f}, alpha_u "
+                   f"{np.degrees(final.alpha_up):.1f} deg); the wings make far more lift than "
+                   "the weight: lower the stroke amplitude or the frequency")
+    result = TrimResult(success=ok, nfev=int(sol.nfev), kinematics=final,
+                        residual=residual, frequency_hz=sim.spec.kinematics.frequency_hz,
+                        message=message, history=history)
+    if not ok and raise_on_failure:
+        raise ConvergenceError(f"{sim.spec.name}: body-fixed {message} ({sol.nfev} evaluations)",
+                               worst, result)
+    return result
+
+
+def trim_guidance(residual: dict[str, float], kinematics: WingKinematics) -> str:
+    """What is out of balance at the trim's last point, and what to change."""
+    vertical = residual["vertical_force_over_weight"]
+    where = (f"at alpha_d {np.degrees(kinematics.alpha_down):.1f}, alpha_u "
+             f"{np.degrees(kinematics.alpha_up):.1f}, phi_bar "
+             f"{np.degrees(kinematics.mean_stroke):.1f} deg")
+    if abs(vertical) >= max(abs(residual["horizontal_force_over_weight"]),
+                            abs(residual["pitch_moment_over_weight_chord"])):
+        if vertical < 0:
+            return (f"the mean vertical force is {-vertical:.0%} short of the weight {where}; "
+                    "raise the stroke amplitude, the wingbeat frequency or the wing area, or "
+                    "lower the mass")
+        return (f"the mean vertical force exceeds the weight by {vertical:.0%} {where}; lower "
+                "the stroke amplitude or the wingbeat frequency")
+    if abs(residual["pitch_moment_over_weight_chord"]) >= abs(
+            residual["horizontal_force_over_weight"]):
+        return (f"the mean pitch moment stays at "
+                f"{residual['pitch_moment_over_weight_chord']:+.3f} weight x chord {where}; "
+                "move the wing roots (body.wing_root_offset_body_lengths) nearer the centre "
+                "of mass, or change the body angle")
+    return (f"the mean horizontal force stays at "
+            f"{residual['horizontal_force_over_weight']:+.1%} of the weight {where}; check "
+            "the stroke plane and body angles")
+
+
+def resolve_stroke_amplitude(spec: InsectSpec, min_deg: float = 107.0,
+                             max_alpha_deg: float = 40.0, tol_deg: float = 1e-3) -> float:
+    """Smallest stroke amplitude >= ``min_deg`` whose body-fixed trim has
+    max(alpha_d, alpha_u) <= ``max_alpha_deg`` (the dronefly rule,
+    docs/reference-model.md#8-dronefly-stroke-amplitude)."""
+
+    def excess(amplitude_deg: float) -> float:
+        s = spec.with_values({"kinematics.stroke_amplitude_deg": amplitude_deg})
+        result = body_fixed_trim(s, raise_on_failure=False)
+        if not result.success:      # cannot lift the weight at all: far too small
+            return 90.0
+        k = result.kinematics
+        return float(np.degrees(max(k.alpha_down, k.alpha_up)) - max_alpha_deg)
+
+    if excess(min_deg) <= 0:
+        return min_deg
+    upper = min(180.0, min_deg + 10.0)
+    while excess(upper) > 0:
+        if upper >= 180.0:
+            raise ConvergenceError(
+                f"{spec.name}: no stroke amplitude in [{min_deg:g}, 180] deg trims with "
+                f"max(alpha_d, alpha_u) <= {max_alpha_deg:g} deg; at 180 deg the excess over "
+                f"{max_alpha_deg:g} deg is the residual", excess(upper))
+        upper = min(180.0, upper + 10.0)
+    return float(optimize.brentq(excess, min_deg, upper, xtol=tol_deg))

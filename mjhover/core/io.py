@@ -1,0 +1,184 @@
+"""Files and JSON: atomic writes and the JSON encoding of results (the core layer).
+
+Every file mjhover writes goes through :func:`atomic_write`: the content is written to a
+temporary file in the target's folder and renamed over the target, so a reader never sees a
+half-written file and an interrupted write leaves the old file (or none) in place.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjhover.core.errors import SpecError
+
+NAME_MAX = 255     # bytes in one file name (Linux, macOS)
+PATH_MAX = 4096    # bytes in a whole path
+
+
+def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
+    """Write through a temporary file in the same folder, then rename over ``path``."""
+    with atomic_path(path) as tmp:
+        write(tmp)
+    return Path(path)
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """The temporary file of :func:`atomic_write`, for writers that fill it over a while (a
+    video, frame by frame): renamed over ``path`` when the block ends, removed if it raises."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # the temporary keeps the suffix: writers such as imageio pick the format from it
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
+                               dir=path.parent)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        os.chmod(tmp, 0o666 & ~umask)   # mkstemp's 0600 would leak into the result
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def safe_file_stem(name: str) -> str:
+    """A name fit to start a file name: letters, digits, '_', '-' and '.' kept, anything else
+    (a path separator, say) replaced by '_', no leading dot."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", name).lstrip(".")
+    return stem[:100] or "insect"
+
+
+def check_output_file(option: str, path: str | Path, suffixes: tuple[str, ...] = (),
+                      inputs: tuple[Path, ...] = ()) -> Path:
+    """Check, before any work, that ``path`` can be written as a file; return it.
+
+    Raises :class:`~mjhover.core.errors.SpecError` naming ``option`` when the suffix is not one of
+    ``suffixes``, the path is a directory, a parent is not a directory or not writable, a name
+    is too long, or the path is one of ``inputs``.
+    """
+    text = str(path)
+    if not text or "\0" in text:
+        raise SpecError(f"{option}: {text!r} is not a file name")
+    out = Path(text)
+    shown = _shown(text)
+    _check_name_lengths(option, out)
+    if suffixes and out.suffix not in suffixes:
+        raise SpecError(f"{option}: {_shown(out.name)!r} must end in {' or '.join(suffixes)}")
+    if out.is_dir():
+        raise SpecError(f"{option}: {shown} is a directory; give a file name")
+    _check_writable_folder(option, out.parent, shown)
+    for source in inputs:
+        if (out.exists() and source.exists() and out.samefile(source)) or (
+                out.resolve() == source.resolve()):
+            raise SpecError(f"{option}: {shown} is the input spec file; choose another name")
+    return out
+
+
+def check_output_folder(option: str, path: str | Path) -> Path:
+    """Check, before any work, that ``path`` is or can become a writable folder."""
+    text = str(path)
+    if not text or "\0" in text:
+        raise SpecError(f"{option}: {text!r} is not a folder name")
+    out = Path(text)
+    _check_name_lengths(option, out)
+    if out.exists() and not out.is_dir():
+        raise SpecError(f"{option}: {_shown(text)} exists and is not a folder")
+    _check_writable_folder(option, out, _shown(text))
+    return out
+
+
+def _shown(text: str) -> str:
+    """A path as an error message shows it: long ones shortened in the middle."""
+    return text if len(text) <= 80 else f"{text[:38]}...{text[-38:]}"
+
+
+def _check_writable_folder(option: str, folder: Path, text: str) -> None:
+    """The first existing ancestor of ``folder`` (itself included) is a writable folder."""
+    ancestor = folder if str(folder) else Path(".")
+    while not ancestor.exists():
+        if ancestor.is_symlink():
+            raise SpecError(f"{option}: {text}: {ancestor} is a broken link")
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise SpecError(f"{option}: {text}: {ancestor} is a file, not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise SpecError(f"{option}: {text}: the folder {ancestor} is not writable")
+
+
+def _check_name_lengths(option: str, path: Path) -> None:
+    longest_name = max((len(part.encode()) for part in path.parts), default=0)
+    if longest_name > NAME_MAX:
+        raise SpecError(f"{option}: a name in {_shown(str(path))} is longer than {NAME_MAX} "
+                        "bytes")
+    if len(str(path.absolute()).encode()) > PATH_MAX:
+        raise SpecError(f"{option}: the path is longer than {PATH_MAX} bytes")
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write UTF-8 text atomically."""
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> Path:
+    """Write named arrays as an ``.npz`` file atomically."""
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    return atomic_write(path, write)
+
+
+def write_csv_atomic(path: Path, columns: dict[str, np.ndarray]) -> Path:
+    """Write equal-length columns as CSV (header row of names) atomically."""
+    names = list(columns)
+    table = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
+
+    def write(tmp: Path) -> None:
+        np.savetxt(tmp, table, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+
+    return atomic_write(path, write)
+
+
+def to_jsonable(value: Any) -> Any:
+    """Numpy scalars/arrays and complex numbers to plain JSON types.
+
+    JSON has no NaN or infinity: a non-finite number becomes ``null`` (a failed solver's
+    residual, say; its result says it did not converge).
+    """
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, complex | np.complexfloating):
+        return {"re": to_jsonable(float(value.real)), "im": to_jsonable(float(value.imag))}
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def dumps(value: Any) -> str:
+    """Indented JSON of a result (non-finite numbers as null, see :func:`to_jsonable`)."""
+    return json.dumps(to_jsonable(value), indent=2, allow_nan=False) + "\n"
+
+
+def write_json_atomic(path: Path, value: Any) -> Path:
+    """Write :func:`dumps` of a value atomically."""
+    return write_text_atomic(path, dumps(value))

@@ -1,0 +1,181 @@
+"""A model's wing handler: its aerodynamics (mjcb_passive) and wing drive (mjcb_control).
+
+:func:`attach` is the one way to give an insect model its physics, for the
+:class:`~mjhover.physics.simulator.Simulator` and the dm_control physics alike: it builds the
+:class:`WingHandler`, stamps the model as attached (the mjhover marker,
+:mod:`mjhover.insect.model`),
+enters it in the compiled backend's table when that backend runs, registers the handler with
+the callback :data:`~mjhover.physics.callbacks.REGISTRY`, and ties both entries to the model's
+lifetime (they go when the model is freed, and act on no other model).
+:meth:`WingHandler.detach` removes them at once (``env.close()``).
+
+The numpy path here is the readable reference of the compiled callbacks
+(:mod:`mjhover.physics.native`):
+the strip forces of :mod:`mjhover.physics.aero` on the wing motion MuJoCo computed, and the drive of
+:mod:`mjhover.physics.drive`. Units mm, mg, ms; wrenches in world axes.
+"""
+
+from __future__ import annotations
+
+import os
+import weakref
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mjhover.core.units import period_ms
+from mjhover.insect.kinematics import SIDES, SPAN_SIGN, cross, joint_motion, joint_state
+from mjhover.insect.model import stamp_address
+from mjhover.insect.planform import wing_planform
+from mjhover.physics import native
+from mjhover.physics.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_wrench
+from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.drive import ModelIndices, apply_drive
+from mjhover.spec import InsectSpec
+
+BACKENDS = ("auto", "c", "numpy")
+
+
+@dataclass(frozen=True)
+class WingWrench:
+    """Aerodynamic force (mN) and moment about the body CoM (mN mm) of one wing, world axes."""
+
+    force: np.ndarray
+    moment: np.ndarray
+
+
+class WingHandler:
+    """Aerodynamics and wing drive of one insect model (numpy, or the compiled backend).
+
+    Build it with :func:`attach`. The handler refers to its model weakly: the callback
+    registry keeps handlers, and must not keep their models alive.
+    """
+
+    def __init__(self, model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True):
+        self._model = weakref.ref(model)
+        self.aerodynamics = aerodynamics
+        self.period = period_ms(spec.kinematics.frequency_hz)
+        self.stroke_plane_angle = np.radians(spec.kinematics.stroke_plane_angle_deg)
+        strips = wing_planform(spec)
+        self.aero: dict[str, AeroModel] = {
+            side: aero_model(spec, strips, SPAN_SIGN[side]) for side in SIDES}
+        self.indices = ModelIndices.of(model)
+        self.native = False   # set by attach once the compiled backend has the model
+        self.attached = False   # set by attach, cleared by detach
+        self._native_entry: native.NativeEntry | None = None
+        self._forget: weakref.finalize | None = None
+
+    @property
+    def model(self) -> mujoco.MjModel | None:
+        """The handler's model, or None once it no longer exists."""
+        return self._model()
+
+    @property
+    def backend(self) -> str:
+        return "c" if self.native else "numpy"
+
+    def detach(self) -> None:
+        """Remove the model from the compiled backend's table and the callback registry now,
+        instead of when the model is freed (idempotent; the finalizers then do nothing). The
+        model stays stamped, so stepping it afterwards is refused (NotAttachedError, or
+        mujoco.FatalError from the compiled callbacks)."""
+        if self._native_entry is not None:
+            self._native_entry.release()
+        if self._forget is not None:
+            self._forget()
+        self.attached = False
+
+    # -- aerodynamics -------------------------------------------------------------------
+    def wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
+        """Per-wing aerodynamic wrench for the current state (needs positions and cvel)."""
+        if self.native:
+            out = native.wrenches(m, d)
+            return {s: WingWrench(force=out[i, 0], moment=out[i, 1]) for i, s in enumerate(SIDES)}
+        return self.numpy_wing_wrenches(m, d)
+
+    def numpy_wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
+        """The numpy reference of :meth:`wing_wrenches` (whatever the backend)."""
+        ix = self.indices
+        body_rot = d.xmat[ix.body_id].reshape(3, 3)
+        centre = d.xpos[ix.body_id]
+        out = {}
+        vel = np.zeros(6)
+        for side in SIDES:
+            wid = ix.wing_id[side]
+            rot = d.xmat[wid].reshape(3, 3)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, wid, vel, 0)
+            force, torque = quasi_steady_wrench(self.aero[side], rot, vel[3:], vel[:3])
+            if self.aero[side].added_mass:
+                r_rel, w_rel, wd_rel = joint_motion(
+                    *joint_state(d.userdata, side, d.time, self.period), side,
+                    self.stroke_plane_angle)
+                f_am, t_am = added_mass_wrench(self.aero[side], r_rel, w_rel, wd_rel)
+                force = force + body_rot @ f_am
+                torque = torque + body_rot @ t_am
+            arm = d.xpos[wid] - centre
+            out[side] = WingWrench(force=force, moment=torque + cross(arm, force))
+        return out
+
+    def passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """mjcb_passive: add the aerodynamic wrenches to ``qfrc_passive``."""
+        if self.native:
+            native.passive(m, d)
+            return
+        if not self.aerodynamics:
+            return
+        body = self.indices.body_id
+        for wrench in self.wing_wrenches(m, d).values():
+            mujoco.mj_applyFT(m, d, wrench.force, wrench.moment, d.xpos[body], body,
+                              d.qfrc_passive)
+
+    # -- wing drive ---------------------------------------------------------------------
+    def control(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """mjcb_control: the wing motors' torques (:mod:`mjhover.physics.drive`)."""
+        if self.native:
+            native.control(m, d)
+            return
+        apply_drive(self.indices, m, d, self.period)
+
+
+def attach(model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True,
+           backend: str = "auto") -> WingHandler:
+    """Give an insect model its aerodynamics and wing drive, for as long as the model lives.
+
+    ``backend`` is ``"auto"`` (compiled if built, else numpy with one warning), ``"c"``
+    (RuntimeError if unavailable) or ``"numpy"``. With ``aerodynamics=False`` the passive
+    callback applies no air loads (for conservation checks).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: {backend!r} is not one of {', '.join(BACKENDS)}")
+    handler = WingHandler(model, spec, aerodynamics)
+    address = stamp_address(model)
+    previous = None if address is None else float(model.numeric_data[address])
+    if address is not None:
+        model.numeric_data[address] = new_stamp()   # read by native.register
+    try:
+        handler._native_entry = None if backend == "numpy" else native.register(handler)
+    except BaseException:
+        if address is not None:
+            model.numeric_data[address] = previous
+        raise
+    handler.native = handler._native_entry is not None
+    if backend == "c" and not handler.native:
+        raise RuntimeError(f"compiled backend unavailable: {native.unavailable_reason()}")
+    if backend == "auto" and not handler.native:
+        native.warn_numpy_fallback()
+    REGISTRY.register(model, handler)
+    # on the model, not on a simulator: a caller may keep the model after the simulator
+    handler._forget = weakref.finalize(model, forget_model, id(model), handler)
+    handler.attached = True
+    return handler
+
+
+def new_stamp() -> float:
+    """A fresh attachment stamp: a random nonzero integer below 2**53 (exact as a double)."""
+    return float(int.from_bytes(os.urandom(7), "little") % (2**53 - 1) + 1)
+
+
+def forget_model(model_id: int, handler: WingHandler) -> None:
+    """Remove a model's handler from the callback registry (if it is still this handler)."""
+    REGISTRY.unregister(model_id, handler)

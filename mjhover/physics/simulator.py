@@ -1,0 +1,237 @@
+"""The simulator: an insect's MjModel/MjData, stepped with its wing drive and aerodynamics.
+
+Units mm, mg, ms; see :mod:`mjhover.core.units`. Body states are in Sun's convention
+(:mod:`mjhover.insect.bodystate`). The model gets its physics from
+:func:`mjhover.physics.handler.attach`;
+the simulator resets, settles the wings, schedules kinematics and steps.
+
+**Wing drive.** The wing joints follow the prescribed kinematics whatever the body does
+(:mod:`mjhover.physics.drive`). The wing motion the drive produces is a fixed periodic function of
+time; :meth:`Simulator.reset` starts the wings on that settled motion (the drive flown for 12
+time constants from the analytic state, cached), so that a flight restarted at any wingbeat
+continues as an uninterrupted one (to about 1e-10).
+
+**Integrator.** RK4. MuJoCo's Euler integrator is first order for this coupled system: with
+the wing flipping through about 125 deg in a quarter period it lost about 11 % of the wing
+momentum exchanged during each flip at 500 steps per wingbeat (measured with air and gravity
+off), while RK4 at 200 steps keeps it to about 0.06 % (``tests/physics/test_simulator.py`` bounds
+it). RK4 evaluates the callbacks four times per step at the stage times.
+
+**Kinematic parameters** of both wings live in ``d.userdata`` (layout in
+:mod:`mjhover.insect.kinematics`: old and new parameters and a switch time, for phase-continuous
+changes), so the callbacks are pure functions of ``(m, d)`` and each MjData can fly its own
+kinematics.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import mujoco
+import numpy as np
+
+from mjhover.core.errors import NotAttachedError
+from mjhover.core.units import M_PER_S2_TO_MM_PER_MS2
+from mjhover.insect import bodystate
+from mjhover.insect.kinematics import (
+    SIDES,
+    WingKinematics,
+    joint_state,
+    pack_userdata,
+    spec_kinematics,
+    unpack_userdata,
+)
+from mjhover.insect.model import BodyJoints, model_xml
+from mjhover.physics.callbacks import REGISTRY, compile_xml
+from mjhover.physics.drive import DRIVE_BANDWIDTH_STEPS, SETTLE_BANDWIDTHS
+from mjhover.physics.handler import WingWrench, attach
+from mjhover.spec import InsectSpec
+
+SETTLED_CACHE_SIZE = 1024   # settled wing motions kept per simulator (least recently used go)
+
+
+class Simulator:
+    """One insect in MuJoCo: model, data, wing drive and aerodynamics.
+
+    ``body_joints`` is ``"planar"`` (x, z, pitch) or ``"free"`` (6 DoF); with
+    ``aerodynamics=False`` the passive callback applies no air loads (for conservation
+    checks; :meth:`aero_wrenches` still evaluates them); ``integrator`` other than RK4 is for
+    numerical checks only; ``backend`` is ``"auto"`` (compiled if built, else numpy),
+    ``"c"`` or ``"numpy"``. ``model`` and ``data`` fly an insect model compiled elsewhere
+    (dm_control's physics) instead of compiling one. Kinematic parameters
+    are set with :meth:`set_kinematics`; :meth:`reset` places the body and the wings at a
+    wingbeat phase; :meth:`step` advances with the callbacks installed. :meth:`close` frees
+    the model's slot in the compiled backend's table at once (at most 256 models are attached
+    at a time); a closed simulator refuses to reset or step.
+    """
+
+    def __init__(self, spec: InsectSpec, body_joints: BodyJoints = "planar",
+                 aerodynamics: bool = True, integrator: str = "RK4", backend: str = "auto",
+                 *, model: mujoco.MjModel | None = None, data: mujoco.MjData | None = None):
+        self.spec = spec
+        self.body_joints = body_joints
+        self.model = compile_xml(model_xml(spec, body_joints, integrator)) if model is None \
+            else model
+        self.data = mujoco.MjData(self.model) if data is None else data
+        free = self.model.njnt > 0 and self.model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
+        if free != (body_joints == "free"):
+            raise ValueError(f"body_joints: {body_joints!r} does not match the model, whose "
+                             f"body has {'a free joint' if free else 'planar joints'}")
+        self.handler = attach(self.model, spec, aerodynamics, backend)
+        self.period = self.handler.period
+        self.timestep = float(self.model.opt.timestep)
+        self.steps_per_wingbeat = spec.simulation.steps_per_wingbeat
+        self.backend = self.handler.backend
+        self.weight = self.model.body_subtreemass[self.handler.indices.body_id] * (
+            spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2)
+        self._settled: OrderedDict[tuple[bytes, float, float | None],
+                                   tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._workers: list[mujoco.MjData] = []
+        self.set_kinematics(spec_kinematics(spec))
+
+    # -- lifetime -----------------------------------------------------------------------
+    def close(self) -> None:
+        """Detach the model now (its table slot and callback entry go; idempotent). The
+        model and data stay readable; stepping or resetting is refused afterwards."""
+        self.handler.detach()
+
+    @property
+    def closed(self) -> bool:
+        return not self.handler.attached
+
+    def _check_open(self) -> None:
+        if not self.handler.attached:
+            raise NotAttachedError("this simulator was closed: its model is no longer "
+                                   "attached (create a new one)")
+
+    # -- kinematics ---------------------------------------------------------------------
+    def set_kinematics(self, left: WingKinematics, right: WingKinematics | None = None,
+                       data: mujoco.MjData | None = None) -> None:
+        """Store the wing kinematic parameters (right defaults to the mirror of left), in
+        force at all times (no switch)."""
+        d = self.data if data is None else data
+        d.userdata[:] = pack_userdata((left, left if right is None else right))
+
+    def schedule_kinematics(self, left: WingKinematics, right: WingKinematics | None = None,
+                            t_switch: float | None = None,
+                            data: mujoco.MjData | None = None) -> None:
+        """Switch to new parameters phase-continuously: the wings blend from the parameters in
+        force now to these over one period starting at ``t_switch`` (default: now)."""
+        d = self.data if data is None else data
+        _, current, _ = unpack_userdata(d.userdata)
+        d.userdata[:] = pack_userdata(current, (left, left if right is None else right),
+                                      d.time if t_switch is None else t_switch)
+
+    def kinematics(self, data: mujoco.MjData | None = None) -> dict[str, WingKinematics]:
+        """The kinematic parameters in force after the last switch, by side."""
+        _, new, _ = unpack_userdata((self.data if data is None else data).userdata)
+        return dict(zip(SIDES, new, strict=True))
+
+    def place_wings(self, t: float, data: mujoco.MjData | None = None) -> None:
+        """Put the wing joints exactly on the analytic kinematics (angles and rates) at t (ms)."""
+        d = self.data if data is None else data
+        for side in SIDES:
+            q, qd, _ = joint_state(d.userdata, side, t, self.period)
+            d.qpos[self.handler.indices.wing_qpos[side]] = q
+            d.qvel[self.handler.indices.wing_dof[side]] = qd
+
+    def settle_wings(self, t: float, data: mujoco.MjData | None = None) -> None:
+        """Put the wing joints on the drive's settled periodic motion at time t (ms).
+
+        The drive's motion does not depend on the body, so it is computed once per
+        (kinematics, phase) by flying the drive from the analytic state
+        ``SETTLE_BANDWIDTHS`` time constants earlier; what is left of the start-up transient
+        is below (1 + 12) e^-12 = 8e-5 of the 1.5e-6 rad pattern, about 1e-10 rad.
+        """
+        self._check_open()
+        d = self.data if data is None else data
+        wings = self.handler.indices.wing_dofs
+        qpos_idx = np.concatenate([self.handler.indices.wing_qpos[s] for s in SIDES])
+        phase = round((t / self.period) % 1.0, 12)
+        old, new, t_switch = unpack_userdata(d.userdata)
+        since = None
+        if t - self.period >= t_switch + self.period:     # the blend is long over
+            userdata = pack_userdata(new)
+        elif t <= t_switch:                                # the switch is still to come
+            userdata = pack_userdata(old)
+        else:   # inside a blend the settled motion depends on the time since the switch too
+            userdata = d.userdata.copy()
+            since = round((t - t_switch) / self.period, 12)
+        key = (userdata.tobytes(), phase, since)
+        if key in self._settled:
+            self._settled.move_to_end(key)
+        else:
+            steps = int(SETTLE_BANDWIDTHS * DRIVE_BANDWIDTH_STEPS)
+            scratch = mujoco.MjData(self.model)
+            scratch.userdata[:] = d.userdata
+            scratch.time = t - steps * self.timestep
+            self.place_wings(scratch.time, scratch)
+            with REGISTRY.installed():
+                mujoco.mj_forward(self.model, scratch)
+            self.step(steps, scratch)
+            self._settled[key] = (scratch.qpos[qpos_idx].copy(), scratch.qvel[wings].copy())
+            if len(self._settled) > SETTLED_CACHE_SIZE:
+                self._settled.popitem(last=False)
+        d.qpos[qpos_idx], d.qvel[wings] = self._settled[key]
+
+    # -- body state ---------------------------------------------------------------------
+    def set_body_state(self, state: dict[str, float], data: mujoco.MjData | None = None) -> None:
+        """Set the body from Sun-convention values (missing keys are zero)."""
+        bodystate.set_body_state(self.data if data is None else data, self.body_joints, state)
+
+    def body_state(self, data: mujoco.MjData | None = None) -> dict[str, float]:
+        """The body state in Sun's convention, with positions (mm) and heading."""
+        return bodystate.body_state(self.data if data is None else data, self.body_joints)
+
+    def reset(self, body: dict[str, float] | None = None, time: float = 0.0,
+              data: mujoco.MjData | None = None) -> None:
+        """Body at the given state (default: reference attitude at rest), wings on the drive's
+        settled motion at ``time`` (ms), then ``mj_forward``."""
+        self._check_open()
+        d = self.data if data is None else data
+        kin = d.userdata.copy()
+        mujoco.mj_resetData(self.model, d)
+        d.userdata[:] = kin
+        d.time = time
+        self.set_body_state(body or {}, d)
+        self.settle_wings(time, d)
+        with REGISTRY.installed():
+            mujoco.mj_forward(self.model, d)
+
+    def step(self, n: int = 1, data: mujoco.MjData | None = None) -> None:
+        """Advance ``n`` timesteps with the aerodynamics and the wing drive."""
+        self._check_open()
+        d = self.data if data is None else data
+        with REGISTRY.installed():
+            for _ in range(n):
+                mujoco.mj_step(self.model, d)
+
+    def rollout_workers(self, n: int) -> list[mujoco.MjData]:
+        """``n`` scratch MjData for threaded ``mujoco.rollout`` calls (kept between calls)."""
+        while len(self._workers) < n:
+            self._workers.append(mujoco.MjData(self.model))
+        return self._workers[:n]
+
+    # -- forces -------------------------------------------------------------------------
+    def aero_wrenches(self, data: mujoco.MjData | None = None) -> dict[str, WingWrench]:
+        """Per-wing aerodynamic wrench at the current state, without stepping.
+
+        Runs MuJoCo's position and velocity stages (no callbacks) and evaluates the same maths
+        the passive callback applies.
+        """
+        d = self.data if data is None else data
+        m = self.model
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        return self.handler.wing_wrenches(m, d)
+
+    def wing_angles(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """(stroke, deviation, pitch) of left then right wing, rad."""
+        d = self.data if data is None else data
+        return np.concatenate([d.qpos[self.handler.indices.wing_qpos[s]] for s in SIDES])
+
+    def wing_reference(self, t: float, data: mujoco.MjData | None = None) -> np.ndarray:
+        """The analytic (stroke, deviation, pitch) of left then right wing at t (ms), rad."""
+        d = self.data if data is None else data
+        return np.concatenate([joint_state(d.userdata, s, t, self.period)[0] for s in SIDES])

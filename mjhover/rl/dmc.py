@@ -1,0 +1,229 @@
+"""dm_control suite-style hover environments on mjhover's physics.
+
+    env = mjhover.rl.dmc.load("hawkmoth", "hover")     # a dm_env.Environment
+    time_step = env.reset()
+    time_step = env.step(np.zeros(env.action_spec().shape))
+
+As in ``dm_control.suite``: a :class:`Physics` subclass with the named accessors and a
+:class:`HoverSuiteTask` with reward and observation. The physics flies its own model, the same
+MJCF as the Gymnasium environment's, given its wing drive and aerodynamics by
+:func:`mjhover.physics.handler.attach`. The task delegates to :class:`mjhover.rl.task.HoverTask`,
+the rules the Gymnasium environment uses too: the same action mapping, start, non-dimensional
+observation (here by part, as an OrderedDict), reward and episode end. One control step is
+one wingbeat; the action has the meaning of :class:`mjhover.rl.hover_env.HoverEnv`'s and is
+applied phase-continuously.
+
+A flight MuJoCo flags (a bad acceleration or control: :mod:`mjhover.physics.guard`) ends the episode
+as it does in Gymnasium, instead of raising dm_control's ``PhysicsError``. Rendering
+(``physics.render()``) makes the first GL context, with the backend of :mod:`mjhover.core.gl`: the
+user's ``MUJOCO_GL``, else EGL on Linux without a display; nothing is loaded before.
+
+Every way dm_control builds a physics on a new model from this one (``physics.copy()``,
+``copy.copy``/``copy.deepcopy`` and pickling, which go through ``__getstate__``, and the
+``reload_from_*`` methods) attaches the new model with the same insect, so a copy flies
+exactly like the original. ``env.close()`` (or ``physics.close()``/``free()``) frees the
+model's slot in the compiled backend's table at once.
+"""
+
+from __future__ import annotations
+
+import collections
+import copy as copy_module
+from dataclasses import dataclass
+
+import numpy as np
+from dm_env import specs
+
+from mjhover.analysis.orbit import hover_cycle
+from mjhover.core.errors import NotAttachedError
+from mjhover.core.gl import import_dm_control
+from mjhover.insect.model import BodyJoints, model_xml
+from mjhover.physics.callbacks import REGISTRY, compile_xml
+from mjhover.physics.guard import DivergenceGuard
+from mjhover.physics.simulator import Simulator
+from mjhover.rl.task import HoverTask
+from mjhover.spec import InsectSpec, load_spec
+
+import_dm_control()   # dm_control's GL backend is chosen at its first frame, not here
+from dm_control import mujoco  # noqa: E402
+from dm_control.mujoco import wrapper  # noqa: E402
+from dm_control.rl import control  # noqa: E402
+from dm_control.suite import base  # noqa: E402
+
+TASKS = ("hover",)
+
+
+@dataclass(frozen=True)
+class Insect:
+    """What a physics attaches to each model it flies (a copy's model too)."""
+
+    spec: InsectSpec
+    body: BodyJoints = "free"
+    aerodynamics: bool = True
+    backend: str = "auto"
+
+
+class Physics(mujoco.Physics):
+    """An insect's physics: steps and forward passes run with mjhover's callbacks.
+
+    Build it with :meth:`for_insect`; ``physics.sim`` is the
+    :class:`~mjhover.physics.simulator.Simulator` of this physics' own model and data (resets, wing
+    settling and kinematics scheduling), not a second model. A copy
+    (``copy(share_model=False)``, pickling) attaches its own model and flies exactly like the
+    original; ``copy(share_model=True)`` flies the original's model, attached by the original
+    (closing the original detaches it for both).
+    """
+
+    sim: Simulator
+    insect: Insect | None = None
+    _owns_model = False   # whether closing this physics detaches its model
+
+    @classmethod
+    def for_insect(cls, spec: InsectSpec, body: BodyJoints = "free") -> Physics:
+        """The physics of an insect, with its aerodynamics and wing drive attached."""
+        physics = cls.__new__(cls)
+        physics.insect = Insect(spec, body)
+        model = wrapper.MjModel(compile_xml(model_xml(spec, body)))
+        physics.__init__(wrapper.MjData(model))
+        return physics
+
+    def _reload_from_data(self, data) -> None:
+        """dm_control's one way in for a new model or data (construction, copy, unpickling,
+        reload_from_*): attach the model first, so the forward pass dm_control runs here, and
+        every step after, fly with the insect's physics."""
+        sim = getattr(self, "sim", None)
+        if self.insect is not None and not (sim is not None and sim.model is data.model.ptr):
+            userdata = np.array(data.ptr.userdata)
+            fresh = not np.any(userdata)   # no kinematics yet (a new model's data)
+            insect = self.insect
+            self.sim = Simulator(insect.spec, insect.body, insect.aerodynamics,
+                                 backend=insect.backend, model=data.model.ptr, data=data.ptr)
+            if not fresh:   # a copy carries its kinematics (and any switch in progress)
+                data.ptr.userdata[:] = userdata
+            self._owns_model = True
+        elif sim is not None and sim.data is not data.ptr:   # new data on the same model
+            self.sim = copy_module.copy(sim)
+            self.sim.data = data.ptr
+            self.sim._workers = []
+        super()._reload_from_data(data)
+
+    def copy(self, share_model: bool = False) -> Physics:
+        """A copy of this physics (dm_control's ``Physics.copy``), attached: with
+        ``share_model=False`` its own model, attached with the same insect; with
+        ``share_model=True`` the original's model."""
+        new_data = self.data._make_copy(share_model=share_model)
+        new = self.__class__.__new__(self.__class__)
+        new._warnings_cause_exception = True
+        new.insect = self.insect
+        if share_model:
+            new.sim = self.sim   # _reload_from_data gives it its own data
+        new._reload_from_data(new_data)
+        return new
+
+    def __getstate__(self):
+        return {"data": self.data, "insect": self.insect}
+
+    def __setstate__(self, state) -> None:
+        if isinstance(state, dict):
+            self.insect = state["insect"]
+            state = state["data"]
+        super().__setstate__(state)
+
+    def close(self) -> None:
+        """Detach this physics' model now (its table slot goes; idempotent). A copy that
+        shares the model detaches nothing."""
+        if self._owns_model and getattr(self, "sim", None) is not None:
+            self.sim.close()
+
+    def free(self) -> None:
+        self.close()
+        super().free()
+
+    def _check_open(self) -> None:
+        sim = getattr(self, "sim", None)
+        if sim is not None and sim.closed:
+            raise NotAttachedError("this physics was closed: its model is no longer attached")
+
+    def step(self, nstep: int = 1) -> None:
+        self._check_open()
+        # the task's divergence guard ends a flagged episode, as the Gymnasium env does
+        with REGISTRY.installed(), self.suppress_physics_errors():
+            super().step(nstep)
+
+    def forward(self) -> None:
+        self._check_open()
+        with REGISTRY.installed():
+            super().forward()
+
+    def body_state(self) -> dict[str, float]:
+        """Body state in Sun's convention (:mod:`mjhover.insect.bodystate`), simulation units."""
+        return self.sim.body_state(self.data.ptr)
+
+
+class Environment(control.Environment):
+    """dm_control's ``control.Environment`` whose ``close()`` (also at the end of a ``with``
+    block) frees the physics' slot in the compiled backend's table at once."""
+
+    def close(self) -> None:
+        self.physics.close()
+        super().close()
+
+
+class HoverSuiteTask(base.Task):
+    """Hold the hover point (the rules of :class:`mjhover.rl.task.HoverTask`).
+
+    ``task_kwargs`` of :func:`load` are HoverTask's arguments (``action_scale_deg``,
+    ``reset_noise_scale``, the reward weights and the episode-end limits) and ``random``.
+    """
+
+    def __init__(self, spec: InsectSpec, body: BodyJoints, random=None, **task_kwargs):
+        super().__init__(random=random)
+        self.rules = HoverTask(spec, body, hover_cycle(spec, body), **task_kwargs)
+        self._guard: DivergenceGuard | None = None   # made by initialize_episode
+        self._action = np.zeros(len(self.rules.action_names))   # the last action applied
+
+    def initialize_episode(self, physics: Physics) -> None:
+        sim = physics.sim
+        start = self.rules.initial_state(self.random)
+        sim.set_kinematics(self.rules.hover.kinematics)
+        sim.reset(start, time=0.0)
+        self._guard = self.rules.guard(sim.data)
+        self._action = np.zeros(len(self.rules.action_names))
+        super().initialize_episode(physics)
+
+    def action_spec(self, physics: Physics) -> specs.BoundedArray:
+        n = len(self.rules.action_names)
+        return specs.BoundedArray((n,), np.float64, -np.ones(n), np.ones(n), name="kinematics")
+
+    def before_step(self, action, physics: Physics) -> None:
+        self._action = self.rules.check_action(action)
+        left, right = self.rules.kinematics(self._action)
+        sim = physics.sim
+        sim.schedule_kinematics(left, right, t_switch=sim.data.time)
+
+    def get_observation(self, physics: Physics) -> collections.OrderedDict:
+        parts = self.rules.observation_parts(physics.body_state(), physics.data.time,
+                                             self._action)
+        return collections.OrderedDict(parts)
+
+    def get_reward(self, physics: Physics) -> float:
+        terms = self.rules.reward_terms(physics.body_state(), self._action)
+        return float(sum(terms.values()))
+
+    def get_termination(self, physics: Physics) -> float | None:
+        return 0.0 if self.rules.terminated(physics.body_state(), self._guard) else None
+
+
+def load(insect: str, task: str = "hover", body: BodyJoints = "free",
+         time_limit_wingbeats: int = 500, task_kwargs: dict | None = None,
+         environment_kwargs: dict | None = None) -> control.Environment:
+    """A dm_control environment of a built-in insect (or spec path) and a task."""
+    if task not in TASKS:
+        raise ValueError(f"task: {task!r} is not one of {', '.join(TASKS)}")
+    spec = load_spec(insect)
+    physics = Physics.for_insect(spec, body)
+    task_obj = HoverSuiteTask(spec, body, **(task_kwargs or {}))
+    return Environment(physics, task_obj,
+                       n_sub_steps=spec.simulation.steps_per_wingbeat,
+                       time_limit=time_limit_wingbeats * physics.sim.period,
+                       **(environment_kwargs or {}))

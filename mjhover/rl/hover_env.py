@@ -1,0 +1,258 @@
+"""The hover environment: Gymnasium's MujocoEnv on mjhover's physics and hover task."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+from gymnasium import spaces, utils
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+from mjhover.analysis.orbit import hover_cycle
+from mjhover.core.errors import NotAttachedError, SpecError
+from mjhover.core.gl import default_backend_chosen, display_available
+from mjhover.insect.model import asset_path
+from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.simulator import Simulator
+from mjhover.rl.task import HoverTask
+from mjhover.spec import BUILTIN_INSECTS, load_spec, resolve_insect
+
+
+class HoverEnv(MujocoEnv, utils.EzPickle):
+    """Hold a flapping insect at a hover point.
+
+    A dronefly or a hawkmoth (or any spec file) flies on mjhover's physics: a MuJoCo
+    multibody model with prescribed, actuated wings and quasi-steady aerodynamics. The action
+    changes the wing kinematics around the hover limit cycle; each step is one wingbeat by
+    default. Hover is unstable (an oscillatory mode grows within tens of wingbeats), so doing
+    nothing loses the insect.
+
+    ## Action Space
+    ``Box(-1, 1, (n,))``, scaled by ``action_scale_deg`` around the hover kinematics and
+    applied phase-continuously (the wings blend to the new kinematics over the next wingbeat):
+
+    | index | meaning | effect |
+    |---|---|---|
+    | 0 | stroke amplitude | +-scale on Phi, both wings |
+    | 1 | mean stroke angle | +-scale on phi_bar, both wings (pitch) |
+    | 2 | symmetric angle of attack | +-scale on alpha_d and alpha_u |
+    | 3 | differential angle of attack | +scale on alpha_d, -scale on alpha_u |
+    | 4 | stroke amplitude asymmetry (6 DoF) | left +scale/2, right -scale/2 (roll) |
+    | 5 | mean stroke asymmetry (6 DoF) | left +scale/2, right -scale/2 (yaw) |
+    | 6 | angle of attack asymmetry (6 DoF) | left +scale/2, right -scale/2 |
+
+    ## Observation Space
+    ``Box(-inf, inf)``, non-dimensional: position error from the hover target in body lengths
+    (x, y, z; planar: x, z), body-axis velocity in U = 2 Phi n r2 (u, v, w; planar: u, w),
+    attitude in rad (roll, pitch from the reference, yaw; planar: pitch), angular rates times
+    the wingbeat period (p, q, r; planar: q), the wingbeat phase as (sin, cos), and the last
+    action (zeros after a reset). 21 values in 6 DoF, 12 planar.
+
+    ## Rewards
+    ``alive_reward + position_weight exp(-(|pos|/position_scale)^2) + attitude_weight
+    exp(-(|att|/attitude_scale)^2) - ctrl_weight |a|^2`` per step (positions in body lengths,
+    angles in rad); ``info`` carries each term as ``reward_alive``, ``reward_position``,
+    ``reward_attitude``, ``reward_ctrl``. Every term but the small action cost is positive and
+    largest at hover: staying alive always pays, and the shaping points toward hover.
+
+    ## Changes made for learning (issue 12; the dynamics are unchanged)
+    | change | before | why |
+    |---|---|---|
+    | last action observed | absent | the next state depends on it (see below) |
+    | bounded positive shaping | quadratic penalties | ending early paid (see below) |
+    | ``spec_overrides`` | absent | a changed insect under the nominal controller |
+
+    The wings blend from the last action to the new one over the next wingbeat, so without it
+    the observation is not a state (the LQR uses it too). Near the episode-end limits the old
+    penalties ``position_weight |pos|^2 + attitude_weight |att|^2`` (up to 9 + 2.5) outweighed
+    the alive reward (1), so an agent was paid to end an episode early; now every surviving
+    step earns at least ``alive_reward - ctrl_weight |a|^2``.
+
+    The action scale stays 5 deg: the LQR's first corrections after a start at
+    ``reset_noise_scale`` 0.02 reach 0.7 of it on the hawkmoth, and at 1 deg it saturates and
+    loses 2 starts in 10. A vector env of these environments that flies all sub-environments'
+    wingbeats in one threaded rollout is :class:`mjhover.rl.vector_env.HoverVectorEnv`
+    (``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``).
+
+    ## Episode End
+    Terminates when |pitch| or |roll| exceeds ``max_attitude_deg`` (default 90), the
+    position error exceeds ``max_position_error_body_lengths`` (default 3), the state is not
+    finite, or MuJoCo flagged the flight (:mod:`mjhover.physics.guard`). Truncation is left to
+    TimeLimit (500 steps for the registered ids).
+
+    ## Starting State
+    The hover limit cycle at phase 0 plus uniform noise of ``reset_noise_scale`` (in the
+    non-dimensional units of the state) on every velocity, rate and angle. Seeds reproduce it.
+
+    ## Arguments
+    | argument | default | meaning |
+    |---|---|---|
+    | ``insect`` | ``"hawkmoth"`` | built-in name or spec file path |
+    | ``body`` | ``"free"`` | ``"free"`` (6 DoF) or ``"planar"`` |
+    | ``wingbeats_per_step`` | 1 | control period, whole wingbeats |
+    | ``action_scale_deg`` | 5.0 | angle change of a unit action |
+    | ``reset_noise_scale`` | 0.005 | start noise, non-dimensional |
+    | ``alive_reward`` | 1.0 | reward per step alive |
+    | ``position_weight`` | 1.0 | weight of the position shaping term |
+    | ``attitude_weight`` | 1.0 | weight of the attitude shaping term |
+    | ``ctrl_weight`` | 0.01 | weight of the squared action |
+    | ``max_attitude_deg`` | 90.0 | termination attitude |
+    | ``max_position_error_body_lengths`` | 3.0 | termination distance |
+    | ``position_scale_body_lengths`` | 0.5 | width of the position shaping term |
+    | ``attitude_scale_deg`` | 10.0 | width of the attitude shaping term |
+    | ``spec_overrides`` | None | dotted spec keys changed (``{"body.mass_mg": 1800}``) |
+    | ``render_mode``, ``width``, ``height`` | | as MujocoEnv |
+    | ``camera_name`` | ``"track"`` | the model's camera following the insect |
+
+    ``spec_overrides`` changes the insect that flies, not what the controller knows: the hover
+    kinematics the actions are added to, the start and the hover target stay those of the
+    nominal insect's limit cycle (no new trim), so a policy or controller flown on it must make
+    up the difference itself. A changed insect need not be able to hover on the nominal
+    kinematics at all (a 10 % heavier dronefly does not trim at its stroke amplitude).
+
+    The observation, action mapping, reward and episode end are those of
+    :class:`mjhover.rl.task.HoverTask`, shared with the dm_control task. An action of the wrong
+    shape, or one that is not finite, is a ValueError.
+
+    Rendering works headless: with ``MUJOCO_GL`` unset on Linux without a display, the first
+    frame is made with EGL (:mod:`mjhover.core.gl`); a ``MUJOCO_GL`` of the user's wins. ``human``
+    is offered only where a display exists (on a headless machine GLFW would abort the
+    process). Each
+    environment owns its model, and the callback registry dispatches on it, so environments
+    in one process never see each other's forces.
+
+    At most 256 environments (attached models) live at once; :meth:`close` frees this one's
+    slot at once (garbage collection would too, later). A closed environment refuses to reset
+    or step (:class:`~mjhover.core.errors.NotAttachedError`).
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "depth_array"]
+                                + (["human"] if display_available() else [])}
+
+    def __init__(self, insect: str = "hawkmoth", body: str = "free", wingbeats_per_step: int = 1,
+                 action_scale_deg: float = 5.0, reset_noise_scale: float = 0.005,
+                 alive_reward: float = 1.0, position_weight: float = 1.0,
+                 attitude_weight: float = 1.0, ctrl_weight: float = 0.01,
+                 max_attitude_deg: float = 90.0, max_position_error_body_lengths: float = 3.0,
+                 position_scale_body_lengths: float = 0.5, attitude_scale_deg: float = 10.0,
+                 spec_overrides: dict[str, Any] | None = None,
+                 render_mode: str | None = None, width: int = 480, height: int = 480,
+                 camera_name: str | None = "track", **kwargs: Any):
+        utils.EzPickle.__init__(self, insect, body, wingbeats_per_step, action_scale_deg,
+                                reset_noise_scale, alive_reward, position_weight,
+                                attitude_weight, ctrl_weight, max_attitude_deg,
+                                max_position_error_body_lengths, position_scale_body_lengths,
+                                attitude_scale_deg, spec_overrides, render_mode, width, height,
+                                camera_name, **kwargs)
+        if body not in ("free", "planar"):
+            raise SpecError(f"body: {body!r} is not one of free, planar")
+        if int(wingbeats_per_step) != wingbeats_per_step or wingbeats_per_step < 1:
+            raise SpecError(f"wingbeats_per_step: must be a whole number >= 1, "
+                            f"got {wingbeats_per_step}")
+        nominal = load_spec(insect)
+        self.spec = nominal.with_values(dict(spec_overrides)) if spec_overrides else nominal
+        self.body = body
+        self.sim = Simulator(self.spec, body)
+        # the hover the actions are added to is the nominal insect's (see spec_overrides)
+        self.hover = hover_cycle(nominal, body, self.sim.backend)
+        self.task = HoverTask(self.spec, body, self.hover, action_scale_deg, reset_noise_scale,
+                              alive_reward, position_weight, attitude_weight, ctrl_weight,
+                              max_attitude_deg, max_position_error_body_lengths,
+                              position_scale_body_lengths, attitude_scale_deg)
+        self.wingbeats_per_step = int(wingbeats_per_step)
+        self.action_scale = self.task.action_scale
+        self.period = self.sim.period
+        self.guard = self.task.guard(self.sim.data)
+        self.last_action = np.zeros(len(self.task.action_names))
+        n_frames = self.wingbeats_per_step * self.sim.steps_per_wingbeat
+        dt_s = self.sim.timestep * n_frames * 1e-3
+        self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / dt_s))}
+        # MujocoEnv only checks the file exists (the model is ours, see _initialize_simulation),
+        # and would look for a relative path in Gymnasium's own assets: give it an absolute one
+        model_path = (asset_path(self.spec.name, body)
+                      if insect in BUILTIN_INSECTS else resolve_insect(insect).resolve())
+        MujocoEnv.__init__(
+            self, str(model_path), n_frames,
+            observation_space=spaces.Box(-np.inf, np.inf, (self.task.n_observations,),
+                                         np.float64),
+            render_mode=render_mode, width=width, height=height, camera_name=camera_name,
+            default_camera_config={"trackbodyid": 1, "distance": 4 * self.spec.body.length_mm,
+                                   "elevation": -10.0, "azimuth": 90.0}, **kwargs)
+
+    # -- MujocoEnv hooks ----------------------------------------------------------------
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        model = self.sim.model
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        return model, self.sim.data
+
+    def _set_action_space(self) -> spaces.Box:
+        n = len(self.task.action_names)
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
+        return self.action_space
+
+    @property
+    def dt(self) -> float:
+        """Seconds per step (the model runs in milliseconds)."""
+        return self.model.opt.timestep * self.frame_skip * 1e-3
+
+    def reset_model(self) -> np.ndarray:
+        start = self.task.initial_state(self.np_random)
+        self.sim.set_kinematics(self.hover.kinematics)
+        self.sim.reset(start, time=0.0)
+        self.guard = self.task.guard(self.data)
+        self.last_action = np.zeros(len(self.task.action_names))
+        return self._get_obs()
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        action = self.checked_action(action)
+        self.schedule_action(action)
+        with REGISTRY.installed():
+            mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        return self.finish_step(action)
+
+    # -- the parts of a step (the vector env checks all actions, schedules them all, flies the
+    # -- physics together, then finishes each step) -----------------------------------------
+    def checked_action(self, action: np.ndarray) -> np.ndarray:
+        """The action as the task takes it; NotAttachedError once closed, ValueError if it
+        has the wrong shape or is not finite. Changes nothing."""
+        if self.sim.closed:
+            raise NotAttachedError("this environment was closed (create a new one)")
+        return self.task.check_action(action)
+
+    def schedule_action(self, action: np.ndarray) -> None:
+        """Schedule a checked action's wing kinematics from now (phase-continuous)."""
+        left, right = self.task.kinematics(action)
+        self.sim.schedule_kinematics(left, right, t_switch=self.data.time)
+
+    def finish_step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Observation, reward, termination and info once the physics has flown the step."""
+        self.last_action = action
+        state = self.sim.body_state()
+        obs = self.task.observation(state, self.data.time, action)
+        terms = self.task.reward_terms(state, action)
+        terminated = self.task.terminated(state, self.guard)
+        info = {**terms, **self.task.info(state, self.data.time)}
+        if self.render_mode == "human":
+            self.render()
+        return obs, sum(terms.values()), terminated, False, info
+
+    def close(self) -> None:
+        """Free the model's slot in the compiled backend's table and its callback entry now
+        (idempotent), then close the renderer."""
+        if hasattr(self, "sim"):
+            self.sim.close()
+        super().close()
+
+    def _get_obs(self) -> np.ndarray:
+        return self.task.observation(self.sim.body_state(), self.data.time, self.last_action)
+
+    def render(self) -> np.ndarray | None:
+        """Gymnasium's rendering, with the GL backend of :mod:`mjhover.core.gl` for the first
+        frame (Gymnasium reads ``MUJOCO_GL`` when it makes its context)."""
+        with default_backend_chosen():
+            return super().render()
+
+    def _get_reset_info(self) -> dict[str, float]:
+        return {"wingbeats": 0.0}

@@ -1,0 +1,3 @@
+"""Presentation: offscreen frames and videos, matplotlib figures, plain-text tables and
+MuJoCo's interactive viewer.
+"""

@@ -1,0 +1,285 @@
+"""Videos and stills of hover flight from the tracking camera, rendered offscreen.
+
+Video frames carry an overlay: the simulated time (ms), the wingbeat and its phase, and the
+slow-motion factor (video time over real time: a factor of 66 shows 1 s of flight in 66 s).
+:class:`StepFilm` films inside the steps of a simulation that steps whole wingbeats, such as
+the Gymnasium environment, by replaying each step on a scratch copy of its state.
+
+The OpenGL backend is chosen when the first frame is requested, never at import
+(:func:`mjhover.core.gl.gl_backend`): the user's ``MUJOCO_GL`` wins; with none set, EGL on Linux
+without a display, and MuJoCo's own default (GLFW, CGL on macOS) elsewhere.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import imageio
+import mujoco
+import numpy as np
+
+from mjhover.analysis.orbit import hover_cycle
+from mjhover.core.errors import SpecError
+from mjhover.core.gl import gl_backend, prepare_gl_context
+from mjhover.core.io import atomic_path, atomic_write
+from mjhover.core.units import period_ms
+from mjhover.insect.bodystate import perturbation
+from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.guard import DivergenceGuard
+from mjhover.physics.simulator import Simulator
+from mjhover.spec import InsectSpec
+
+FORMATS = {".mp4": "FFMPEG", ".gif": "GIF"}
+STILL_PHASE = 0.375   # late downstroke (phi_bar - Phi/2 cos 2 pi t/T): wings ahead, spread
+
+
+def slow_motion(period: float, frames_per_wingbeat: float, fps: float) -> float:
+    """Video time over real time: how many times slower than life the video plays, for a
+    wingbeat period in ms."""
+    return frames_per_wingbeat / (fps * period * 1e-3)
+
+
+def describe_slow_motion(factor: float) -> str:
+    """``slow motion 65.6x (1 s of video shows 15.2 ms of flight)``."""
+    return f"slow motion {factor:.3g}x (1 s of video shows {1e3 / factor:.3g} ms of flight)"
+
+
+def overlay_text(time_ms: float, period: float, factor: float | None) -> tuple[str, str]:
+    """The overlay's two columns: labels and values (time in ms, period in ms)."""
+    beats = round(time_ms / period, 9)      # a frame at k periods is wingbeat k + 1, phase 0
+    labels, values = ["time", "wingbeat"], [f"{time_ms:.2f} ms",
+                                             f"{math.floor(beats) + 1} (phase "
+                                             f"{beats - math.floor(beats):.2f})"]
+    if factor is not None:
+        labels.append("slow motion")
+        values.append(f"{factor:.3g}x")
+    return "\n".join(labels), "\n".join(values)
+
+
+def _gl_context(width: int, height: int):
+    backend = gl_backend()
+    prepare_gl_context(backend)
+    if backend == "egl":
+        from mujoco.egl import GLContext
+    elif backend == "osmesa":
+        from mujoco.osmesa import GLContext
+    else:
+        from mujoco.gl_context import GLContext
+    return GLContext(width, height)
+
+
+class OffscreenRenderer:
+    """RGB frames of a model's named camera, with the backend of :func:`gl_backend`.
+
+    The offscreen path of ``mujoco.Renderer``, whose backend is fixed when ``mujoco`` is
+    imported; use as a context manager.
+    """
+
+    def __init__(self, model: mujoco.MjModel, height: int, width: int):
+        self.model = model
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        self._gl = _gl_context(width, height)
+        try:
+            self._gl.make_current()
+            self._scene = mujoco.MjvScene(model, maxgeom=10000)
+            self.option = mujoco.MjvOption()   # what is drawn (geom groups, flags)
+            self._camera = mujoco.MjvCamera()
+            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        except BaseException:
+            self._gl.free()
+            raise
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self._pixels = np.empty((height, width, 3), dtype=np.uint8)
+
+    def update_scene(self, data: mujoco.MjData, camera: str) -> None:
+        """Take the scene from ``data`` as seen by the model's camera ``camera``."""
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA,
+                                                    camera)
+        mujoco.mjv_updateScene(self.model, data, self.option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+
+    def render(self, overlay: tuple[str, str] | None = None) -> np.ndarray:
+        """The frame, (height, width, 3) uint8, top row first; ``overlay`` is text in two
+        columns (labels, values; lines split by newlines) drawn top left."""
+        self._gl.make_current()
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+        if overlay is not None:
+            mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT,
+                               self._rect, overlay[0], overlay[1], self._context)
+        mujoco.mjr_readPixels(self._pixels, None, self._rect, self._context)
+        return np.flipud(self._pixels).copy()
+
+    def close(self) -> None:
+        self._context.free()
+        self._gl.free()
+
+    def __enter__(self) -> OffscreenRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def frame_steps(spec: InsectSpec, frames_per_wingbeat: int) -> int:
+    """Timesteps between the frames of :func:`render_flight`."""
+    return max(1, spec.simulation.steps_per_wingbeat // frames_per_wingbeat)
+
+
+def flight_slow_motion(spec: InsectSpec, frames_per_wingbeat: int, fps: int) -> float:
+    """The slow-motion factor of :func:`render_flight`'s video (frames fall on timesteps, so
+    the frames per wingbeat are ``steps_per_wingbeat / frame_steps``)."""
+    per_wingbeat = spec.simulation.steps_per_wingbeat / frame_steps(spec, frames_per_wingbeat)
+    return slow_motion(period_ms(spec.kinematics.frequency_hz), per_wingbeat, fps)
+
+
+@contextmanager
+def video_writer(out: str | Path, fps: int) -> Iterator[Callable[[np.ndarray], None]]:
+    """A video (.mp4 or .gif, the suffix says which) filled frame by frame without keeping
+    the frames: the block gets the append function; the file appears, atomically, when the
+    block ends, and none if it raises."""
+    out = Path(out)
+    if out.suffix not in FORMATS:
+        raise SpecError(f"--out: {out.name!r} must end in .mp4 or .gif")
+    kwargs = {"fps": fps} if out.suffix == ".mp4" else {"duration": 1 / fps, "loop": 0}
+    with atomic_path(out) as tmp:
+        writer = imageio.get_writer(tmp, format=FORMATS[out.suffix], **kwargs)
+        try:
+            yield writer.append_data
+        finally:
+            writer.close()
+
+
+def _hover_simulator(spec: InsectSpec, perturb: dict[str, float] | None) -> Simulator:
+    sim = Simulator(spec, "free")
+    hover = hover_cycle(spec, "free", sim.backend)
+    start = dict(hover.state)
+    for key, value in perturbation(spec, "free", perturb or {}).items():
+        start[key] = start.get(key, 0.0) + value
+    sim.set_kinematics(hover.kinematics)
+    sim.reset(start)
+    return sim
+
+
+def render_flight(spec: InsectSpec, wingbeats: float, out: str | Path,
+                  perturb: dict[str, float] | None = None, frames_per_wingbeat: int = 10,
+                  fps: int = 25, width: int = 480, height: int = 480) -> Path:
+    """Fly the hover limit cycle (optionally perturbed, Sun's units) and write a video.
+
+    The video plays ``frames_per_wingbeat`` frames per wingbeat at ``fps``: slow motion for
+    any real insect (:func:`flight_slow_motion`), shown in each frame's overlay with the time
+    and the wingbeat. Written atomically; the format follows the suffix (.mp4 or .gif).
+    """
+    per_wingbeat = spec.simulation.steps_per_wingbeat
+    steps = frame_steps(spec, frames_per_wingbeat)
+    n_frames = round(wingbeats * per_wingbeat / steps)
+    if n_frames < 1:
+        raise SpecError(f"cycles: {wingbeats:g} wingbeats give no frame at "
+                        f"{frames_per_wingbeat} frames per wingbeat; at least "
+                        f"{steps / per_wingbeat:g}")
+    factor = flight_slow_motion(spec, frames_per_wingbeat, fps)
+    with video_writer(out, fps) as append:   # checks the suffix before any work
+        sim = _hover_simulator(spec, perturb)
+        guard = DivergenceGuard(sim.data, "free", from_reset=True)
+        model = sim.model
+        with OffscreenRenderer(model, height, width) as renderer:
+            for _ in range(n_frames):
+                with REGISTRY.installed():
+                    mujoco.mj_step(model, sim.data, nstep=steps)
+                guard.check()
+                renderer.update_scene(sim.data, camera="track")
+                append(renderer.render(overlay_text(sim.data.time, sim.period, factor)))
+        sim.close()
+    return Path(out)
+
+
+def render_still(spec: InsectSpec, out: str | Path, phase: float = STILL_PHASE,
+                 width: int = 640, height: int = 480, camera: str = "portrait") -> Path:
+    """One PNG frame of the hover limit cycle at ``phase`` (fraction of a wingbeat), with the
+    insect's name in the corner. Written atomically."""
+    sim = _hover_simulator(spec, None)
+    steps = round(phase * sim.steps_per_wingbeat)
+    if steps:
+        with REGISTRY.installed():
+            mujoco.mj_step(sim.model, sim.data, nstep=steps)
+    with OffscreenRenderer(sim.model, height, width) as renderer:
+        renderer.update_scene(sim.data, camera=camera)
+        species = spec.insect.species
+        name = f"{spec.name} ({species})" if species else spec.name
+        frame = renderer.render((name, f"hover, phase {steps / sim.steps_per_wingbeat:.2f}"))
+    sim.close()
+
+    def write(tmp: Path) -> None:
+        imageio.imwrite(tmp, frame, format="PNG")
+
+    return atomic_write(Path(out), write)
+
+
+class StepFilm:
+    """Frames inside the steps of a simulation that advances in whole steps (such as
+    :class:`mjhover.rl.hover_env.HoverEnv`, one wingbeat a step), without touching it.
+
+    Call :meth:`before` with the live ``MjData`` before a step and :meth:`after` once it has
+    run: the step is replayed on a scratch copy of the state from before it (with the
+    kinematic parameters the step scheduled, which live in ``userdata``) in
+    ``frames_per_step`` pieces, rendering after each. The replay must end bitwise on the
+    live state, or :meth:`after` raises RuntimeError: the film shows the flight that was
+    flown, and the simulation itself is never stepped or changed. Frames go to ``sink``
+    (e.g. the append function of :func:`video_writer`) or, without one, to ``frames``;
+    ``n_frames`` counts them. Use as a context manager.
+    """
+
+    def __init__(self, model: mujoco.MjModel, period: float, frames_per_step: int,
+                 fps: int = 25, width: int = 480, height: int = 480, camera: str = "track",
+                 wingbeats_per_step: int = 1,
+                 sink: Callable[[np.ndarray], None] | None = None):
+        if frames_per_step < 1:
+            raise ValueError(f"frames_per_step: must be >= 1, got {frames_per_step}")
+        self.model = model
+        self.period = period
+        self.frames_per_step = frames_per_step
+        self.fps = fps
+        self.camera = camera
+        self.slow_motion = slow_motion(period, frames_per_step / wingbeats_per_step, fps)
+        self.frames: list[np.ndarray] = []
+        self.n_frames = 0
+        self._sink = self.frames.append if sink is None else sink
+        self._scratch = mujoco.MjData(model)
+        self._renderer = OffscreenRenderer(model, height, width)
+
+    def before(self, data: mujoco.MjData) -> None:
+        """Remember the state before a step."""
+        mujoco.mj_copyData(self._scratch, self.model, data)
+
+    def after(self, data: mujoco.MjData, nstep: int) -> None:
+        """Replay the step of ``nstep`` timesteps just taken, rendering ``frames_per_step``
+        frames along it (the last one at the state the step ended on)."""
+        scratch = self._scratch
+        scratch.userdata[:] = data.userdata
+        bounds = np.round(np.linspace(0, nstep, self.frames_per_step + 1)).astype(int)
+        for n in np.diff(bounds):
+            if n:
+                with REGISTRY.installed():
+                    mujoco.mj_step(self.model, scratch, nstep=int(n))
+            self._renderer.update_scene(scratch, camera=self.camera)
+            self._sink(self._renderer.render(
+                overlay_text(scratch.time, self.period, self.slow_motion)))
+            self.n_frames += 1
+        if not (scratch.time == data.time and np.array_equal(scratch.qpos, data.qpos)
+                and np.array_equal(scratch.qvel, data.qvel)):
+            raise RuntimeError("the replayed step did not end on the simulation's state "
+                               "(was it stepped other than by nstep timesteps of mj_step?)")
+
+    def close(self) -> None:
+        self._renderer.close()
+
+    def __enter__(self) -> StepFilm:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,195 @@
+"""Findings 1-5 (docs/checks.md#12-findings-to-reproduce) and the numerical checks
+(docs/checks.md#2-how-a-result-is-checked).
+
+The full analysis of each built-in insect runs once per session (module fixture); every test
+then asserts one physical or numerical property of it.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mjhover.analysis.averaged import system_matrix
+from mjhover.analysis.orbit import OrbitGuess, find_orbit, orbit_unknowns
+from mjhover.analysis.stability import Options, analyse
+from mjhover.cli import main
+from mjhover.core.errors import ConvergenceError
+from mjhover.core.io import dumps
+from mjhover.numerics.floquet import display_order
+from mjhover.physics.simulator import Simulator
+
+INSECTS = ("dronefly", "hawkmoth")
+
+
+@pytest.fixture(scope="module")
+def reports(specs):
+    return {name: analyse(specs[name], Options(validate=True)).to_dict() for name in INSECTS}
+
+
+def structure(values) -> tuple[int, int, int]:
+    """(complex pairs with Re > 0, complex with Re < 0, negative real) counts."""
+    v = np.asarray(values, dtype=complex)
+    pairs_up = sum(1 for x in v if x.imag > 1e-12 and x.real > 0)
+    pairs_down = sum(1 for x in v if x.imag > 1e-12 and x.real < 0)
+    neg_real = sum(1 for x in v if abs(x.imag) <= 1e-12 and x.real < 0)
+    return pairs_up, pairs_down, neg_real
+
+
+@pytest.mark.parametrize("name", INSECTS)
+def test_numerics(reports, name):
+    d = reports[name]["diagnostics"]
+    assert d["orbit_residual"] < 1e-10
+    assert np.all(np.abs(np.asarray(d["symmetry_multipliers"]) - 1) < 1e-6)
+    assert d["symmetry_coupling"] < 1e-6
+    assert d["monodromy_methods_rel_diff"] < 1e-6
+    assert d["eps_sweep_max_rel_spread"] < 0.01
+    assert d["timestep_halving_max_rel_change"] < 1e-3
+    lat = reports[name]["lateral"]
+    assert np.all(np.abs(np.asarray(lat["symmetry_multipliers"]) - 1) < 1e-6)
+    assert lat["longitudinal_rel_diff_vs_planar"] < 1e-6   # 6 DoF reproduces the planar model
+    assert lat["longitudinal_lateral_coupling"] < 1e-6     # symmetric flapping decouples them
+
+
+@pytest.mark.parametrize("name", INSECTS)
+@pytest.mark.parametrize("theory", ["floquet", "averaged", "averaged_along_orbit"])
+def test_finding_1_and_2_one_unstable_oscillatory_and_two_subsidences(reports, name, theory):
+    key = "exponents" if theory == "floquet" else "eigenvalues"
+    assert structure(reports[name][theory][key]) == (1, 0, 2)
+
+
+def test_finding_3_dronefly_theories_agree(reports):
+    fl = display_order(reports["dronefly"]["floquet"]["exponents"])
+    av = display_order(reports["dronefly"]["averaged"]["eigenvalues"])
+    assert abs(av[0].real - fl[0].real) / fl[0].real <= 0.03
+    assert np.allclose(fl, av, rtol=0.05)
+
+
+def test_finding_4_hawkmoth_averaged_over_predicts_the_growth_rate(reports):
+    fl = display_order(reports["hawkmoth"]["floquet"]["exponents"])
+    av = display_order(reports["hawkmoth"]["averaged"]["eigenvalues"])
+    assert av[0].real >= 1.10 * fl[0].real
+
+
+@pytest.mark.parametrize("name", INSECTS)
+def test_finding_5_nonlinear_flight_follows_floquet(reports, name):
+    v = reports[name]["validation"]["unstable_oscillatory"]
+    assert v["rel_error_floquet"] <= 0.03
+    assert v["rel_error_frequency"] <= 0.03
+    for mode in ("fast_subsidence", "slow_subsidence"):
+        assert reports[name]["validation"][mode]["rel_error_floquet"] <= 0.03
+    if name == "hawkmoth":
+        assert v["rel_error_averaged"] > 0.10
+    else:
+        assert v["rel_error_averaged"] <= 0.03
+
+
+def test_against_wu_and_sun(reports):
+    drone = reports["dronefly"]["ratios_to_reference"]["floquet"]
+    for key in ("re_rho_1_2", "im_rho_1_2", "rho_3_fast", "rho_4_slow"):
+        assert 0.7 <= drone[key] <= 1.3, key
+    hawk = reports["hawkmoth"]["ratios_to_reference"]["floquet"]
+    for key in ("im_rho_1_2", "rho_3_fast"):
+        assert 0.6 <= hawk[key] <= 1.4, key
+
+
+@pytest.mark.parametrize("name", INSECTS)
+def test_free_orbit_needs_more_lift_than_the_fixed_body_trim(reports, name):
+    trims = reports[name]["orbit"]["trim"]
+    free, fixed = trims["free_flight"], trims["fixed_body"]
+    assert free["alpha_down_deg"] > fixed["alpha_down_deg"]
+    assert free["alpha_up_deg"] > fixed["alpha_up_deg"]
+
+
+@pytest.mark.parametrize("name", INSECTS)
+def test_averaged_derivatives_have_the_physical_signs(reports, name):
+    d = reports[name]["averaged"]["derivatives"]
+    assert d["Xu"] < 0     # forward speed meets drag
+    assert d["Zw"] < 0     # heave is damped
+    assert d["Mu"] > 0     # forward speed pitches the nose up: the classic hover instability
+    assert d["Mq"] < 0     # pitch rate is damped
+
+
+def test_hawkmoth_body_oscillates_much_more_than_the_dronefly(reports):
+    hawk = reports["hawkmoth"]["orbit"]["amplitudes"]
+    drone = reports["dronefly"]["orbit"]["amplitudes"]
+    assert hawk["theta_deg"] > 5 * drone["theta_deg"]
+    assert hawk["u_over_U"] > 5 * drone["u_over_U"]
+
+
+def test_system_matrix_takes_published_derivatives():
+    derivatives = dict(Xu=-1.0, Xw=0.0, Xq=0.0, Zu=0.0, Zw=-2.0, Zq=0.0, Mu=0.0, Mw=0.0,
+                       Mq=-3.0)
+    A = system_matrix(derivatives, m_plus=2.0, Iy_plus=1.5, g_plus=0.0)
+    assert np.allclose(sorted(np.linalg.eigvals(A).real), [-2.0, -1.0, -0.5, 0.0])
+    with pytest.raises(ValueError, match="Mq"):
+        system_matrix({k: v for k, v in derivatives.items() if k != "Mq"}, 1, 1, 0)
+
+
+def test_json_is_complete_and_plain(reports):
+    data = json.loads(dumps(reports["hawkmoth"]))
+    for key in ("exponents", "multipliers", "modes"):
+        assert key in data["floquet"]
+    for key in ("eigenvalues", "derivatives", "m_plus", "Iy_plus", "g_plus"):
+        assert key in data["averaged"]
+    assert "eigenvalues" in data["averaged_along_orbit"]
+    assert {"source", "floquet", "averaged"} <= set(data["reference"])
+    assert {"orbit_residual", "symmetry_multipliers", "monodromy_methods_rel_diff"} <= set(
+        data["diagnostics"])
+    v = data["validation"]["unstable_oscillatory"]
+    assert {"growth_rate_fit", "frequency_fit", "rel_error_floquet", "rel_error_frequency",
+            "rel_error_averaged"} <= set(v)
+    first = data["floquet"]["exponents"][0]
+    assert set(first) == {"re", "im"} and first["im"] > 0
+    re = [e["re"] for e in data["floquet"]["exponents"]]
+    assert re == sorted(re, reverse=True)
+
+
+@pytest.mark.slow
+def test_no_orbit_at_a_small_stroke_amplitude(specs):
+    """A fixed-body trim exists for a 110 deg hawkmoth, but no free orbit
+    (docs/checks.md#3-what-an-independent-implementation-found)."""
+    spec = specs["hawkmoth"].with_values({"kinematics.stroke_amplitude_deg": 110.0})
+    sim = Simulator(spec)
+    with pytest.raises(ConvergenceError, match="no hover limit cycle") as err:
+        find_orbit(sim, max_iterations=12)
+    assert err.value.residual > 1e-10
+    failed = err.value.result   # the partial result rides on the error
+    assert not failed.success and failed.status != 0 and failed.residual == err.value.residual
+    assert failed.nit <= 12 and failed.history[-1] == failed.residual
+
+
+def test_orbit_started_from_another_orbit(specs, trims):
+    """The timestep-halved and the 6-DoF orbits, shot from the planar one, are the orbits
+    shot from rest, in fewer iterations (the 6-DoF one in none: no Jacobian is computed)."""
+    spec = specs["dronefly"]
+    planar = find_orbit(Simulator(spec), trims["dronefly"])
+    fine = Simulator(spec.with_values({"simulation.steps_per_wingbeat": 400}))
+    free = Simulator(spec, "free")
+    for sim, max_nit in ((fine, 2), (free, 0)):
+        cold = find_orbit(sim, trims["dronefly"])
+        warm = find_orbit(sim, trims["dronefly"], guess=OrbitGuess(orbit_unknowns(planar)))
+        assert warm.success and warm.nit <= max_nit < cold.nit
+        for name in ("u", "w", "q", "theta"):
+            assert abs(warm.state[name] - cold.state[name]) < 1e-9 * max(
+                1.0, abs(cold.state[name]))
+        assert abs(warm.kinematics.alpha_down - cold.kinematics.alpha_down) < 1e-9
+
+
+def test_stability_cli_json(capsys):
+    assert main(["stability", "dronefly", "--json", "--skip-checks", "--no-lateral"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["insect"] == "dronefly" and "reference" in data
+
+
+def test_stability_cli_writes_plots(tmp_path, capsys):
+    out = tmp_path / "plots"
+    assert main(["stability", "hawkmoth", "--skip-checks", "--no-lateral", "--validate",
+                 "--plot", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Wu & Sun 2012 Floquet (CFD)" in text and "mjhover Floquet (QS)" in text
+    for name in ("exponents", "orbit", "validation"):
+        path = out / f"hawkmoth_{name}.png"
+        assert path.stat().st_size > 10_000

@@ -1,0 +1,288 @@
+"""Parameter sweeps: each point is the stability analysis of the modified spec; a local pool,
+Ray and a resumed sweep write the same bytes; failures are recorded; bad input is refused
+before any work."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import sys
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+from mjhover.analysis.periods import threads
+from mjhover.analysis.stability import Options, analyse
+from mjhover.cli import main
+from mjhover.studies.sweep import (
+    MANIFEST,
+    RECORDS,
+    TABLE,
+    _init_local_worker,
+    _one_core,
+    _shares,
+    grid,
+    point_task,
+    read_points,
+    run_sweep,
+)
+
+# three dronefly points around its 164 Hz (about 1 s each), planar
+GRID = "kinematics.frequency_hz=164:170:3"
+FILES = (MANIFEST, RECORDS, TABLE)
+
+
+def complex_values(values) -> np.ndarray:
+    return np.array([complex(v["re"], v["im"]) for v in values])
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """The grid on a local pool of two workers (one core each on two cores)."""
+    from mjhover.spec import load_spec
+
+    spec = load_spec("dronefly")
+    keys, points = grid(spec, [GRID])
+    folder = tmp_path_factory.mktemp("sweep") / "full"
+    return spec, keys, points, run_sweep(spec, keys, points, folder, jobs=2)
+
+
+def test_each_point_is_the_stability_analysis_of_the_modified_spec(swept):
+    spec, keys, points, result = swept
+    assert result.success and result.nfailed == 0 and result.nskipped == 0
+    assert keys == ("kinematics.frequency_hz",)
+    assert [p["kinematics.frequency_hz"] for p in points] == [164.0, 167.0, 170.0]
+    lines = (result.folder / RECORDS).read_text().splitlines()
+    assert [json.loads(line) for line in lines] == result.records
+    for index, (record, params) in enumerate(zip(result.records, points, strict=True)):
+        assert record["index"] == index and record["params"] == params
+        assert record["converged"] is True
+        report = analyse(spec.with_values(params), Options(checks=False, lateral=False)
+                         ).to_dict()
+        for theory, key in (("floquet", "exponents"), ("averaged", "eigenvalues"),
+                            ("averaged_along_orbit", "eigenvalues")):
+            ours = complex_values(record[theory][key])
+            np.testing.assert_allclose(ours, np.asarray(report[theory][key]), rtol=0,
+                                       atol=1e-10, err_msg=f"point {index}, {theory}")
+        assert "lateral" not in record   # planar
+    manifest = json.loads((result.folder / MANIFEST).read_text())
+    assert manifest["insect"] == "dronefly" and manifest["body"] == "planar"
+    assert manifest["keys"] == list(keys) and manifest["points"] == points
+    assert manifest["spec"]["kinematics"]["frequency_hz"] == spec.kinematics.frequency_hz
+    header, *rows = (result.folder / TABLE).read_text().splitlines()
+    assert header.startswith("index,params.kinematics.frequency_hz,converged,message,")
+    assert len(rows) == 3
+
+
+def test_a_ray_run_writes_the_pool_runs_bytes(swept, tmp_path):
+    ray = pytest.importorskip("ray")
+    spec, keys, points, result = swept
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        on_ray = run_sweep(spec, keys, points, tmp_path / "ray", ray=True)
+    finally:
+        ray.shutdown()
+    assert on_ray.success
+    for name in FILES:
+        assert (tmp_path / "ray" / name).read_bytes() == (result.folder / name).read_bytes()
+
+
+def test_a_resumed_sweep_writes_the_uninterrupted_ones_bytes(swept, tmp_path, capsys):
+    """Interrupted after the first and last points (the middle record deleted, no table):
+    the rerun computes the middle point only, on one worker with two threads."""
+    *_, result = swept
+    folder = tmp_path / "resumed"
+    shutil.copytree(result.folder, folder)
+    lines = (folder / RECORDS).read_text().splitlines(keepends=True)
+    (folder / RECORDS).write_text(lines[0] + lines[2])
+    (folder / TABLE).unlink()
+    assert main(["sweep", "dronefly", "--param", GRID, "--out", str(folder), "--jobs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "3 points, 2 already done; all 3 points converged" in out
+    for name in FILES:
+        assert (folder / name).read_bytes() == (result.folder / name).read_bytes(), name
+
+
+def test_a_folder_of_another_sweep_is_refused(swept, tmp_path, capsys):
+    *_, result = swept
+    folder = tmp_path / "other"
+    shutil.copytree(result.folder, folder)
+    before = {name: (folder / name).read_bytes() for name in FILES}
+    argv = ["sweep", "dronefly", "--param", "kinematics.frequency_hz=164:170:4", "--out",
+            str(folder)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds another sweep" in err and "the points" in err
+    assert main(["sweep", "hawkmoth", "--param", GRID, "--out", str(folder)]) == 2
+    assert "the insect, the spec's values" in capsys.readouterr().err
+    assert main(["sweep", "dronefly", "--param", GRID, "--out", str(folder), "--body",
+                 "free"]) == 2
+    assert "the body" in capsys.readouterr().err
+    (folder / RECORDS).write_text(before[RECORDS].decode().replace('"index": 1', '"index": 7'))
+    assert main(["sweep", "dronefly", "--param", GRID, "--out", str(folder)]) == 2
+    assert f"{RECORDS} line 2 is not a record" in capsys.readouterr().err
+    assert (folder / MANIFEST).read_bytes() == before[MANIFEST]
+
+
+def test_a_failed_point_is_recorded_and_the_sweep_goes_on(tmp_path, capsys):
+    """At 100 deg of stroke amplitude the hawkmoth cannot lift its weight; at its own 121
+    deg it hovers."""
+    points = tmp_path / "points.csv"
+    points.write_text("kinematics.stroke_amplitude_deg\n100\n121\n")
+    folder = tmp_path / "out"
+    assert main(["sweep", "hawkmoth", "--points", str(points), "--out", str(folder)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1 of 2 points failed (index 0)" in err[0]
+    assert str(folder / RECORDS) in err[0]
+    failed, hovers = (json.loads(line) for line in (folder / RECORDS).read_text().splitlines())
+    assert failed["converged"] is False and "short of the weight" in failed["message"]
+    assert failed["params"] == {"kinematics.stroke_amplitude_deg": 100.0}
+    assert "floquet" not in failed
+    assert hovers["converged"] is True and len(hovers["floquet"]["exponents"]) == 4
+    assert len((folder / TABLE).read_text().splitlines()) == 3
+
+
+def test_a_worker_exception_is_recorded_with_its_text(monkeypatch, specs):
+    def crash(spec, params, body):
+        raise RuntimeError("boom at the third strip")
+
+    monkeypatch.setattr("mjhover.studies.sweep.analyse_point", crash)
+    record = point_task(specs["dronefly"], {"kinematics.frequency_hz": 164.0}, "planar")
+    assert record == {"params": {"kinematics.frequency_hz": 164.0}, "converged": False,
+                      "message": "crashed: RuntimeError: boom at the third strip"}
+
+
+def test_grids_and_csv_points(specs, tmp_path):
+    spec = specs["dronefly"]
+    keys, points = grid(spec, ["kinematics.frequency_hz=160:170:2",
+                               "kinematics.stroke_amplitude_deg=110:120:3"])
+    assert keys == ("kinematics.frequency_hz", "kinematics.stroke_amplitude_deg")
+    assert [tuple(p.values()) for p in points] == [(160.0, 110.0), (160.0, 115.0),
+                                                   (160.0, 120.0), (170.0, 110.0),
+                                                   (170.0, 115.0), (170.0, 120.0)]
+    assert grid(spec, ["wing.n_strips=40:40:1"])[1] == [{"wing.n_strips": 40.0}]
+    path = tmp_path / "joint.csv"
+    # the reference speed U = 2 Phi n r2 held: Phi n constant
+    path.write_text("kinematics.frequency_hz, kinematics.stroke_amplitude_deg\n"
+                    "164,112\n\n182.2,100.8\n")
+    keys, points = read_points(spec, path)
+    assert keys == ("kinematics.frequency_hz", "kinematics.stroke_amplitude_deg")
+    assert points == [{keys[0]: 164.0, keys[1]: 112.0}, {keys[0]: 182.2, keys[1]: 100.8}]
+
+
+BAD_INPUTS = [
+    (["--param", "kinematics.wingspan=1:2:3"], ["kinematics.wingspan: unknown key",
+                                                "kinematics.frequency_hz"]),
+    (["--param", "kinematic.frequency_hz=1:2:3"], ["kinematic.frequency_hz: unknown key"]),
+    (["--param", "aero.coefficients=1:2:3"], ["aero.coefficients: not a numeric field"]),
+    (["--param", "kinematics.stroke_amplitude_deg=100:200:3"],
+     ["kinematics.stroke_amplitude_deg: 200.0 is outside the allowed range [10, 180]"]),
+    (["--param", "kinematics.frequency_hz=160:170"], ["--param", "KEY=START:STOP:NUM"]),
+    (["--param", "=160:170:3"], ["--param", "KEY=START:STOP:NUM"]),
+    (["--param", "kinematics.frequency_hz=abc:170:3"],
+     ["--param kinematics.frequency_hz: START 'abc' is not a finite number"]),
+    (["--param", "kinematics.frequency_hz=160:inf:3"], ["STOP 'inf' is not a finite number"]),
+    (["--param", "kinematics.frequency_hz=160:170:0"], ["NUM '0' is not an integer",
+                                                        "allowed 1 to"]),
+    (["--param", "kinematics.frequency_hz=160:170:2.5"], ["NUM '2.5'"]),
+    (["--param", "wing.n_strips=10:20:4"], ["wing.n_strips: must be an integer, got 13.33"]),
+    (["--param", "kinematics.frequency_hz=160:170:2"] * 2, ["given twice"]),
+    (["--param", "kinematics.frequency_hz=160:170:2", "--param", "body.mass_mg=1:2:2",
+      "--param", "wing.mass_mg=1:2:2"], ["--param: 3 given; allowed 1 or 2"]),
+    (["--param", "kinematics.frequency_hz=160:170:2", "--jobs", "0"], ["--jobs"]),
+    (["--param", "kinematics.frequency_hz=160:170:2", "--jobs", "2", "--ray"], ["--jobs"]),
+]
+
+BAD_CSVS = [
+    ("kinematics.nope,kinematics.frequency_hz\n1,2\n", ["line 1", "kinematics.nope: unknown"]),
+    ("kinematics.frequency_hz,,\n1,2,3\n", ["line 1", "column 2 of the header has no key"]),
+    ("kinematics.frequency_hz\n164\nabc\n",
+     ["line 3", "kinematics.frequency_hz: 'abc' is not a finite number"]),
+    ("kinematics.frequency_hz\n164\nnan\n", ["line 3", "'nan' is not a finite number"]),
+    ("kinematics.frequency_hz\n\n6000\n",
+     ["line 3", "kinematics.frequency_hz: 6000.0 is outside the allowed range [0.5, 5000]"]),
+    ("kinematics.frequency_hz,kinematics.stroke_amplitude_deg\n164\n",
+     ["line 2", "1 values for the 2 keys"]),
+    ("kinematics.frequency_hz\n", ["a header and no points"]),
+    ("", ["empty"]),
+]
+
+
+def assert_refused(capsys, argv, needles, folder):
+    with pytest.raises(SystemExit) as exc:   # argparse's errors exit, the others return
+        sys.exit(main(argv))
+    assert exc.value.code == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("mjhover: error: "), captured.err
+    for needle in needles:
+        assert needle in lines[0]
+    assert not folder.exists()   # refused before any work
+
+
+@pytest.mark.parametrize(("args", "needles"), BAD_INPUTS)
+def test_bad_grids_are_refused_naming_the_field(capsys, tmp_path, args, needles):
+    folder = tmp_path / "out"
+    assert_refused(capsys, ["sweep", "dronefly", *args, "--out", str(folder)], needles,
+                   folder)
+
+
+@pytest.mark.parametrize(("text", "needles"), BAD_CSVS)
+def test_bad_csv_files_are_refused_naming_the_line(capsys, tmp_path, text, needles):
+    path, folder = tmp_path / "points.csv", tmp_path / "out"
+    path.write_text(text)
+    assert_refused(capsys, ["sweep", "dronefly", "--points", str(path), "--out", str(folder)],
+                   [f"--points: {path}", *needles], folder)
+
+
+def test_a_missing_ray_is_named_with_its_install(capsys, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)   # import ray raises ImportError
+    folder = tmp_path / "out"
+    assert_refused(capsys, ["sweep", "dronefly", "--param", GRID, "--out", str(folder),
+                            "--ray"], ["--ray: Ray is not installed", 'pip install -e ".[ray]"'],
+                   folder)
+
+
+def test_the_points_file_is_never_overwritten(capsys, tmp_path):
+    path = tmp_path / "points.csv"
+    path.write_text("kinematics.frequency_hz\n164\n")
+    assert_refused(capsys, ["sweep", "dronefly", "--points", str(path), "--out",
+                            str(tmp_path)], ["would overwrite its input"], tmp_path / MANIFEST)
+
+
+def test_workers_share_the_cores_and_do_not_oversubscribe():
+    assert _shares([0, 1], 2) == [{0}, {1}]
+    assert _shares([0, 1, 2, 3, 4], 2) == [{0, 1}, {2, 3, 4}]
+    assert _shares([0, 1, 2], 1) == [{0, 1, 2}]
+    assert _shares([0, 1], 3) == [{0}, {1}, {0}]
+    if not hasattr(os, "sched_setaffinity"):
+        pytest.skip("no sched_setaffinity here: workers are not pinned")
+    before, handler = os.sched_getaffinity(0), signal.getsignal(signal.SIGINT)
+    try:
+        _init_local_worker({min(before)})   # as a worker of a pool of one core each
+        assert threads() == 1
+    finally:
+        os.sched_setaffinity(0, before)
+        signal.signal(signal.SIGINT, handler)
+    with _one_core():   # as a Ray task
+        assert threads() == 1
+    assert os.sched_getaffinity(0) == before
+
+
+def test_the_cli_draws_the_sweep(swept, tmp_path, capsys):
+    """A done sweep reruns without work and draws its exponents against the key; a 2-D grid
+    also gets its stability map."""
+    *_, result = swept
+    folder = tmp_path / "plotted"
+    shutil.copytree(result.folder, folder)
+    assert main(["sweep", "dronefly", "--param", GRID, "--out", str(folder)]) == 0
+    assert f"wrote {folder / 'exponents.png'}" in capsys.readouterr().out
+    picture = imageio.imread(folder / "exponents.png")
+    assert picture.shape[0] > 300 and picture.std() > 10
+    square = tmp_path / "square"
+    assert main(["sweep", "dronefly", "--param", "kinematics.frequency_hz=164:166:2",
+                 "--param", "body.mass_mg=145:147:2", "--out", str(square), "--jobs", "1"]) == 0
+    assert (square / "stability_map.png").stat().st_size > 10_000

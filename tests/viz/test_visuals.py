@@ -1,0 +1,229 @@
+"""What the models look like: visual geometry that carries no mass and no collision, closed
+meshes of the planform and the body, frames that show the insect, overlays, videos that show
+the flapping, and the gallery command."""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections import Counter
+
+import imageio.v2 as imageio
+import mujoco
+import numpy as np
+import pytest
+
+from mjhover.analysis.orbit import hover_cycle
+from mjhover.cli import main
+from mjhover.insect.model import (
+    HIDDEN_GROUP,
+    VISUAL_GROUP,
+    WORLD_GROUP,
+    abdomen_mesh,
+    body_inertia,
+    build_mjcf,
+    model_xml,
+    wing_mesh,
+)
+from mjhover.insect.planform import WING_THICKNESS_OVER_R, wing_inertia, wing_planform
+from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.simulator import Simulator
+from mjhover.spec import BUILTIN_INSECTS, load_spec
+from mjhover.viz.render import OffscreenRenderer, StepFilm, overlay_text, slow_motion
+
+CASES = [(n, j) for n in BUILTIN_INSECTS for j in ("free", "planar")]
+MASS_FIELDS = ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_subtreemass",
+               "body_pos", "body_quat", "jnt_axis", "jnt_pos", "dof_armature", "dof_damping")
+
+
+def quat_matrix(quat: np.ndarray) -> np.ndarray:
+    out = np.empty(9)
+    mujoco.mju_quat2Mat(out, quat)
+    return out.reshape(3, 3)
+
+
+@pytest.mark.parametrize(("name", "joints"), CASES)
+def test_visual_geoms_carry_no_mass_and_no_collision(name, joints):
+    spec = load_spec(name)
+    m = mujoco.MjModel.from_xml_string(model_xml(spec, joints))
+    assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)
+    groups = Counter(int(g) for g in m.geom_group)
+    assert groups[WORLD_GROUP] == 1 and groups[HIDDEN_GROUP] == 1      # ground, mass ellipsoid
+    assert groups[VISUAL_GROUP] == m.ngeom - 2
+    # body and wings: exactly the spec's mass model, from the explicit <inertial> elements
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "body")
+    mass, principal = body_inertia(spec)
+    assert m.body_mass[body] == pytest.approx(mass, rel=1e-12)
+    chi = np.radians(spec.kinematics.body_angle_deg)
+    axis = quat_matrix(np.array([np.cos(-chi / 2), 0.0, np.sin(-chi / 2), 0.0]))
+    expected = axis @ np.diag(principal) @ axis.T
+    rot = quat_matrix(m.body_iquat[body])
+    got = rot @ np.diag(m.body_inertia[body]) @ rot.T
+    assert np.allclose(got, expected, rtol=0, atol=1e-9 * principal.max())
+    strips = wing_planform(spec)
+    for side, sign in (("left", 1), ("right", -1)):
+        wing = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{side}_wing")
+        w = wing_inertia(spec, strips, sign)
+        assert m.body_mass[wing] == pytest.approx(w.mass_mg, rel=1e-12)
+        assert np.allclose(m.body_ipos[wing], w.centre_mm, rtol=0, atol=1e-11 * spec.wing.length_mm)
+        rot = quat_matrix(m.body_iquat[wing])
+        got = rot @ np.diag(m.body_inertia[wing]) @ rot.T
+        scale = np.abs(w.inertia_mg_mm2).max()
+        assert np.allclose(got, w.inertia_mg_mm2, rtol=0, atol=1e-9 * scale)
+    # and bitwise what the same model compiles to with every geom and mesh taken away
+    bare = build_mjcf(spec, joints)
+    for element in bare.find_all("geom") + bare.find_all("mesh"):
+        element.remove()
+    b = mujoco.MjModel.from_xml_string(bare.to_xml_string(precision=12))
+    for field in MASS_FIELDS:
+        assert np.array_equal(getattr(m, field), getattr(b, field)), field
+    assert m.opt.timestep == b.opt.timestep and np.array_equal(m.opt.gravity, b.opt.gravity)
+
+
+def edge_counts(faces: np.ndarray) -> Counter:
+    return Counter(tuple(sorted(e)) for f in faces for e in ((f[0], f[1]), (f[1], f[2]),
+                                                              (f[2], f[0])))
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6)
+
+
+@pytest.mark.parametrize("name", BUILTIN_INSECTS)
+def test_wing_meshes_are_closed_plates_of_the_planform(name):
+    spec = load_spec(name)
+    strips = wing_planform(spec)
+    thickness = WING_THICKNESS_OVER_R * spec.wing.length_mm
+    for sign in (1, -1):
+        vertices, faces = wing_mesh(strips, sign, thickness)
+        assert set(edge_counts(faces).values()) == {2}           # closed: each edge twice
+        volume = signed_volume(vertices, faces)                  # outward: positive
+        assert volume == pytest.approx(strips.area_mm2 * thickness, rel=2e-3)
+        assert np.all(sign * vertices[:, 1] >= 0)                # on its own side
+        assert vertices[:, 1].max() - vertices[:, 1].min() == pytest.approx(
+            spec.wing.length_mm)
+    r, x_le, x_te = strips.outline(400)
+    assert np.trapezoid(x_le - x_te, r) == pytest.approx(strips.area_mm2, rel=1e-4)
+    assert np.allclose(x_le, spec.wing.pitch_axis_chord * (x_le - x_te))
+
+
+def test_abdomen_mesh_is_closed_and_outward():
+    vertices, faces = abdomen_mesh(10.0, 2.0)
+    assert set(edge_counts(faces).values()) == {2}
+    assert 0.5 * np.pi * 4 * 10 < signed_volume(vertices, faces) < np.pi * 4 * 10
+    assert vertices[:, 0].min() == -10.0 and vertices[:, 0].max() == 0.0
+
+
+def hover_sim(name: str) -> Simulator:
+    spec = load_spec(name)
+    sim = Simulator(spec, "free")
+    hover = hover_cycle(spec, "free", sim.backend)
+    sim.set_kinematics(hover.kinematics)
+    sim.reset(dict(hover.state))
+    return sim
+
+
+@pytest.mark.parametrize("name", BUILTIN_INSECTS)
+def test_the_tracking_camera_frames_the_insect_over_a_wingbeat(name):
+    """Insect pixels (those that change when the insect's geoms are hidden) cover a good part
+    of the frame, centred, and stay inside it through the wingbeat; the body's browns show."""
+    sim = hover_sim(name)
+    size = 160
+    with OffscreenRenderer(sim.model, size, size) as renderer:
+        centres, extents = [], []
+        for _ in range(4):
+            renderer.option.geomgroup[VISUAL_GROUP] = 1
+            renderer.update_scene(sim.data, "track")
+            frame = renderer.render().astype(int)
+            renderer.option.geomgroup[VISUAL_GROUP] = 0
+            renderer.update_scene(sim.data, "track")
+            background = renderer.render().astype(int)
+            insect = np.abs(frame - background).sum(axis=2) > 30
+            rows, cols = np.nonzero(insect)
+            assert 0.02 < insect.mean() < 0.6
+            centres.append([rows.mean() / size, cols.mean() / size])
+            extents.append(max(np.ptp(rows), np.ptp(cols)) / size)
+            assert np.all(np.abs(np.array(centres[-1]) - 0.5) < 0.2)
+            assert not (insect[0].any() or insect[-1].any())   # nothing cut at top or bottom
+            centre = frame[size // 3: 2 * size // 3, size // 3: 2 * size // 3]
+            assert ((centre[..., 0] > centre[..., 2] + 40) & insect[
+                size // 3: 2 * size // 3, size // 3: 2 * size // 3]).sum() > 20   # brown
+            with REGISTRY.installed():
+                mujoco.mj_step(sim.model, sim.data, nstep=sim.steps_per_wingbeat // 4)
+    sim.close()
+    assert np.all(np.abs(np.mean(centres, axis=0) - 0.5) < 0.1)   # centred over the wingbeat
+    assert min(extents) > 0.25 and max(extents) > 0.45               # filling a good part
+
+
+def test_the_overlay_states_time_wingbeat_and_slow_motion():
+    labels, values = overlay_text(18.3, 6.1, slow_motion(6.1, 10, 25))
+    assert labels.splitlines() == ["time", "wingbeat", "slow motion"]
+    assert values.splitlines() == ["18.30 ms", "4 (phase 0.00)", "65.6x"]
+    assert slow_motion(1000.0, 25, 25) == 1.0          # 1 s wingbeats, 25 frames each: real time
+    sim = hover_sim("dronefly")
+    with OffscreenRenderer(sim.model, 240, 320) as renderer:
+        renderer.update_scene(sim.data, "track")
+        plain = renderer.render().astype(int)
+        marked = renderer.render(overlay_text(0.0, sim.period, 65.6)).astype(int)
+    sim.close()
+    corner = np.abs(marked - plain)[:60, :120].sum(axis=2) > 60
+    assert corner.mean() > 0.05 and np.array_equal(marked[160:], plain[160:])
+
+
+def mean_frame_difference(path) -> float:
+    frames = np.asarray(imageio.mimread(path), dtype=float).mean(axis=3)   # grey levels
+    return float(np.abs(np.diff(frames, axis=0)).mean())
+
+
+def test_the_lqr_video_shows_the_flapping(tmp_path, capsys):
+    """Several frames inside each wingbeat: the wings move from frame to frame (one frame per
+    wingbeat at the same phase gave a mean frame difference of 0.013 grey levels)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "envs"))
+    import lqr_hover
+
+    out = tmp_path / "lqr.mp4"
+    lqr_hover.main(["--insect", "hawkmoth", "--wingbeats", "3", "--video", str(out)])
+    assert "slow motion" in capsys.readouterr().out
+    frames = imageio.mimread(out)
+    assert len(frames) == 3 * 8
+    assert mean_frame_difference(out) > 1.0
+
+
+def test_filming_leaves_the_environment_alone():
+    """The film replays each step on a scratch copy: the environment's flight is bitwise the
+    one it flies unfilmed."""
+    import gymnasium as gym
+
+    import mjhover  # noqa: F401
+
+    states = []
+    for filmed in (False, True):
+        env = gym.make("mjhover/DroneflyHoverPlanar-v0")
+        env.reset(seed=3)
+        base = env.unwrapped
+        film = StepFilm(base.model, base.period, 5, width=64, height=64) if filmed else None
+        for k in range(3):
+            if film:
+                film.before(base.data)
+            env.step(np.full(env.action_space.shape, 0.2 * k))
+            if film:
+                film.after(base.data, base.frame_skip)
+        states.append(np.concatenate([base.data.qpos, base.data.qvel, [base.data.time]]))
+        if film:
+            assert len(film.frames) == film.n_frames == 15
+            film.close()
+        env.close()
+    assert np.array_equal(*states)
+
+
+def test_the_gallery_command_writes_its_pictures(tmp_path, capsys):
+    assert main(["gallery", "--out", str(tmp_path)]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted([f"{name}.png" for name in BUILTIN_INSECTS]
+                           + ["hawkmoth_exponents.png"])
+    for path in tmp_path.iterdir():
+        assert 10_000 < path.stat().st_size < 300_000
+        image = imageio.imread(path)
+        assert image.ndim == 3 and image.std() > 10
+    assert capsys.readouterr().out.count("wrote ") == len(BUILTIN_INSECTS) + 1
