@@ -213,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--body", default="free", choices=["free", "planar"])
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=1000)
-    parser.add_argument("--perturb", default=None, help=", ".join(PERTURBATIONS))
+    parser.add_argument("--perturb", default=None, help=", ".join(PERTURBATIONS).replace("%", "%%"))
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     try:
