@@ -14,7 +14,15 @@ module paths of mjhover 0.1 (``mjhover.stability`` ...), with an error naming th
 
 __version__ = "0.2.0"
 
-from mjhover.core.errors import ConvergenceError, DivergenceError, MjhoverError, SpecError
+from mjhover.core.errors import (
+    ClusterError,
+    ConvergenceError,
+    DivergenceError,
+    MjhoverError,
+    OutputPathError,
+    ParameterError,
+    SpecError,
+)
 from mjhover.spec import InsectSpec, load_spec
 
 from mjhover.core import moved  # isort: skip
@@ -23,5 +31,5 @@ from mjhover.rl import registration  # noqa: F401  isort: skip
 
 moved.install()
 
-__all__ = ["ConvergenceError", "DivergenceError", "InsectSpec", "MjhoverError", "SpecError",
-           "load_spec"]
+__all__ = ["ClusterError", "ConvergenceError", "DivergenceError", "InsectSpec", "MjhoverError",
+           "OutputPathError", "ParameterError", "SpecError", "load_spec"]

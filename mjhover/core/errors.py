@@ -1,7 +1,24 @@
-"""Exceptions raised by mjhover.
+"""Exceptions raised by mjhover: one class for each meaning.
 
 Every error a user can cause is a :class:`MjhoverError`; the CLI turns those into one line on
-stderr and an exit code (2 for bad input, 1 for a solver or simulation that failed).
+stderr and an exit code (2 for bad input, 1 for a solver or simulation that failed). The
+library's messages name parameters and values in the library's own words (``body``,
+``jobs``, ``out``), never a command-line flag: the CLI translates them
+(:func:`mjhover.cli.main`).
+
+=====================  =====  ==========================================================
+class                  exit   meaning
+=====================  =====  ==========================================================
+``ParameterError``     2      an argument of a library call is outside its allowed range
+``SpecError``          2      an insect spec (file, field, value) is invalid; a
+                              ``ParameterError``
+``OutputPathError``    2      an output path cannot be written as asked, or is an input
+``ClusterError``       2      a Ray cluster cannot be reached or started
+``ConvergenceError``   1      a solver (trim, shooting, continuation) did not converge
+``DivergenceError``    1      a simulation left the admissible state space
+``TableFullError``     1      the compiled backend's model table is full
+``NotAttachedError``   1      a model was stepped that is not attached
+=====================  =====  ==========================================================
 """
 
 from __future__ import annotations
@@ -15,11 +32,27 @@ class MjhoverError(Exception):
     exit_code = 2
 
 
-class SpecError(MjhoverError, ValueError):
-    """An insect spec file, field or parameter is invalid.
+class ParameterError(MjhoverError, ValueError):
+    """An argument of a library call is outside its allowed range.
+
+    The message names the parameter, the value given and the allowed range.
+    """
+
+
+class SpecError(ParameterError):
+    """An insect spec file, field or value is invalid.
 
     The message names the offending field and the allowed range.
     """
+
+
+class OutputPathError(MjhoverError, ValueError):
+    """An output path cannot be written as asked (a directory, a missing or unwritable
+    parent, the wrong suffix, a name too long) or names one of the run's inputs."""
+
+
+class ClusterError(MjhoverError, RuntimeError):
+    """A Ray cluster cannot be reached or started at the address given."""
 
 
 class ConvergenceError(MjhoverError, RuntimeError):
@@ -60,7 +93,7 @@ class NotAttachedError(MjhoverError, RuntimeError):
 
 def require_positive(name: str, value: float) -> float:
     """``value`` as a float; :class:`SpecError` naming ``name`` unless finite and > 0."""
-    number = _number(name, value)
+    number = _finite_float(name, value)
     if not number > 0:
         raise SpecError(f"{name}: must be a positive finite number, got {value!r}; "
                         "allowed (0, inf)")
@@ -69,13 +102,15 @@ def require_positive(name: str, value: float) -> float:
 
 def require_non_negative(name: str, value: float) -> float:
     """``value`` as a float; :class:`SpecError` naming ``name`` unless finite and >= 0."""
-    number = _number(name, value)
+    number = _finite_float(name, value)
     if not number >= 0:
-        raise SpecError(f"{name}: must be a finite number >= 0, got {value!r}; allowed [0, inf)")
+        raise SpecError(f"{name}: must be a finite number >= 0, got {value!r}; "
+                        "allowed [0, inf)")
     return number
 
 
-def _number(name: str, value: float) -> float:
+def _finite_float(name: str, value: float) -> float:
+    """``value`` as a finite float, else :class:`SpecError` naming ``name``."""
     try:
         number = float(value)
     except (TypeError, ValueError, OverflowError):
