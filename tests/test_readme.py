@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjhover.insect.bodystate import reference_velocity
+from mjhover.insect.resolved import reference_velocity
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

@@ -25,7 +25,7 @@ import numpy as np
 from mjhover.analysis.orbit import OrbitResult
 from mjhover.analysis.trim import cycle_mean
 from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
-from mjhover.insect.bodystate import LONGITUDINAL, reference_velocity, state_scales
+from mjhover.insect.bodystate import LONGITUDINAL, state_scales
 from mjhover.insect.kinematics import SIDES, WingKinematics, joint_state
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
@@ -94,7 +94,7 @@ def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, fl
 def reference_scales(sim: Simulator, kinematics: WingKinematics) -> ReferenceScales:
     """Sun's reference quantities of an insect flying ``kinematics`` (see ReferenceScales)."""
     spec = sim.spec
-    U, T, c = reference_velocity(spec), sim.period, spec.wing.mean_chord_mm
+    U, T, c = sim.insect.reference_velocity, sim.period, spec.wing.mean_chord_mm
     rho = spec.aero.air_density_kg_m3 * KG_PER_M3_TO_MG_PER_MM3
     s_t = 2 * spec.wing.length_mm * c
     force = 0.5 * rho * U**2 * s_t

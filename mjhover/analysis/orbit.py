@@ -31,7 +31,6 @@ from mjhover.insect.bodystate import (
     LONGITUDINAL,
     REDUCED,
     nondimensional,
-    reference_velocity,
     state_scales,
 )
 from mjhover.insect.kinematics import WingKinematics
@@ -99,7 +98,7 @@ class OrbitResult:
         """The JSON form (the stability report's ``orbit``)."""
         k, f = self.kinematics, self.fixed_body_trim.kinematics
         amp = self.amplitudes()
-        U, T = reference_velocity(self.sim.spec), self.sim.period
+        U, T = self.sim.insect.reference_velocity, self.sim.period
         chord = self.sim.spec.wing.mean_chord_mm
         amplitudes = {} if not amp else {
             "u_over_U": amp["u"] / U, "w_over_U": amp["w"] / U, "q_times_T": amp["q"] * T,

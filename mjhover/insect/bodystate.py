@@ -22,8 +22,8 @@ import mujoco
 import numpy as np
 
 from mjhover.core.errors import SpecError
-from mjhover.core.units import HZ_TO_PER_MS, period_ms
 from mjhover.insect.model import BodyJoints
+from mjhover.insect.resolved import resolve
 from mjhover.spec import InsectSpec
 
 LONGITUDINAL = ("u", "w", "q", "theta")
@@ -39,16 +39,10 @@ ALL_STATES = ("u", "w", "q", "theta", "x", "z", "v", "p", "r", "phi", "y", "psi"
 FLIP = np.diag([1.0, -1.0, -1.0])   # MuJoCo axes (y left, z up) <-> Sun's (y right, z down)
 
 
-def reference_velocity(spec: InsectSpec) -> float:
-    """U = 2 Phi n r2 in mm/ms (= m/s), Sun's reference velocity."""
-    k = spec.kinematics
-    r2 = spec.wing.r2_over_R * spec.wing.length_mm
-    return 2 * np.radians(k.stroke_amplitude_deg) * k.frequency_hz * HZ_TO_PER_MS * r2
-
-
 def state_scales(spec: InsectSpec, names: tuple[str, ...]) -> np.ndarray:
     """Simulation-unit size of one non-dimensional unit of each named state."""
-    U, T = reference_velocity(spec), period_ms(spec.kinematics.frequency_hz)
+    insect = resolve(spec)
+    U, T = insect.reference_velocity, insect.period_ms
     return np.array([U if n in VELOCITIES else 1 / T if n in RATES else U * T if n in LENGTHS
                      else 1.0 for n in names])
 

@@ -35,9 +35,10 @@ import numpy as np
 
 from mjhover.core.gl import import_dm_control
 from mjhover.core.io import write_text_atomic
-from mjhover.core.units import M_PER_S2_TO_MM_PER_MS2, period_ms
+from mjhover.core.units import M_PER_S2_TO_MM_PER_MS2
 from mjhover.insect.kinematics import JOINT_AXES, SIDES, SPAN_SIGN, USERDATA_SIZE
-from mjhover.insect.planform import WING_THICKNESS_OVER_R, Planform, wing_inertia, wing_planform
+from mjhover.insect.planform import WING_THICKNESS_OVER_R, Planform
+from mjhover.insect.resolved import resolve
 from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec
 
 import_dm_control()   # dm_control's GL backend is chosen at its first frame, not here
@@ -79,21 +80,6 @@ def _quat_about_y(angle: float) -> np.ndarray:
     return np.array([np.cos(angle / 2), 0.0, np.sin(angle / 2), 0.0])
 
 
-def wing_root_position(spec: InsectSpec, side: str) -> np.ndarray:
-    """Wing root in the body frame (mm): on the body axis at l1 from the CoM, offset sideways."""
-    chi = np.radians(spec.kinematics.body_angle_deg)
-    l1 = spec.body.wing_root_offset_body_lengths * spec.body.length_mm
-    half_sep = 0.5 * spec.body.wing_root_separation_mm
-    return np.array([l1 * np.cos(chi), SPAN_SIGN[side] * half_sep, l1 * np.sin(chi)])
-
-
-def body_inertia(spec: InsectSpec) -> tuple[float, np.ndarray]:
-    """Body mass (mg) and principal inertias (mg mm^2) of the solid ellipsoid, long axis first."""
-    m = spec.body_mass_mg
-    a, b = 0.5 * spec.body.length_mm, 0.5 * spec.body.diameter_mm
-    return m, np.array([2 * m * b * b / 5, m * (a * a + b * b) / 5, m * (a * a + b * b) / 5])
-
-
 def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
                integrator: str = "RK4") -> mjcf.RootElement:
     """The insect as an mjcf.RootElement (not yet compiled).
@@ -106,8 +92,8 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
     root.compiler.angle = "radian"
     root.compiler.inertiafromgeom = "false"
     root.compiler.autolimits = True
-    period = period_ms(spec.kinematics.frequency_hz)
-    root.option.timestep = period / spec.simulation.steps_per_wingbeat
+    insect = resolve(spec)
+    root.option.timestep = insect.period_ms / spec.simulation.steps_per_wingbeat
     root.option.gravity = [0.0, 0.0, -spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2]
     root.option.integrator = integrator
     root.option.flag.contact = "disable"
@@ -126,7 +112,7 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
     else:
         body.add("freejoint", name="root")
     chi = np.radians(spec.kinematics.body_angle_deg)
-    mass, principal = body_inertia(spec)
+    mass, principal = insect.body_mass_mg, insect.body_principal_inertia
     axis_quat = _quat_about_y(-chi)   # long axis (x) tilted nose-up by chi
     body.add("inertial", pos=[0, 0, 0], mass=mass, diaginertia=principal, quat=axis_quat)
     # the mass model's ellipsoid, hidden by default (geom group 3): what the inertia is of
@@ -142,15 +128,15 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
         body.add("camera", name=name, mode="trackcom", pos=target + offset,
                  xyaxes=[*cam_x, *np.cross(cam_z, cam_x)], fovy=CAMERA_FOVY_DEG)
 
-    strips = wing_planform(spec)
+    strips = insect.planform
     beta = np.radians(spec.kinematics.stroke_plane_angle_deg)
     for side in SIDES:
         sign = SPAN_SIGN[side]
-        wing = body.add("body", name=f"{side}_wing", pos=wing_root_position(spec, side),
+        wing = body.add("body", name=f"{side}_wing", pos=insect.wing_roots_mm[side],
                         quat=_quat_about_y(beta))
         for joint, axis in zip(WING_JOINTS, JOINT_AXES[side], strict=True):
             wing.add("joint", name=f"{side}_{joint}", type="hinge", axis=axis)
-        inertia = wing_inertia(spec, strips, sign)
+        inertia = insect.wing_inertia[side]
         tensor = inertia.inertia_mg_mm2
         wing.add("inertial", pos=inertia.centre_mm, mass=inertia.mass_mg,
                  fullinertia=[tensor[0, 0], tensor[1, 1], tensor[2, 2], tensor[0, 1],
@@ -177,7 +163,7 @@ def _camera_view(spec: InsectSpec, elevation_deg: float,
     """Aim point (body frame, mm) and camera offset from it (mm) of a following camera: the
     point midway between the centre of mass and the wing roots, seen from above the right
     side, this close: the insect's extent (wing span) 85 % as wide as the frame is high."""
-    target = 0.5 * wing_root_position(spec, "left") * np.array([1.0, 0.0, 1.0])
+    target = 0.5 * resolve(spec).wing_roots_mm["left"] * np.array([1.0, 0.0, 1.0])
     elevation, ahead = np.radians(elevation_deg), np.radians(ahead_deg)
     distance = insect_extent_mm(spec) / (2 * 0.85 * np.tan(np.radians(CAMERA_FOVY_DEG) / 2))
     direction = np.array([np.cos(elevation) * np.sin(ahead), -np.cos(elevation) * np.cos(ahead),

@@ -39,8 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3
-from mjhover.insect.bodystate import reference_velocity
 from mjhover.insect.planform import Planform
+from mjhover.insect.resolved import resolve
 from mjhover.spec import InsectSpec
 
 # Berman & Wang 2007 sets: (C_T, C_D0, C_D90)
@@ -101,7 +101,7 @@ def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroMod
         rotational_force=a.rotational_force,
         c_rot=np.pi * (0.75 - x0) * a.rotational_scale,
         eps_lift=a.lift_sign_eps,
-        eps_rot_velocity=a.rotation_sign_eps_over_U * reference_velocity(spec),
+        eps_rot_velocity=a.rotation_sign_eps_over_U * resolve(spec).reference_velocity,
         added_mass=a.added_mass == "body_fixed",
     )
 

@@ -24,10 +24,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from mjhover.core.units import period_ms
 from mjhover.insect.kinematics import SIDES, SPAN_SIGN, cross, joint_motion, joint_state
 from mjhover.insect.model import stamp_address
-from mjhover.insect.planform import wing_planform
+from mjhover.insect.resolved import resolve
 from mjhover.physics import native
 from mjhover.physics.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_wrench
 from mjhover.physics.callbacks import REGISTRY
@@ -55,9 +54,10 @@ class WingHandler:
     def __init__(self, model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True):
         self._model = weakref.ref(model)
         self.aerodynamics = aerodynamics
-        self.period = period_ms(spec.kinematics.frequency_hz)
+        insect = resolve(spec)
+        self.period = insect.period_ms
         self.stroke_plane_angle = np.radians(spec.kinematics.stroke_plane_angle_deg)
-        strips = wing_planform(spec)
+        strips = insect.planform
         self.aero: dict[str, AeroModel] = {
             side: aero_model(spec, strips, SPAN_SIGN[side]) for side in SIDES}
         self.indices = ModelIndices.of(model)

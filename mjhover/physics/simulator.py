@@ -42,6 +42,7 @@ from mjhover.insect.kinematics import (
     unpack_userdata,
 )
 from mjhover.insect.model import BodyJoints, model_xml
+from mjhover.insect.resolved import ResolvedInsect, resolve
 from mjhover.physics.callbacks import REGISTRY, compile_xml
 from mjhover.physics.drive import DRIVE_BANDWIDTH_STEPS, SETTLE_BANDWIDTHS
 from mjhover.physics.handler import WingWrench, attach
@@ -65,10 +66,11 @@ class Simulator:
     at a time); a closed simulator refuses to reset or step.
     """
 
-    def __init__(self, spec: InsectSpec, body_joints: BodyJoints = "planar",
+    def __init__(self, spec: InsectSpec | ResolvedInsect, body_joints: BodyJoints = "planar",
                  aerodynamics: bool = True, integrator: str = "RK4", backend: str = "auto",
                  *, model: mujoco.MjModel | None = None, data: mujoco.MjData | None = None):
-        self.spec = spec
+        self.insect = resolve(spec)
+        self.spec = spec = self.insect.spec
         self.body_joints = body_joints
         self.model = compile_xml(model_xml(spec, body_joints, integrator)) if model is None \
             else model

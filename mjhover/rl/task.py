@@ -22,10 +22,10 @@ import numpy as np
 
 from mjhover.analysis.orbit import HoverCycle
 from mjhover.core.errors import SpecError, require_non_negative, require_positive
-from mjhover.core.units import period_ms
-from mjhover.insect.bodystate import REDUCED, reference_velocity, state_scales
+from mjhover.insect.bodystate import REDUCED, state_scales
 from mjhover.insect.kinematics import WingKinematics
 from mjhover.insect.model import BodyJoints
+from mjhover.insect.resolved import resolve
 from mjhover.physics.guard import DivergenceGuard
 from mjhover.spec import InsectSpec
 
@@ -101,8 +101,9 @@ class HoverTask:
         self.attitude_scale = np.radians(require_positive("attitude_scale_deg",
                                                           attitude_scale_deg))
         self.body_length = spec.body.length_mm
-        self.U = reference_velocity(spec)
-        self.period = period_ms(spec.kinematics.frequency_hz)
+        insect = resolve(spec)
+        self.U = insect.reference_velocity
+        self.period = insect.period_ms
         self.n_observations = sum(len(v) for v in OBSERVATION_PARTS[body].values())
 
     # -- start and action ---------------------------------------------------------------

@@ -59,6 +59,8 @@ from mjhover.studies.point import BODIES, STUDY_OPTIONS, STUDY_OPTIONS_FREE, rec
 FOLD_SLOPE = 0.2
 #: Events are located to this, in the parameter's units.
 EVENT_XTOL = 1e-7
+#: Specs a branch keeps validated (by parameter value): the range's ends and the simulators'
+KEPT_SPECS = 8
 #: The spectra that events watch: (theory, family, key in the record, kind)
 WATCHED = (("floquet", "longitudinal", "floquet", "multipliers"),
            ("floquet", "lateral", "lateral", "multipliers"),
@@ -125,10 +127,20 @@ class _Branch:
         self.span = stop - start
         self.options = STUDY_OPTIONS if body == "planar" else STUDY_OPTIONS_FREE
         self._sims: OrderedDict[float, Simulator] = OrderedDict()
+        self._specs: OrderedDict[float, InsectSpec] = OrderedDict()
         self.nfev = 0
 
     def spec_at(self, value: float) -> InsectSpec:
-        return self.spec.with_values({self.key: float(value)})
+        """The spec at ``value``, validated once however often the branch asks (the
+        corrector, the point's analysis and the simulators share it, and so share its
+        resolved insect, :func:`mjhover.insect.resolved.resolve`)."""
+        value = float(value)
+        if value not in self._specs:
+            self._specs[value] = self.spec.with_values({self.key: value})
+            while len(self._specs) > KEPT_SPECS:
+                self._specs.popitem(last=False)
+        self._specs.move_to_end(value)
+        return self._specs[value]
 
     def scaled(self, value: float) -> float:
         return (value - self.start) / self.span
@@ -207,7 +219,7 @@ def _secant(points: list[BranchPoint], value: float) -> np.ndarray:
         (value - last.value) / (last.value - prev.value))
 
 
-def _check_inputs(spec: InsectSpec, key: str, start: float, stop: float,
+def _check_inputs(branch: _Branch, key: str, start: float, stop: float,
                   step: float | None, body: str) -> float:
     if body not in BODIES:
         raise SpecError(f"body: {body!r} is not one of {', '.join(BODIES)}")
@@ -215,7 +227,7 @@ def _check_inputs(spec: InsectSpec, key: str, start: float, stop: float,
     for which, value in (("start", start), ("stop", stop)):
         if not np.isfinite(value):
             raise SpecError(f"{key}: the {which} {value!r} must be finite")
-        spec.with_values({key: float(value)})   # the key and its range: SpecError
+        branch.spec_at(value)   # the key and its range: SpecError (kept for the branch)
     if start == stop:
         raise SpecError(f"{key}: start and stop are equal ({start:g}); allowed distinct")
     span = abs(stop - start)
@@ -240,8 +252,8 @@ def continue_orbit(spec: InsectSpec, key: str, start: float, stop: float,
     bad key or range raises :class:`~mjhover.core.errors.SpecError`; a failed orbit or trim ends
     the branch.
     """
-    h0 = _check_inputs(spec, key, start, stop, step, body)
     branch = _Branch(spec, key, float(start), float(stop), body)
+    h0 = _check_inputs(branch, key, start, stop, step, body)
     direction = 1.0 if stop > start else -1.0
     result = ContinuationResult(key, float(start), float(stop), body, False, "")
     points: list[BranchPoint] = []

@@ -25,8 +25,8 @@ from mjhover.analysis.orbit import hover_cycle
 from mjhover.core.errors import SpecError
 from mjhover.core.gl import gl_backend, prepare_gl_context
 from mjhover.core.io import atomic_path, atomic_write
-from mjhover.core.units import period_ms
 from mjhover.insect.bodystate import perturbation
+from mjhover.insect.resolved import resolve
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.guard import DivergenceGuard
 from mjhover.physics.simulator import Simulator
@@ -135,7 +135,7 @@ def flight_slow_motion(spec: InsectSpec, frames_per_wingbeat: int, fps: int) -> 
     """The slow-motion factor of :func:`render_flight`'s video (frames fall on timesteps, so
     the frames per wingbeat are ``steps_per_wingbeat / frame_steps``)."""
     per_wingbeat = spec.simulation.steps_per_wingbeat / frame_steps(spec, frames_per_wingbeat)
-    return slow_motion(period_ms(spec.kinematics.frequency_hz), per_wingbeat, fps)
+    return slow_motion(resolve(spec).period_ms, per_wingbeat, fps)
 
 
 @contextmanager

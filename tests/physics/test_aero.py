@@ -10,10 +10,9 @@ import pytest
 
 from mjhover.analysis.trim import cycle_mean
 from mjhover.core.units import period_ms
-from mjhover.insect.bodystate import reference_velocity
 from mjhover.insect.kinematics import WingKinematics, pitch_angle, stroke_angle, wing_motion
-from mjhover.insect.model import wing_root_position
 from mjhover.insect.planform import wing_inertia, wing_planform
+from mjhover.insect.resolved import reference_velocity, wing_root_position
 from mjhover.physics.aero import added_mass_wrench, aero_model, quasi_steady_wrench
 from mjhover.physics.simulator import Simulator
 

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mjhover.core.errors import DivergenceError
-from mjhover.insect import bodystate
+from mjhover.insect import bodystate, resolved
 from mjhover.physics.guard import DivergenceGuard
 from mjhover.physics.simulator import Simulator
 
@@ -52,7 +52,7 @@ def test_the_pitch_series_of_a_free_body_is_its_euler_pitch(specs):
 
 def test_scales_are_sun_units(specs):
     spec = specs["hawkmoth"]
-    U = bodystate.reference_velocity(spec)
+    U = resolved.reference_velocity(spec)
     T = 1000.0 / spec.kinematics.frequency_hz
     assert np.allclose(bodystate.state_scales(spec, ("u", "q", "theta", "x")),
                        [U, 1 / T, 1.0, U * T])

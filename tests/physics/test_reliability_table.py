@@ -396,6 +396,7 @@ def test_the_table_holds_256_models_and_the_next_is_a_clear_error(specs):
 
 def test_closing_an_env_frees_its_slot_at_once(specs):
     gym.make("mjhover/DroneflyHoverPlanar-v0").close()   # the hover orbit is cached now
+    gc.collect()   # the orbit's simulators go now, so that used() counts what stays
     spec = specs["dronefly"]
     template = compile_xml(model_xml(spec, "planar"))
     models = [copy.copy(template) for _ in range(native.TABLE_CAPACITY - used() - 1)]

@@ -221,3 +221,29 @@ def test_a_free_body_branch_carries_the_lateral_exponents(specs):
     ours = np.asarray(last["lateral"]["exponents"], dtype=complex)
     assert np.max(np.abs(ours - np.asarray(fresh["lateral"]["exponents"], dtype=complex))) < 1e-8
     assert not last["lateral"]["stable"]   # the dronefly's lateral divergence (README)
+
+
+def test_a_branch_validates_and_resolves_each_point_once(specs, monkeypatch):
+    """The spec at each analysed value is validated once and resolved once, however many
+    layers (the corrector, the analysis, model building, the handler, the trim) use it."""
+    import mjhover.insect.resolved
+    import mjhover.spec
+    from mjhover.spec import builtin_spec
+
+    builtin_spec("dronefly")   # read once per process, to compare with published insects
+    counts = {"validated": 0, "resolved": 0}
+
+    def counting(function, what):
+        def counted(*args, **kwargs):
+            counts[what] += 1
+            return function(*args, **kwargs)
+        return counted
+
+    monkeypatch.setattr(mjhover.spec, "spec_from_dict",
+                        counting(mjhover.spec.spec_from_dict, "validated"))
+    monkeypatch.setattr(mjhover.insect.resolved, "_resolve",
+                        counting(mjhover.insect.resolved._resolve, "resolved"))
+    branch = continue_orbit(specs["dronefly"], "kinematics.frequency_hz", 170.0, 176.0,
+                            step=2.0)
+    assert branch.success and len(branch.records) == 4
+    assert counts == {"validated": 4, "resolved": 4}

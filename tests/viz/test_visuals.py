@@ -20,12 +20,12 @@ from mjhover.insect.model import (
     VISUAL_GROUP,
     WORLD_GROUP,
     abdomen_mesh,
-    body_inertia,
     build_mjcf,
     model_xml,
     wing_mesh,
 )
 from mjhover.insect.planform import WING_THICKNESS_OVER_R, wing_inertia, wing_planform
+from mjhover.insect.resolved import body_inertia
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
 from mjhover.spec import BUILTIN_INSECTS, load_spec
