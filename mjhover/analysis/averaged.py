@@ -27,6 +27,7 @@ from mjhover.analysis.trim import cycle_mean
 from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
 from mjhover.insect.bodystate import LONGITUDINAL, state_scales
 from mjhover.insect.kinematics import SIDES, WingKinematics, joint_state
+from mjhover.numerics.differences import central_quotient
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
 
@@ -156,11 +157,11 @@ def _central_differences(loads, scales: ReferenceScales, delta: float) -> dict[s
     unit = {"u": scales.U, "w": scales.U, "q": 1 / scales.T}
     names = ("u", "w", "q")
     velocities = [{var: sign * delta * unit[var]} for var in names for sign in (1, -1)]
-    values = loads(velocities)
+    values = np.asarray(loads(velocities), dtype=float)
+    jacobian = central_quotient(values[0::2], values[1::2], delta)   # (X Z M) x (u w q)
     out = {}
     for i, var in enumerate(names):
-        deriv = (values[2 * i] - values[2 * i + 1]) / (2 * delta)
-        for load, value in zip("XZM", deriv, strict=True):
+        for load, value in zip("XZM", jacobian[:, i], strict=True):
             out[f"{load}{var}"] = float(value)
     return {k: out[k] for k in DERIVATIVE_NAMES}
 
@@ -258,11 +259,13 @@ def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
             t = k * sim.period / n
             sim.place_wings(t, data=d)   # once per phase: the body's state moves the body only
             d.time = t
+            plus, minus = [], []
             for j, var in enumerate(LONGITUDINAL):
                 hi, lo = dict(base), dict(base)
                 hi[var] += eps * scales[j]
                 lo[var] -= eps * scales[j]
-                total[:, j] += (_vector_field(sim, d, hi, scales)
-                                - _vector_field(sim, d, lo, scales)) / (2 * eps)
+                plus.append(_vector_field(sim, d, hi, scales))
+                minus.append(_vector_field(sim, d, lo, scales))
+            total += central_quotient(plus, minus, eps)
     return total / n
 

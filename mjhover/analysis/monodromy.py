@@ -22,6 +22,7 @@ from mujoco import rollout
 
 from mjhover.analysis.orbit import OrbitResult
 from mjhover.analysis.periods import STATE, PeriodMap, threads
+from mjhover.numerics.differences import central_quotient
 from mjhover.numerics.floquet import monodromy_matrix
 from mjhover.physics.callbacks import REGISTRY
 
@@ -62,7 +63,7 @@ def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:
     scratch = mujoco.MjData(m)
     scratch.userdata[:] = d.userdata
     ref = None
-    cols = []
+    pairs = []   # (image at +h, image at -h) per tangent direction
     with REGISTRY.installed():
         for j in range(2 * nb):
             pair = []
@@ -73,8 +74,8 @@ def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:
                 if ref is None:
                     ref = scratch.qpos.copy()
                 pair.append(_body_vector(m, ref, scratch.qpos, scratch.qvel, body))
-            cols.append((pair[0] - pair[1]) / (2 * h))
-    return np.array(cols).T
+            pairs.append(pair)
+    return central_quotient(*zip(*pairs, strict=True), h)
 
 
 def product_monodromy(orbit: OrbitResult, h: float = 1e-7) -> np.ndarray:
@@ -134,14 +135,14 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
     for k in range(n):
         mujoco.mj_setState(m, scratch, after[k, 0, 0], spec)
         ref = scratch.qpos.copy()
-        cols = []
+        pairs = []   # (image at +h, image at -h) per tangent direction
         for j in range(2 * nb):
             pair = []
             for i in range(2):
                 mujoco.mj_setState(m, scratch, after[k, j, i], spec)
                 pair.append(_body_vector(m, ref, scratch.qpos, scratch.qvel, body))
-            cols.append((pair[0] - pair[1]) / (2 * h))
-        out.append(np.array(cols).T)
+            pairs.append(pair)
+        out.append(central_quotient(*zip(*pairs, strict=True), h))
     return out
 
 
@@ -154,12 +155,12 @@ def _reduced_jacobian(orbit: OrbitResult, qpos0: np.ndarray, qvel0: np.ndarray,
     nb = len(body)
     pm = PeriodMap(orbit.sim, orbit.kinematics, orbit.state)
     d = mujoco.MjData(m)
-    cols = []
+    pairs = []   # (image at +h, image at -h) per tangent direction
     for j in range(2 * nb):
         pair = []
         for sign in (1.0, -1.0):
             d.qpos[:], d.qvel[:] = _perturbed(m, qpos0, qvel0, j, sign * h, nb, body)
             state = sim.body_state(d)
             pair.append(pm.nondim(state))
-        cols.append((pair[0] - pair[1]) / (2 * h))
-    return np.array(cols).T
+        pairs.append(pair)
+    return central_quotient(*zip(*pairs, strict=True), h)

@@ -35,6 +35,7 @@ from mjhover.insect.bodystate import (
 )
 from mjhover.insect.kinematics import WingKinematics
 from mjhover.insect.model import BodyJoints
+from mjhover.numerics.differences import central_jacobian, central_steps
 from mjhover.numerics.shooting import newton_broyden
 from mjhover.physics import native
 from mjhover.physics.simulator import Simulator
@@ -191,10 +192,8 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
         return _residuals(sim, [x], base, lateral)[0]
 
     def jacobian(x: np.ndarray) -> np.ndarray:
-        steps = fd_step * np.eye(x.size)
-        res = _residuals(sim, [*(x + steps), *(x - steps)], base, lateral)
-        return np.array([(res[j] - res[j + x.size]) / (2 * fd_step)
-                         for j in range(x.size)]).T
+        return central_jacobian(lambda probes: _residuals(sim, list(probes), base, lateral),
+                                x, central_steps(x, fd_step))
 
     sol = newton_broyden(F, z0, jacobian, tolerance, max_iterations, MAX_STEP,
                          jacobian0=None if guess is None else guess.jacobian)

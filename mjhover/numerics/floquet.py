@@ -20,26 +20,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjhover.numerics.differences import central_jacobian, central_steps
+
 StateMap = Callable[[np.ndarray], np.ndarray]   # a period map: state (n,) -> state (n,)
 
 
 def monodromy_matrix(period_map: StateMap | None, x0: np.ndarray, eps: float = 1e-6,
               scale: np.ndarray | None = None,
               batch_map: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
-    """Central finite-difference monodromy matrix of ``period_map`` at ``x0``."""
-    x0 = np.asarray(x0, dtype=float)
-    n = x0.size
-    steps = eps * (np.ones(n) if scale is None else np.asarray(scale, dtype=float))
-    if not np.all(steps > 0):
-        raise ValueError("eps * scale must be positive for every state")
-    probes = np.concatenate([x0 + np.diag(steps), x0 - np.diag(steps)])
-    if batch_map is not None:
-        images = np.asarray(batch_map(probes), dtype=float)
-    elif period_map is not None:
-        images = np.array([period_map(p) for p in probes])
-    else:
+    """Central finite-difference monodromy matrix of ``period_map`` at ``x0`` (steps
+    ``eps * scale``; ``batch_map`` maps all probes at once)."""
+    steps = central_steps(x0, eps, scale)
+    if batch_map is None and period_map is None:
         raise ValueError("give period_map or batch_map")
-    return ((images[:n] - images[n:]) / (2 * steps[:, None])).T
+    if batch_map is None:
+        def batch_map(probes: np.ndarray) -> np.ndarray:
+            return np.array([period_map(p) for p in probes])
+    return central_jacobian(batch_map, x0, steps)
 
 
 def sort_order(values: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ from scipy import linalg
 
 from mjhover.analysis.periods import PeriodMap, run_periods
 from mjhover.insect.kinematics import pack_userdata
+from mjhover.numerics.differences import central_quotient
 from mjhover.numerics.floquet import monodromy_matrix
 from mjhover.rl.hover_env import HoverEnv
 from mjhover.rl.task import action_to_kinematics
@@ -54,8 +55,8 @@ class PeriodicLQR:
         runs = run_periods(self.sim, starts, rows)
         ends = np.array([pm.nondim(r.end) for r in runs])
         ends = ends.reshape(n_u, 2, 2, -1)   # action, sign, (old, new), state
-        self.B_old = ((ends[:, 0, 0] - ends[:, 1, 0]) / (2 * eps)).T
-        self.B_new = ((ends[:, 0, 1] - ends[:, 1, 1]) / (2 * eps)).T
+        self.B_old = central_quotient(ends[:, 0, 0], ends[:, 1, 0], eps)
+        self.B_new = central_quotient(ends[:, 0, 1], ends[:, 1, 1], eps)
         n_x = self.A.shape[0]
         A_aug = np.block([[self.A, self.B_old], [np.zeros((n_u, n_x + n_u))]])
         B_aug = np.vstack([self.B_new, np.eye(n_u)])
