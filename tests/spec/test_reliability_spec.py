@@ -28,18 +28,20 @@ from mjhover.cli import main
 from mjhover.core.errors import SpecError
 from mjhover.insect.model import model_xml
 from mjhover.spec import (
-    BETA_SHAPE_RANGE,
-    CHORD_OVER_LENGTH_RANGE,
-    MIN_WING_INERTIA_MG_MM2,
-    NAME_PATTERN,
     SECTIONS,
     WING_THICKNESS_OVER_R,
-    _r2_range,
     field_table,
     load_spec,
     resolve_insect,
     spec_from_dict,
 )
+from mjhover.spec.fields import (
+    BETA_SHAPE_RANGE,
+    CHORD_OVER_LENGTH_RANGE,
+    MIN_WING_INERTIA_MG_MM2,
+    NAME_PATTERN,
+)
+from mjhover.spec.sections import _r2_range
 
 FIELDS = {f"{section}.{f.name}": f for section, cls in SECTIONS.items() for f in fields(cls)}
 NUMERIC = {key: f.metadata for key, f in FIELDS.items() if f.metadata["kind"] in (int, float)}

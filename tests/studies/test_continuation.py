@@ -227,7 +227,7 @@ def test_a_branch_validates_and_resolves_each_point_once(specs, monkeypatch):
     """The spec at each analysed value is validated once and resolved once, however many
     layers (the corrector, the analysis, model building, the handler, the trim) use it."""
     import mjhover.insect.resolved
-    import mjhover.spec
+    import mjhover.spec.sections
     from mjhover.spec import builtin_spec
 
     builtin_spec("dronefly")   # read once per process, to compare with published insects
@@ -239,8 +239,8 @@ def test_a_branch_validates_and_resolves_each_point_once(specs, monkeypatch):
             return function(*args, **kwargs)
         return counted
 
-    monkeypatch.setattr(mjhover.spec, "spec_from_dict",
-                        counting(mjhover.spec.spec_from_dict, "validated"))
+    monkeypatch.setattr(mjhover.spec.sections, "spec_from_dict",
+                        counting(mjhover.spec.sections.spec_from_dict, "validated"))
     monkeypatch.setattr(mjhover.insect.resolved, "_resolve",
                         counting(mjhover.insect.resolved._resolve, "resolved"))
     branch = continue_orbit(specs["dronefly"], "kinematics.frequency_hz", 170.0, 176.0,
