@@ -113,6 +113,25 @@ def rollouts_completed(x0: np.ndarray, ends: np.ndarray, nstep: int,
     return (np.abs(ends[:, 0] - expected) < 0.5 * timestep) & np.all(np.isfinite(ends), axis=1)
 
 
+def fly_rollouts(models: mujoco.MjModel | list[mujoco.MjModel], workers: list[mujoco.MjData],
+                 x0: np.ndarray, controls: np.ndarray, nstep: int,
+                 persistent_pool: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The batch of period runs and of the vector env's wingbeats: one threaded
+    ``mujoco.rollout`` of ``nstep`` steps from the full-physics states ``x0`` (rows), each
+    with its userdata row ``controls[i, 0]`` as the rollout's control, with mjhover's callbacks
+    installed (natively dispatched: the caller checks ``REGISTRY.dispatches_natively()``).
+
+    Returns the states (rollout, step, full-physics state) and which rollouts completed
+    (:func:`rollouts_completed`). ``models``: one model, or one per rollout; ``workers``: one
+    data per thread; ``persistent_pool``: keep MuJoCo's thread pool for the next call."""
+    with REGISTRY.installed():
+        states, _ = rollout.rollout(models, workers, x0, controls, nstep=nstep,
+                                    control_spec=mujoco.mjtState.mjSTATE_USERDATA,
+                                    persistent_pool=persistent_pool)
+    timestep = (models if isinstance(models, mujoco.MjModel) else models[0]).opt.timestep
+    return states, rollouts_completed(x0, states[:, -1], nstep, timestep)
+
+
 def run_periods(sim: Simulator, starts: list[dict[str, float]],
                 kinematics: list[WingKinematics | np.ndarray]) -> list[PeriodRun]:
     """:func:`run_period` for many starts at once: one threaded ``mujoco.rollout`` call.
@@ -138,10 +157,7 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
         controls[i, 0] = scratch.userdata
     workers = sim.rollout_workers(min(threads(), len(starts)))
     n = sim.steps_per_wingbeat
-    with REGISTRY.installed():
-        states, _ = rollout.rollout(m, workers, x0, controls, nstep=n,
-                                    control_spec=mujoco.mjtState.mjSTATE_USERDATA)
-    completed = rollouts_completed(x0, states[:, -1], n, m.opt.timestep)
+    states, completed = fly_rollouts(m, workers, x0, controls, n)
     runs = []
     for i in range(len(starts)):
         if not completed[i]:   # MuJoCo flagged it: fly it alone, where its guard sees why

@@ -3,15 +3,18 @@
     envs = gymnasium.make_vec("mjhover/HawkmothHover-v0", num_envs=8,
                               vectorization_mode="vector_entry_point")
 
-:class:`HoverVectorEnv` is Gymnasium's :class:`~gymnasium.vector.SyncVectorEnv` over N
-:class:`~mjhover.rl.hover_env.HoverEnv` sub-environments (each with its own model and data), except
-for the physics of a step: the N wingbeats are flown in one threaded ``mujoco.rollout`` call
-(threads: the cores this process may use, :func:`mjhover.analysis.periods.threads`), the wing
-kinematics travelling as each rollout's ``userdata`` control. Everything else is
-SyncVectorEnv's or the sub-environment's own code: action checks and kinematics before the
+:class:`HoverVectorEnv` is a :class:`gymnasium.vector.VectorEnv` of N
+:class:`~mjhover.rl.hover_env.HoverEnv` sub-environments (each with its own model and data) that
+does what Gymnasium's :class:`~gymnasium.vector.SyncVectorEnv` does over them, with arrays of its
+own, except for the physics of a step: the N wingbeats are flown in one threaded
+``mujoco.rollout`` call (:func:`mjhover.analysis.periods.fly_rollouts`, the period runs' batch;
+threads: the cores this process may use, :func:`mjhover.analysis.periods.threads`), the wing
+kinematics travelling as each rollout's ``userdata`` control. The rest follows SyncVectorEnv
+(Gymnasium 1.4) or is the sub-environment's own code: action checks and kinematics before the
 wingbeat, observation, reward and episode end after it, seeding (``reset(seed=s)`` seeds
-sub-environment i with s + i), ``render`` (a tuple of frames), ``call``/``get_attr``/
-``set_attr`` and ``close``.
+sub-environment i with s + i), ``options={"reset_mask": mask}``, infos batched with a ``_key``
+mask per key (:func:`add_info`), ``render`` (a tuple of frames), ``call``/``get_attr``/
+``set_attr`` and ``close`` (idempotent).
 
 Each sub-environment's trajectory is bitwise that of ``gymnasium.make(id)`` reset with the
 same seed (observations, rewards, ends, infos, and the physics state: time, qpos, qvel,
@@ -36,19 +39,19 @@ and ``final_info`` in ``info``; ``DISABLED``), exactly as in SyncVectorEnv.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from copy import deepcopy
 from typing import Any
 
 import mujoco
 import numpy as np
 from gymnasium.error import ResetNeeded
-from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from mujoco import rollout
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space, concatenate, create_empty_array, iterate
 
-from mjhover.analysis.periods import rollouts_completed, threads
+from mjhover.analysis.periods import STATE, fly_rollouts, threads
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.rl.hover_env import HoverEnv
-
-STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
 def fly_wingbeats(envs: list[HoverEnv], workers: list[mujoco.MjData]) -> None:
@@ -59,14 +62,10 @@ def fly_wingbeats(envs: list[HoverEnv], workers: list[mujoco.MjData]) -> None:
     if not REGISTRY.dispatches_natively() or len(envs) <= 1:
         _fly_serially(envs)
         return
-    nstep = envs[0].frame_skip
     x0 = np.stack([_full_state(env) for env in envs])
     controls = np.stack([env.data.userdata for env in envs])[:, None, :]
-    with REGISTRY.installed():
-        states, _ = rollout.rollout([env.model for env in envs], workers, x0, controls,
-                                    nstep=nstep, control_spec=mujoco.mjtState.mjSTATE_USERDATA,
-                                    persistent_pool=True)
-    completed = rollouts_completed(x0, states[:, -1], nstep, envs[0].model.opt.timestep)
+    states, completed = fly_rollouts([env.model for env in envs], workers, x0, controls,
+                                     envs[0].frame_skip, persistent_pool=True)
     # a rollout MuJoCo flagged: its sub-environment's data are untouched, so fly it alone,
     # where the warning lands in its own data and its guard ends the episode
     _fly_serially([env for env, done in zip(envs, completed, strict=True) if not done])
@@ -91,13 +90,46 @@ def _fly_serially(envs: list[HoverEnv]) -> None:
             mujoco.mj_step(env.model, env.data, nstep=env.frame_skip)
 
 
-class HoverVectorEnv(SyncVectorEnv):
+def add_info(infos: dict[str, Any], env_info: dict[str, Any], i: int,
+             num_envs: int) -> dict[str, Any]:
+    """Sub-environment ``i``'s info added to the batched ``infos`` (and returned), as
+    Gymnasium's vector envs batch infos: each key an array over the sub-environments (numbers
+    and bools of their own type, arrays stacked, anything else and ``final_obs`` an object
+    array; a dict value batched recursively) beside a bool mask ``_key`` of the
+    sub-environments that gave it."""
+    for key, value in env_info.items():
+        if key == "final_obs":
+            array = infos.get(key)
+            if array is None:
+                array = np.full(num_envs, fill_value=None, dtype=object)
+            array[i] = value
+        elif isinstance(value, dict):
+            array = add_info(infos.get(key, {}), value, i, num_envs)
+        else:
+            array = infos.get(key)
+            if array is None:
+                if type(value) in (int, float, bool) or issubclass(type(value), np.number):
+                    array = np.zeros(num_envs, dtype=type(value))
+                elif isinstance(value, np.ndarray):
+                    array = np.zeros((num_envs, *value.shape), dtype=value.dtype)
+                else:
+                    array = np.full(num_envs, fill_value=None, dtype=object)
+            array[i] = value
+        mask = infos.get(f"_{key}")
+        if mask is None:
+            mask = np.zeros(num_envs, dtype=np.bool_)
+        mask[i] = True
+        infos[key], infos[f"_{key}"] = array, mask
+    return infos
+
+
+class HoverVectorEnv(VectorEnv):
     """N hover environments stepped together (see the module docstring).
 
     ``num_envs`` sub-environments of :class:`~mjhover.rl.hover_env.HoverEnv` with the keyword
     arguments ``env_kwargs`` (``insect``, ``body``, ``reset_noise_scale``, ``render_mode``,
     ...); ``max_episode_steps`` (None: no limit) truncates episodes; ``autoreset_mode`` and
-    ``copy`` are SyncVectorEnv's.
+    ``copy`` (return copies of the observations) are SyncVectorEnv's.
     """
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
@@ -109,36 +141,101 @@ class HoverVectorEnv(SyncVectorEnv):
                                               or max_episode_steps < 1):
             raise ValueError(f"max_episode_steps: must be a whole number >= 1 or None, "
                              f"got {max_episode_steps}")
-        super().__init__([lambda: HoverEnv(**env_kwargs)] * int(num_envs), copy=copy,
-                         autoreset_mode=autoreset_mode)
+        self.copy = copy
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.envs = [HoverEnv(**env_kwargs) for _ in range(int(num_envs))]
+        self.num_envs = len(self.envs)
+        first = self.envs[0]
+        self.metadata = {**first.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = first.render_mode
+        self.single_action_space = first.action_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.single_observation_space = first.observation_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.max_episode_steps = max_episode_steps
-        self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
+        n = self.num_envs
+        self._env_obs: list[Any] = [None] * n
+        self._observations = create_empty_array(self.single_observation_space, n=n,
+                                                fn=np.zeros)
+        self._rewards = np.zeros(n, dtype=np.float64)
+        self._terminations = np.zeros(n, dtype=np.bool_)
+        self._truncations = np.zeros(n, dtype=np.bool_)
+        self._ended = np.zeros(n, dtype=np.bool_)   # last step ended the episode (autoreset)
+        self._elapsed = np.zeros(n, dtype=np.int64)
         self._has_reset = False   # step before reset is Gymnasium's ResetNeeded, as for gym.make
-        self._workers = [mujoco.MjData(self.envs[0].model)
-                         for _ in range(min(threads(), self.num_envs))]
+        self._workers = [mujoco.MjData(first.model) for _ in range(min(threads(), n))]
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:
+        """The sub-environments' seeds."""
+        return self.get_attr("np_random_seed")
+
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """The sub-environments' random generators."""
+        return self.get_attr("np_random")
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        mask = None if options is None else options.get("reset_mask")
-        obs, infos = super().reset(seed=seed, options=options)
-        self._elapsed[np.ones(self.num_envs, bool) if mask is None else mask] = 0
+        """Reset every sub-environment (or those of ``options["reset_mask"]``, a bool array);
+        ``seed``: None, an int s (sub-environment i gets s + i) or one seed per
+        sub-environment; ``options`` go to each sub-environment's reset."""
+        if seed is None:
+            seed = [None] * self.num_envs
+        elif isinstance(seed, int):
+            seed = [seed + i for i in range(self.num_envs)]
+        if len(seed) != self.num_envs:
+            raise ValueError(f"If seeds are passed as a list the length must match "
+                             f"num_envs={self.num_envs} but got length={len(seed)}.")
+        mask = np.ones(self.num_envs, dtype=np.bool_)
+        if options is not None and "reset_mask" in options:
+            mask = options.pop("reset_mask")
+            self._check_reset_mask(mask)
+        self._terminations[mask] = False
+        self._truncations[mask] = False
+        self._ended[mask] = False
+        self._elapsed[mask] = 0
+        infos: dict[str, Any] = {}
+        for i, (env, single_seed) in enumerate(zip(self.envs, seed, strict=True)):
+            if mask[i]:
+                self._env_obs[i], env_info = env.reset(seed=single_seed, options=options)
+                infos = add_info(infos, env_info, i, self.num_envs)
+        self._observations = concatenate(self.single_observation_space, self._env_obs,
+                                         self._observations)
         self._has_reset = True
-        return obs, infos
+        return deepcopy(self._observations) if self.copy else self._observations, infos
+
+    def _check_reset_mask(self, mask: Any) -> None:
+        if not isinstance(mask, np.ndarray):
+            raise TypeError(f"`options['reset_mask']` must be a numpy array, got {type(mask)}")
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"`options['reset_mask']` must have shape `({self.num_envs},)`, "
+                             f"got {mask.shape}")
+        if mask.dtype != np.bool_:
+            raise TypeError(f"`options['reset_mask']` must have `dtype=np.bool_`, "
+                            f"got {mask.dtype}")
+        if not np.any(mask):
+            raise ValueError(f"`options['reset_mask']` must contain a boolean array with at "
+                             f"least one True value, got reset_mask={mask}")
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray, dict[str, Any]]:
+        """One wingbeat of every sub-environment (NEXT_STEP: those whose episode ended last
+        step are reset instead)."""
         if not self._has_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
             raise ValueError(f"actions: expected shape {self.action_space.shape} "
                              f"(num_envs, actions), got {actions.shape}")
-        next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
-        if self.autoreset_mode == AutoresetMode.DISABLED:
-            assert not self._autoreset_envs.any(), f"{self._autoreset_envs=}"
-        flying = [i for i in range(self.num_envs) if not (next_step and self._autoreset_envs[i])]
+        mode = self.autoreset_mode
+        if mode == AutoresetMode.DISABLED:   # the user resets the ended ones
+            assert not self._ended.any(), f"sub-environments ended and not reset: {self._ended}"
+        flying = [i for i in range(self.num_envs)
+                  if not (mode == AutoresetMode.NEXT_STEP and self._ended[i])]
+        per_env = list(iterate(self.action_space, actions))
         # every action is checked before any sub-environment's kinematics change
-        checked = {i: self.envs[i].checked_action(actions[i]) for i in flying}
+        checked = {i: self.envs[i].checked_action(per_env[i]) for i in flying}
         for i, action in checked.items():
             self.envs[i].schedule_action(action)
         fly_wingbeats([self.envs[i] for i in flying], self._workers)
@@ -155,16 +252,51 @@ class HoverVectorEnv(SyncVectorEnv):
                                           and self._elapsed[i] >= self.max_episode_steps)
                 self._env_obs[i], self._rewards[i] = obs, reward
                 self._terminations[i], self._truncations[i] = terminated, truncated
-                if self.autoreset_mode == AutoresetMode.SAME_STEP and (terminated or truncated):
-                    infos = self._add_info(infos, {"final_obs": obs, "final_info": env_info}, i)
+                if mode == AutoresetMode.SAME_STEP and (terminated or truncated):
+                    infos = add_info(infos, {"final_obs": obs, "final_info": env_info}, i,
+                                     self.num_envs)
                     self._env_obs[i], env_info = env.reset()
                     self._elapsed[i] = 0
-            infos = self._add_info(infos, env_info, i)
-        self._observations = np.stack(self._env_obs, out=self._observations)
-        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
-        return (self._observations.copy() if self.copy else self._observations,
+            infos = add_info(infos, env_info, i, self.num_envs)
+        self._observations = concatenate(self.single_observation_space, self._env_obs,
+                                         self._observations)
+        self._ended = np.logical_or(self._terminations, self._truncations)
+        return (deepcopy(self._observations) if self.copy else self._observations,
                 np.copy(self._rewards), np.copy(self._terminations),
                 np.copy(self._truncations), infos)
+
+    def render(self) -> tuple[Any, ...]:
+        """Each sub-environment's frame."""
+        return tuple(env.render() for env in self.envs)
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Each sub-environment's ``name``: called with the arguments if it is callable."""
+        results = []
+        for env in self.envs:
+            function = env.get_wrapper_attr(name)
+            results.append(function(*args, **kwargs) if callable(function) else function)
+        return tuple(results)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Each sub-environment's attribute ``name``."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: Sequence[Any] | Any) -> None:
+        """Set attribute ``name`` of the sub-environments: one value each (a list or tuple),
+        or one value for all."""
+        if not isinstance(values, list | tuple):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError("Values must be a list or tuple with length equal to the number of "
+                             f"environments. Got `{len(values)}` values for {self.num_envs} "
+                             "environments.")
+        for env, value in zip(self.envs, values, strict=True):
+            env.set_wrapper_attr(name, value)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the sub-environments (``close`` runs this once)."""
+        for env in getattr(self, "envs", []):
+            env.close()
 
     def __repr__(self) -> str:
         name = self.spec.id if self.spec is not None else "HoverVectorEnv"
