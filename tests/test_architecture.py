@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import importlib.util
 import os
 import re
@@ -307,3 +308,115 @@ def test_the_dm_control_physics_flies_its_own_model(specs):
     env = dmc.load("dronefly", "hover", body="planar")
     physics = env.physics
     assert physics.sim.model is physics.model.ptr and physics.sim.data is physics.data.ptr
+
+
+# -- other libraries' privates: read, written or overridden only in mjhover/core/privates.py --
+
+PRIVATES_MODULE = "mjhover/core/privates.py"
+#: underscored methods of a library's base class that mjhover's subclass overrides because the
+#: library asks subclasses to (Gymnasium's MujocoEnv builds its model, action space and reset
+#: info through them, with no public argument for an in-memory model); (class, name)
+SUBCLASS_HOOKS = {("MujocoEnv", "_initialize_simulation"), ("MujocoEnv", "_set_action_space"),
+                  ("MujocoEnv", "_get_reset_info")}
+DOTTED = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)+$")
+
+
+def is_private(name: str) -> bool:
+    """A single-underscore name: not a dunder, and not a ``_sunder_`` (ctypes' ``_fields_``,
+    enum's ``_missing_``: documented hooks)."""
+    return name.startswith("_") and not name.startswith("__") and not name.endswith("_")
+
+
+def mjhover_sources() -> dict[str, ast.Module]:
+    return {p.relative_to(ROOT).as_posix(): ast.parse(p.read_text(), filename=str(p))
+            for p in sorted((ROOT / "mjhover").rglob("*.py"))}
+
+
+def defined_by(tree: ast.AST) -> set[str]:
+    """The private names a source defines: functions, classes, module- and class-level
+    names, and attributes assigned on ``self``/``cls``."""
+    names = set()
+    bodies = [tree] + [n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)]
+    for body in bodies:
+        for stmt in body.body:
+            targets = (stmt.targets if isinstance(stmt, ast.Assign)
+                       else [stmt.target] if isinstance(stmt, ast.AnnAssign | ast.AugAssign)
+                       else [])
+            names |= {t.id for t in targets if isinstance(t, ast.Name)}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif (isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)
+              and isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+            names.add(node.attr)
+    return {n for n in names if is_private(n)}
+
+
+def foreign_privates_of(klass: type) -> set[str]:
+    """The private names a class outside mjhover and its bases define (class attributes, and
+    attributes their methods assign on ``self``)."""
+    import inspect
+
+    names = set()
+    for base in klass.__mro__:
+        if base.__module__.split(".")[0] in ("mjhover", "builtins", "typing"):
+            continue
+        names |= {n for n in vars(base) if is_private(n)}
+        try:
+            names |= defined_by(ast.parse(inspect.getsource(base).lstrip()))
+        except (OSError, TypeError, SyntaxError, IndentationError):
+            pass
+    return names
+
+
+def test_no_module_touches_another_librarys_privates_but_core_privates():
+    """Only mjhover/core/privates.py reads, writes or imports another library's underscored
+    names: elsewhere an attribute ``x._name``, a ``from lib import _name``, a string that is
+    a private name (``getattr(x, "_name")``, a thread's name) or a dotted path through one,
+    must name something mjhover defines itself; and no mjhover class defines a private name
+    of a library base class (an override, or an instance attribute it shares), but for the
+    subclass hooks a library asks for (SUBCLASS_HOOKS)."""
+    import importlib
+
+    sources = mjhover_sources()
+    own = set().union(*map(defined_by, sources.values()))
+    own |= {p.stem for p in (ROOT / "mjhover").rglob("*") if is_private(p.stem)}
+    found = []
+    for path, tree in sources.items():
+        module = importlib.import_module(path[:-3].replace("/", ".").removesuffix(".__init__"))
+        for node in tree.body:   # classes: their private names against their library bases
+            klass = getattr(module, node.name, None) if isinstance(node, ast.ClassDef) else None
+            if not isinstance(klass, type):
+                continue
+            for name in sorted(defined_by(node) & foreign_privates_of(klass)):
+                if (klass.__mro__[1].__name__, name) not in SUBCLASS_HOOKS and not any(
+                        (b.__name__, name) in SUBCLASS_HOOKS for b in klass.__mro__):
+                    found.append(f"{path}: {node.name}.{name} is a private of a library base")
+                    own.discard(name)
+    for path, tree in sources.items():
+        if path == PRIVATES_MODULE:
+            continue
+        skipped = {id(n.body[0].value) for n in ast.walk(tree)
+                      if isinstance(n, ast.Module | ast.ClassDef | ast.FunctionDef)
+                      and n.body and isinstance(n.body[0], ast.Expr)}
+        skipped |= {id(part) for n in ast.walk(tree) if isinstance(n, ast.JoinedStr)
+                       for part in n.values}   # (and the text of f-strings)
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Attribute):
+                names = [node.attr]
+            elif isinstance(node, ast.ImportFrom) and not (node.module or "").startswith(
+                    "mjhover") and node.level == 0:
+                names = [a.name for a in node.names] + (node.module or "").split(".")
+            elif isinstance(node, ast.Import):
+                names = [part for a in node.names for part in a.name.split(".")[1:]]
+            elif (isinstance(node, ast.Constant) and isinstance(node.value, str)
+                  and id(node) not in skipped):
+                if DOTTED.match(node.value) and not node.value.startswith("mjhover."):
+                    names = node.value.split(".")[1:]
+                elif re.fullmatch(r"_\w+", node.value):
+                    names = [node.value]
+            for name in names:
+                if is_private(name) and name not in own:
+                    found.append(f"{path}:{node.lineno}: {name}")
+    assert not found, "\n".join(found)

@@ -87,10 +87,12 @@ class Physics(mujoco.Physics):
         physics.__init__(wrapper.MjData(model))
         return physics
 
-    def _reload_from_data(self, data) -> None:
-        """dm_control's one way in for a new model or data (construction, copy, unpickling,
-        reload_from_*): attach the model first, so the forward pass dm_control runs here, and
-        every step after, fly with the insect's physics."""
+    def after_reset(self) -> None:
+        """dm_control runs this public hook on every new model or data (construction, copy,
+        unpickling, ``reload_from_*``: ``self.data`` is the new data), and after a task's
+        resets: attach a new model first (a no-op for the model already attached), so the
+        forward pass here, and every step after, fly with the insect's physics."""
+        data = self.data
         sim = getattr(self, "sim", None)
         if self.insect is not None and not (sim is not None and sim.model is data.model.ptr):
             userdata = np.array(data.ptr.userdata)
@@ -105,19 +107,20 @@ class Physics(mujoco.Physics):
             self.sim = copy_module.copy(sim)
             self.sim.data = data.ptr
             self.sim._workers = []
-        super()._reload_from_data(data)
+        super().after_reset()
 
     def copy(self, share_model: bool = False) -> Physics:
         """A copy of this physics (dm_control's ``Physics.copy``), attached: with
         ``share_model=False`` its own model, attached with the same insect; with
         ``share_model=True`` the original's model."""
-        new_data = self.data._make_copy(share_model=share_model)
+        ptr = self.data.ptr   # copied as dm_control copies it: MuJoCo's own (deep)copy
+        new_data = wrapper.MjData(copy_module.copy(ptr) if share_model
+                                  else copy_module.deepcopy(ptr))
         new = self.__class__.__new__(self.__class__)
-        new._warnings_cause_exception = True
         new.insect = self.insect
         if share_model:
-            new.sim = self.sim   # _reload_from_data gives it its own data
-        new._reload_from_data(new_data)
+            new.sim = self.sim   # after_reset gives it its own data
+        new.__init__(new_data)
         return new
 
     def __getstate__(self):
