@@ -29,6 +29,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from mjhover.core import privates
+
 
 def display_available() -> bool:
     """Whether an on-screen window can open; False on a headless Linux machine."""
@@ -98,23 +100,20 @@ class _DeferredRenderer:
     elsewhere), and puts the real class in place."""
 
     def __new__(cls, *args: Any, **kwargs: Any) -> Any:
-        from dm_control import _render
-
         user = os.environ.get("MUJOCO_GL")
         chosen = user.strip().lower() if user is not None else ""
-        if user is not None and chosen in _render.constants.NO_RENDERER:
+        if user is not None and chosen in privates.dm_control_no_renderer_names():
             raise RuntimeError("No OpenGL rendering backend is available.")
+        renderers = privates.dm_control_renderers()
         if chosen:
-            order = [(names, importer) for names, importer in _render._ALL_RENDERERS
-                     if chosen in names]
+            order = [(names, importer) for names, importer in renderers if chosen in names]
             if not order:
-                known = sorted({n for names, _ in _render._ALL_RENDERERS for n in names if n}
-                               | set(_render.constants.NO_RENDERER))
+                known = sorted({n for names, _ in renderers for n in names if n}
+                               | set(privates.dm_control_no_renderer_names()))
                 raise RuntimeError(f"MUJOCO_GL: {user!r} is not one of {', '.join(known)}")
         else:
             preferred = ("egl", "osmesa") if gl_backend() == "egl" else DM_CONTROL_ORDER
-            order = sorted((item for item in _render._ALL_RENDERERS
-                            if item[0][0] in preferred),
+            order = sorted((item for item in renderers if item[0][0] in preferred),
                            key=lambda item: preferred.index(item[0][0]))
         for names, importer in order:
             prepare_gl_context(names[0])
@@ -125,26 +124,20 @@ class _DeferredRenderer:
                 if len(order) == 1:
                     raise
                 continue
-            _set_backend(_render, names[0], renderer)
+            privates.set_dm_control_backend(names[0], renderer)
             return renderer(*args, **kwargs)
         raise RuntimeError("No OpenGL rendering backend is available.")
-
-
-def _set_backend(render_module: Any, name: str, renderer: Any) -> None:
-    """What dm_control's ``_render`` sets on import: its backend, renderer and GPU flag."""
-    render_module.BACKEND, render_module.Renderer = name, renderer
-    render_module.USING_GPU = name in render_module.constants.EGL + render_module.constants.GLFW
 
 
 def import_dm_control() -> None:
     """Import dm_control's rendering module with its backend choice deferred to its first frame
     (see the module docstring); a no-op where dm_control's renderer is already imported."""
-    if "dm_control._render" in sys.modules:
+    if privates.dm_control_renderer_imported():
         return
     saved = os.environ.get("MUJOCO_GL")
     os.environ["MUJOCO_GL"] = "disable"   # dm_control's own "no renderer": nothing is loaded
     try:
-        from dm_control import _render
+        privates.import_dm_control_renderer()
     finally:
         if saved is None:
             os.environ.pop("MUJOCO_GL", None)
@@ -152,6 +145,6 @@ def import_dm_control() -> None:
             os.environ["MUJOCO_GL"] = saved
     chosen = (saved or "").strip().lower() or gl_backend()
     # the name dm_control would report (set again at the first frame)
-    name = next((names[0] for names, _ in _render._ALL_RENDERERS + _render._NO_RENDERER
+    name = next((names[0] for names, _ in privates.dm_control_backend_names()
                  if chosen in names), "glfw")
-    _set_backend(_render, name, _DeferredRenderer)
+    privates.set_dm_control_backend(name, _DeferredRenderer)

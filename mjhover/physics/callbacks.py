@@ -20,7 +20,6 @@ before.
 
 from __future__ import annotations
 
-import ctypes
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,6 +28,7 @@ from typing import Protocol
 import mujoco
 
 from mjhover.core.errors import MjhoverError, NotAttachedError
+from mjhover.core.privates import is_c_function_pointer
 from mjhover.insect.model import attachment_stamp
 from mjhover.physics import native
 
@@ -202,7 +202,7 @@ def refuse_attached_copy(m: mujoco.MjModel) -> None:
 
 def _is_python(callback: object) -> bool:
     """Whether a MuJoCo callback is a Python callable (not None, not a C function pointer)."""
-    return callback is not None and not isinstance(callback, ctypes._CFuncPtr)
+    return callback is not None and not is_c_function_pointer(callback)
 
 
 REGISTRY = CallbackRegistry()

@@ -92,6 +92,7 @@ import mujoco
 import numpy as np
 
 from mjhover.core.errors import TableFullError
+from mjhover.core.privates import address
 from mjhover.insect.kinematics import N_PARAMS
 from mjhover.physics.aero import BERMAN_WANG
 from mjhover.physics.drive import DRIVE_BANDWIDTH_STEPS
@@ -318,7 +319,7 @@ class NativeEntry:
 
     def __init__(self, model, registration_id: int):
         self.id = registration_id
-        self._release = weakref.finalize(model, _unregister, model._address, registration_id)
+        self._release = weakref.finalize(model, _unregister, address(model), registration_id)
 
     def release(self) -> None:
         self._release()
@@ -348,7 +349,7 @@ def register(handler) -> NativeEntry | None:
     reg = build_registration(handler)
     model = handler.model
     registration_id = ctypes.c_ulonglong(0)
-    slot = lib.mjh_register(ctypes.c_void_p(model._address), ctypes.byref(reg),
+    slot = lib.mjh_register(ctypes.c_void_p(address(model)), ctypes.byref(reg),
                             ctypes.byref(registration_id))
     if slot == TABLE_FULL:
         raise TableFullError(
@@ -365,7 +366,7 @@ def register(handler) -> NativeEntry | None:
 def registered(model) -> bool:
     """Whether the C table drives ``model`` (its pointer and its signature are registered)."""
     lib = library()
-    return lib is not None and bool(lib.mjh_registered(ctypes.c_void_p(model._address)))
+    return lib is not None and bool(lib.mjh_registered(ctypes.c_void_p(address(model))))
 
 
 def table_usage() -> tuple[int, int]:
@@ -380,7 +381,7 @@ def wrenches(model, data) -> np.ndarray:
     """(2, 2, 3): per wing (left, right) force and moment about the body CoM, world axes."""
     out = np.zeros(12)
     lib = library()
-    status = lib.mjh_wrenches(ctypes.c_void_p(model._address), ctypes.c_void_p(data._address),
+    status = lib.mjh_wrenches(ctypes.c_void_p(address(model)), ctypes.c_void_p(address(data)),
                               out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
     if status != 0:
         raise RuntimeError("model is not registered with the compiled backend")
@@ -390,8 +391,8 @@ def wrenches(model, data) -> np.ndarray:
 def cycle_mean(model, data, n: int) -> np.ndarray:
     """Body-fixed cycle means over n phases (see trim.cycle_mean), 15 values."""
     out = np.zeros(15)
-    status = library().mjh_cycle_mean(ctypes.c_void_p(model._address),
-                                      ctypes.c_void_p(data._address), n,
+    status = library().mjh_cycle_mean(ctypes.c_void_p(address(model)),
+                                      ctypes.c_void_p(address(data)), n,
                                       out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
     if status != 0:
         raise RuntimeError("model is not registered with the compiled backend")
@@ -399,8 +400,8 @@ def cycle_mean(model, data, n: int) -> np.ndarray:
 
 
 def passive(model, data) -> None:
-    library().passive_callback(model._address, data._address)
+    library().passive_callback(address(model), address(data))
 
 
 def control(model, data) -> None:
-    library().control_callback(model._address, data._address)
+    library().control_callback(address(model), address(data))
