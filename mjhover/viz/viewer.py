@@ -238,10 +238,13 @@ def run_viewer(spec: InsectSpec, body: BodyJoints = "free", slowdown: float | No
              "wall time)")
     announce("  keys: " + "; ".join(f"{k} {what}" for k, what in KEY_HELP)
              + "; Tab / Shift+Tab MuJoCo's panels")
+    before = set(threading.enumerate())
     viewer = mujoco.viewer.launch_passive(session.sim.model, session.sim.data,
                                           key_callback=on_key, show_left_ui=False,
                                           show_right_ui=False)
-    threads = [t for t in threading.enumerate() if "_launch_internal" in t.name]
+    # the viewer's threads: those launch_passive started (none on macOS, whose viewer runs
+    # on mjpython's main thread)
+    threads = [t for t in threading.enumerate() if t not in before]
     written = None
     try:
         with viewer.lock():
