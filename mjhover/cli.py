@@ -17,18 +17,19 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
 import threading
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from mjhover import __version__
-from mjhover.core.errors import MjhoverError
+from mjhover.core.errors import MjhoverError, SpecError
 from mjhover.core.io import (
     check_output_file,
     check_output_folder,
@@ -69,6 +70,44 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
     return value
+
+
+#: library parameters a command takes under another name: parameter -> the option's dest
+PARAMETER_DESTS = {"wingbeats": "cycles", "ray_address": "ray"}
+# a message that names a parameter first: "out: ...", or "param KEY: ..."
+_NAMED_FIRST = re.compile(r"(?P<name>[A-Za-z_]\w*)(?=:| [^\s:]+:)")
+
+
+def option_flags(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """The library parameters that ``parser``'s options stand for, each to its flag:
+    ``{"out": "--out", "samples_per_wingbeat": "--samples-per-wingbeat", ...}``, with the
+    parameters of :data:`PARAMETER_DESTS` under their option's flag."""
+    flags = {action.dest: max(action.option_strings, key=len)
+             for action in parser._actions if action.option_strings
+             and not isinstance(action, argparse._HelpAction | argparse._VersionAction)}
+    flags.update({name: flags[dest] for name, dest in PARAMETER_DESTS.items() if dest in flags})
+    return flags
+
+
+def in_flags(error: Exception, flags: Mapping[str, str]) -> str:
+    """A library error's message in a command line's words: the parameter it names first
+    (``out: ...``) becomes the flag the user typed (``--out: ...``). The library speaks of
+    parameters (:mod:`mjhover.core.errors`), the CLI of flags. A :class:`SpecError` names spec
+    fields and sections (``body: missing section``), which no flag stands for: unchanged, as
+    is a message that names no parameter of the command."""
+    message = str(error)
+    match = None if isinstance(error, SpecError) else _NAMED_FIRST.match(message)
+    if match is None or match["name"] not in flags:
+        return message
+    return flags[match["name"]] + message[match.end("name"):]
+
+
+def _command_parser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    """The subcommand's parser."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[command]
+    return parser
 
 
 TERMINATING_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
@@ -112,7 +151,7 @@ def _cmd_continue(args: argparse.Namespace) -> int:
     from mjhover.viz import plots
 
     spec = _load(args)
-    folder = check_output_folder("--out", args.out)
+    folder = check_output_folder("out", args.out)
     key, start, stop = args.param
     with cores_limited(args.jobs):
         result = continue_orbit(spec, key, start, stop, args.step, args.body,
@@ -158,7 +197,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from mjhover.studies.calibration import SHIPPED, correction_toml, experiment
     from mjhover.viz.text import format_calibration
 
-    folder = None if args.out is None else check_output_folder("--out", args.out)
+    folder = None if args.out is None else check_output_folder("out", args.out)
     result = experiment(progress=None)
     if args.json:
         sys.stdout.write(dumps(result))
@@ -215,7 +254,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.insect)
     if args.out is not None:
-        check_output_file("--out", args.out, (".npz", ".csv"), _inputs(spec))
+        check_output_file("out", args.out, (".npz", ".csv"), _inputs(spec))
     sim = Simulator(spec, args.body)
     result = simulate(sim, args.cycles, perturb=args.perturb,
                       samples_per_wingbeat=args.samples_per_wingbeat,
@@ -233,7 +272,7 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     from mjhover.viz.text import format_stability
 
     spec = _load(args)
-    folder = None if args.plot is None else check_output_folder("--plot", args.plot)
+    folder = None if args.plot is None else check_output_folder("plot", args.plot)
     options = Options(validate=args.validate, checks=not args.skip_checks,
                       lateral=not args.no_lateral)
     result = analyse(spec, options, progress=None)
@@ -295,7 +334,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from mjhover.viz.render import describe_slow_motion, flight_slow_motion, render_flight
 
     spec = load_spec(args.insect)
-    check_output_file("--out", args.out, (".mp4", ".gif"), _inputs(spec))
+    check_output_file("out", args.out, (".mp4", ".gif"), _inputs(spec))
     path = render_flight(spec, args.cycles, args.out, perturb=args.perturb,
                          frames_per_wingbeat=args.frames_per_wingbeat, fps=args.fps)
     factor = flight_slow_motion(spec, args.frames_per_wingbeat, args.fps)
@@ -312,7 +351,7 @@ def _cmd_gallery(args: argparse.Namespace) -> int:
     from mjhover.viz import plots
     from mjhover.viz.render import render_still
 
-    folder = check_output_folder("--out", args.out)
+    folder = check_output_folder("out", args.out)
     written = [render_still(load_spec(name), folder / f"{name}.png")
                for name in BUILTIN_INSECTS]
     spec = load_spec(GALLERY_PLOT_INSECT)
@@ -328,7 +367,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.insect)
     if args.screenshot is not None:
-        check_output_file("--screenshot", args.screenshot, (".png",), _inputs(spec))
+        check_output_file("screenshot", args.screenshot, (".png",), _inputs(spec))
     check_view_options(args.screenshot)   # no display: one line, exit 2, GLFW never tried
     path = run_viewer(spec, args.body, slowdown=args.slowdown, max_seconds=args.max_seconds,
                       screenshot=args.screenshot, arrows=not args.no_arrows)
@@ -586,8 +625,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = int(args.func(args))
             sys.stdout.flush()
             return code
-        except MjhoverError as exc:
-            print(f"mjhover: error: {exc}", file=sys.stderr)
+        except MjhoverError as exc:   # in the words of the command line: flags
+            flags = option_flags(_command_parser(parser, args.command))
+            print(f"mjhover: error: {in_flags(exc, flags)}", file=sys.stderr)
             return exc.exit_code
         except KeyboardInterrupt:
             print("mjhover: interrupted", file=sys.stderr)

@@ -92,29 +92,29 @@ class NotAttachedError(MjhoverError, RuntimeError):
 
 
 def require_positive(name: str, value: float) -> float:
-    """``value`` as a float; :class:`SpecError` naming ``name`` unless finite and > 0."""
+    """``value`` as a float; :class:`ParameterError` naming ``name`` unless finite and > 0."""
     number = _finite_float(name, value)
     if not number > 0:
-        raise SpecError(f"{name}: must be a positive finite number, got {value!r}; "
-                        "allowed (0, inf)")
+        raise ParameterError(f"{name}: must be a positive finite number, got {value!r}; "
+                             "allowed (0, inf)")
     return number
 
 
 def require_non_negative(name: str, value: float) -> float:
-    """``value`` as a float; :class:`SpecError` naming ``name`` unless finite and >= 0."""
+    """``value`` as a float; :class:`ParameterError` naming ``name`` unless finite and >= 0."""
     number = _finite_float(name, value)
     if not number >= 0:
-        raise SpecError(f"{name}: must be a finite number >= 0, got {value!r}; "
-                        "allowed [0, inf)")
+        raise ParameterError(f"{name}: must be a finite number >= 0, got {value!r}; "
+                             "allowed [0, inf)")
     return number
 
 
 def _finite_float(name: str, value: float) -> float:
-    """``value`` as a finite float, else :class:`SpecError` naming ``name``."""
+    """``value`` as a finite float, else :class:`ParameterError` naming ``name``."""
     try:
         number = float(value)
     except (TypeError, ValueError, OverflowError):
-        raise SpecError(f"{name}: must be a number, got {value!r}") from None
+        raise ParameterError(f"{name}: must be a number, got {value!r}") from None
     if not math.isfinite(number):
-        raise SpecError(f"{name}: must be finite, got {value!r}")
+        raise ParameterError(f"{name}: must be finite, got {value!r}")
     return number

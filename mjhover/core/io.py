@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from mjhover.core.errors import SpecError
+from mjhover.core.errors import OutputPathError
 
 NAME_MAX = 255     # bytes in one file name (Linux, macOS)
 PATH_MAX = 4096    # bytes in a whole path
@@ -60,42 +60,46 @@ def safe_file_stem(name: str) -> str:
     return stem[:100] or "insect"
 
 
-def check_output_file(option: str, path: str | Path, suffixes: tuple[str, ...] = (),
+def check_output_file(name: str, path: str | Path, suffixes: tuple[str, ...] = (),
                       inputs: tuple[Path, ...] = ()) -> Path:
     """Check, before any work, that ``path`` can be written as a file; return it.
 
-    Raises :class:`~mjhover.core.errors.SpecError` naming ``option`` when the suffix is not one of
-    ``suffixes``, the path is a directory, a parent is not a directory or not writable, a name
-    is too long, or the path is one of ``inputs``.
+    Raises :class:`~mjhover.core.errors.OutputPathError` naming ``name`` (the parameter the path
+    came in: ``out``, say) when the suffix is not one of ``suffixes``, the path is a directory,
+    a parent is not a directory or not writable, a name is too long, or the path is one of
+    ``inputs``.
     """
     text = str(path)
     if not text or "\0" in text:
-        raise SpecError(f"{option}: {text!r} is not a file name")
+        raise OutputPathError(f"{name}: {text!r} is not a file name")
     out = Path(text)
     shown = _shown(text)
-    _check_name_lengths(option, out)
+    _check_name_lengths(name, out)
     if suffixes and out.suffix not in suffixes:
-        raise SpecError(f"{option}: {_shown(out.name)!r} must end in {' or '.join(suffixes)}")
+        raise OutputPathError(f"{name}: {_shown(out.name)!r} must end in {' or '.join(suffixes)}")
     if out.is_dir():
-        raise SpecError(f"{option}: {shown} is a directory; give a file name")
-    _check_writable_folder(option, out.parent, shown)
+        raise OutputPathError(f"{name}: {shown} is a directory; give a file name")
+    _check_writable_folder(name, out.parent, shown)
     for source in inputs:
         if (out.exists() and source.exists() and out.samefile(source)) or (
                 out.resolve() == source.resolve()):
-            raise SpecError(f"{option}: {shown} is the input spec file; choose another name")
+            raise OutputPathError(f"{name}: {shown} is the input spec file; choose another name")
     return out
 
 
-def check_output_folder(option: str, path: str | Path) -> Path:
-    """Check, before any work, that ``path`` is or can become a writable folder."""
+def check_output_folder(name: str, path: str | Path) -> Path:
+    """Check, before any work, that ``path`` is or can become a writable folder; return it.
+
+    Raises :class:`~mjhover.core.errors.OutputPathError` naming ``name`` otherwise.
+    """
     text = str(path)
     if not text or "\0" in text:
-        raise SpecError(f"{option}: {text!r} is not a folder name")
+        raise OutputPathError(f"{name}: {text!r} is not a folder name")
     out = Path(text)
-    _check_name_lengths(option, out)
+    _check_name_lengths(name, out)
     if out.exists() and not out.is_dir():
-        raise SpecError(f"{option}: {_shown(text)} exists and is not a folder")
-    _check_writable_folder(option, out, _shown(text))
+        raise OutputPathError(f"{name}: {_shown(text)} exists and is not a folder")
+    _check_writable_folder(name, out, _shown(text))
     return out
 
 
@@ -104,26 +108,26 @@ def _shown(text: str) -> str:
     return text if len(text) <= 80 else f"{text[:38]}...{text[-38:]}"
 
 
-def _check_writable_folder(option: str, folder: Path, text: str) -> None:
+def _check_writable_folder(name: str, folder: Path, text: str) -> None:
     """The first existing ancestor of ``folder`` (itself included) is a writable folder."""
     ancestor = folder if str(folder) else Path(".")
     while not ancestor.exists():
         if ancestor.is_symlink():
-            raise SpecError(f"{option}: {text}: {ancestor} is a broken link")
+            raise OutputPathError(f"{name}: {text}: {ancestor} is a broken link")
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise SpecError(f"{option}: {text}: {ancestor} is a file, not a folder")
+        raise OutputPathError(f"{name}: {text}: {ancestor} is a file, not a folder")
     if not os.access(ancestor, os.W_OK | os.X_OK):
-        raise SpecError(f"{option}: {text}: the folder {ancestor} is not writable")
+        raise OutputPathError(f"{name}: {text}: the folder {ancestor} is not writable")
 
 
-def _check_name_lengths(option: str, path: Path) -> None:
+def _check_name_lengths(name: str, path: Path) -> None:
     longest_name = max((len(part.encode()) for part in path.parts), default=0)
     if longest_name > NAME_MAX:
-        raise SpecError(f"{option}: a name in {_shown(str(path))} is longer than {NAME_MAX} "
+        raise OutputPathError(f"{name}: a name in {_shown(str(path))} is longer than {NAME_MAX} "
                         "bytes")
     if len(str(path.absolute()).encode()) > PATH_MAX:
-        raise SpecError(f"{option}: the path is longer than {PATH_MAX} bytes")
+        raise OutputPathError(f"{name}: the path is longer than {PATH_MAX} bytes")
 
 
 def write_text_atomic(path: Path, text: str) -> Path:

@@ -20,7 +20,7 @@ from mjhover.analysis.orbit import find_orbit
 from mjhover.analysis.periods import PeriodRun
 from mjhover.analysis.trim import body_fixed_trim, resolve_stroke_amplitude
 from mjhover.cli import main
-from mjhover.core.errors import ConvergenceError, DivergenceError, SpecError
+from mjhover.core.errors import ConvergenceError, DivergenceError, ParameterError
 from mjhover.core.io import dumps
 from mjhover.insect.kinematics import spec_kinematics
 from mjhover.numerics.shooting import NOT_FINITE
@@ -48,28 +48,28 @@ def test_a_first_period_that_blows_up_is_not_an_orbit(specs, trims, monkeypatch)
 
 @pytest.mark.parametrize("tolerance", BAD_NUMBERS)
 def test_orbit_tolerance_must_be_positive_and_finite(specs, trims, tolerance):
-    with pytest.raises(SpecError, match="tolerance"):
+    with pytest.raises(ParameterError, match=r"^tolerance: "):
         find_orbit(Simulator(specs["dronefly"]), trims["dronefly"], tolerance=tolerance)
 
 
 @pytest.mark.parametrize("tolerance", BAD_NUMBERS)
 def test_trim_tolerance_must_be_positive_and_finite(specs, tolerance):
-    with pytest.raises(SpecError, match="tolerance"):
+    with pytest.raises(ParameterError, match=r"^tolerance: "):
         body_fixed_trim(specs["dronefly"], tolerance=tolerance)
 
 
 @pytest.mark.parametrize("limit", BAD_NUMBERS)
 def test_the_attitude_limit_must_be_positive_and_finite(specs, limit):
     sim = Simulator(specs["dronefly"])
-    with pytest.raises(SpecError, match="max_attitude_deg"):
+    with pytest.raises(ParameterError, match=r"^max_attitude_deg: "):
         simulate(sim, 1, max_attitude_deg=limit)
-    with pytest.raises(SpecError, match="max_attitude_deg"):
+    with pytest.raises(ParameterError, match=r"^max_attitude_deg: "):
         DivergenceGuard(sim.data, "planar", limit)
 
 
 @pytest.mark.parametrize("scale", BAD_NUMBERS)
 def test_the_action_scale_must_be_positive_and_finite(scale):
-    with pytest.raises(SpecError, match="action_scale_deg"):
+    with pytest.raises(ParameterError, match=r"^action_scale_deg: "):
         gym.make("mjhover/DroneflyHoverPlanar-v0", action_scale_deg=scale)
 
 

@@ -8,7 +8,14 @@ import sys
 
 import pytest
 
-from mjhover.cli import main
+from mjhover.cli import _command_parser, build_parser, in_flags, main, option_flags
+from mjhover.core.errors import (
+    ClusterError,
+    ConvergenceError,
+    OutputPathError,
+    ParameterError,
+    SpecError,
+)
 from mjhover.spec import resolve_insect
 
 
@@ -72,7 +79,7 @@ def test_bad_inputs(capsys, tmp_path, bad_spec):
         (["simulate", "hawkmoth", "--cycles", "1", "--body", "wobbly"], "--body"),
         (["simulate", "hawkmoth", "--cycles", "1", "--perturb", "u"], "--perturb"),
         (["simulate", "hawkmoth", "--cycles", "1", "--perturb", "u=fast"], "--perturb"),
-        (["simulate", "hawkmoth", "--cycles", "1", "--perturb", "yaw=1"], "perturb"),
+        (["simulate", "hawkmoth", "--cycles", "1", "--perturb", "yaw=1"], "--perturb: "),
         (["simulate", "hawkmoth", "--cycles", "1", "--out", "run.txt"], "--out"),
         (["simulate", "hawkmoth"], "--cycles"),
         (["fly", "hawkmoth"], "invalid choice"),
@@ -107,3 +114,46 @@ def test_simulate_writes_csv(capsys, tmp_path):
     assert len(out.read_text().splitlines()) == 12
     assert "mean aerodynamic force / weight over the flight: vertical 1.0000" in (
         capsys.readouterr().out)   # one whole wingbeat of the limit cycle
+
+
+def simulate_flags():
+    return option_flags(_command_parser(build_parser(), "simulate"))
+
+
+def test_the_flags_of_a_command_stand_for_the_library_parameters():
+    flags = simulate_flags()
+    assert flags["out"] == "--out" and flags["body"] == "--body"
+    assert flags["samples_per_wingbeat"] == "--samples-per-wingbeat"
+    assert flags["wingbeats"] == "--cycles"   # simulate(sim, wingbeats) under --cycles
+    assert "insect" not in flags and "help" not in flags   # a positional has no flag
+    sweep = option_flags(_command_parser(build_parser(), "sweep"))
+    assert sweep["ray_address"] == sweep["ray"] == "--ray"
+
+
+@pytest.mark.parametrize(("error", "shown"), [
+    (ParameterError("body: 'x' is not one of planar, free"),
+     "--body: 'x' is not one of planar, free"),
+    (OutputPathError("out: 'a.txt' must end in .npz or .csv"),
+     "--out: 'a.txt' must end in .npz or .csv"),
+    (ParameterError("samples_per_wingbeat: must be >= 1, got 0"),
+     "--samples-per-wingbeat: must be >= 1, got 0"),
+    (ParameterError("wingbeats: must be a positive number, got 0"),
+     "--cycles: must be a positive number, got 0"),
+    (ParameterError("perturb yaw: unknown"), "--perturb yaw: unknown"),
+    (ClusterError("ray: cannot reach"), "ray: cannot reach"),   # no --ray in simulate
+    # a spec names fields and sections, which no flag stands for
+    (SpecError("body: missing section in moth.toml"), "body: missing section in moth.toml"),
+    (SpecError("body.mass_mg: -1 is outside"), "body.mass_mg: -1 is outside"),
+    (ParameterError("body.x: y"), "body.x: y"),
+    (ParameterError("the body diverged: out"), "the body diverged: out"),
+    (ConvergenceError("out of luck", 1.0), "out of luck (residual 1.000e+00)"),
+])
+def test_the_cli_says_a_library_parameter_as_its_flag(error, shown):
+    assert in_flags(error, simulate_flags()) == shown
+
+
+def test_a_library_error_is_shown_with_the_flag_typed(capsys, tmp_path):
+    assert_one_line_error(capsys, ["simulate", "dronefly", "--cycles", "1e-9"], 2,
+                          "mjhover: error: --cycles: ")
+    assert_one_line_error(capsys, ["render", "dronefly", "--cycles", "1", "--out",
+                                   str(tmp_path / "x.txt")], 2, "mjhover: error: --out: ")

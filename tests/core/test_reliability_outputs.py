@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 import mjhover.cli as cli
-from mjhover.core.errors import SpecError
+from mjhover.core.errors import OutputPathError
 from mjhover.core.io import check_output_file, check_output_folder, safe_file_stem
 from mjhover.spec import resolve_insect
 
@@ -94,10 +94,10 @@ def test_an_unwritable_folder_is_refused(tmp_path, monkeypatch):
     real_access = os.access
     monkeypatch.setattr(os, "access", lambda p, mode: (Path(p) != folder)
                         and real_access(p, mode))
-    with pytest.raises(SpecError, match="not writable"):
-        check_output_file("--out", folder / "out.csv", (".csv",))
-    with pytest.raises(SpecError, match="not writable"):
-        check_output_folder("--plot", folder / "plots")
+    with pytest.raises(OutputPathError, match=r"^out: .*not writable"):
+        check_output_file("out", folder / "out.csv", (".csv",))
+    with pytest.raises(OutputPathError, match=r"^plot: .*not writable"):
+        check_output_folder("plot", folder / "plots")
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
@@ -106,16 +106,17 @@ def test_an_unwritable_folder_is_refused_for_real(tmp_path, capsys):
     folder.mkdir(mode=0o555)
     assert cli.main(["simulate", "dronefly", "--cycles", "1", "--out",
                      str(folder / "x.csv")]) == 2
-    assert "not writable" in one_error_line(capsys)
+    line = one_error_line(capsys)   # the library's "out: ..." in the CLI's words
+    assert line.startswith("mjhover: error: --out: ") and "not writable" in line
 
 
 def test_the_input_spec_is_never_an_output(tmp_path):
     spec = tmp_path / "my.toml"
     spec.write_text(resolve_insect("dronefly").read_text())
     for same in (spec, tmp_path / "." / "my.toml", tmp_path / "sub" / ".." / "my.toml"):
-        with pytest.raises(SpecError, match="input spec"):
-            check_output_file("--out", same, inputs=(spec,))
-    assert check_output_file("--out", tmp_path / "other.toml", inputs=(spec,)).name == \
+        with pytest.raises(OutputPathError, match=r"^out: .*input spec"):
+            check_output_file("out", same, inputs=(spec,))
+    assert check_output_file("out", tmp_path / "other.toml", inputs=(spec,)).name == \
         "other.toml"
 
 
@@ -148,7 +149,7 @@ def test_plots_of_a_spec_named_like_a_path_stay_in_their_folder(tmp_path, capsys
 def test_an_output_with_nothing_in_it_is_refused(command, tmp_path, capsys):
     argv = [part.replace("{tmp}", str(tmp_path)) for part in command]
     assert cli.main(argv) == 2
-    assert "cycles" in one_error_line(capsys)
+    assert "mjhover: error: --cycles: " in one_error_line(capsys)   # the library says wingbeats
     assert not list(tmp_path.iterdir())
 
 
