@@ -52,7 +52,8 @@ except ImportError:
 
 import gymnasium as gym
 
-from mjhover.core.errors import SpecError
+from mjhover.cli import in_flags, option_flags
+from mjhover.core.errors import OutputPathError, ParameterError
 from mjhover.rl.control import PeriodicLQR
 from mjhover.rl.registration import env_id
 from mjhover.spec import flat_values, load_spec
@@ -76,7 +77,7 @@ def perturbed_values(insect: str, name: str | None) -> dict[str, float]:
     if name is None:
         return {}
     if name not in PERTURBATIONS:
-        raise SpecError(f"--perturb: {name!r} is not one of {', '.join(PERTURBATIONS)}")
+        raise ParameterError(f"--perturb: {name!r} is not one of {', '.join(PERTURBATIONS)}")
     key, how, amount = PERTURBATIONS[name]
     value = flat_values(load_spec(insect))[key]
     return {key: value * amount if how == "scale" else value + amount}
@@ -90,14 +91,14 @@ class LearnedPolicy:
         try:
             from stable_baselines3 import PPO, SAC
         except ImportError:
-            raise SpecError("--policy: a trained policy needs stable-baselines3: "
-                            "pip install -e \".[rl]\"") from None
+            raise ParameterError("--policy: a trained policy needs stable-baselines3: "
+                                 "pip install -e \".[rl]\"") from None
         self.settings = json.loads((folder / "settings.json").read_text())
         algorithms = {"ppo": PPO, "sac": SAC}
         name = self.settings.get("algorithm")
         if name not in algorithms:
-            raise SpecError(f"--policy: {folder}/settings.json: algorithm {name!r} is not one "
-                            f"of {', '.join(algorithms)}")
+            raise ParameterError(f"--policy: {folder}/settings.json: algorithm {name!r} is not one "
+                                 f"of {', '.join(algorithms)}")
         self.model = algorithms[name].load(folder / "policy.zip", device="cpu")
         with open(folder / "vecnormalize.pkl", "rb") as f:
             self.normalize = pickle.load(f)
@@ -141,8 +142,8 @@ def load_policy(policy: str, ident: str, env_kwargs: dict[str, Any]) -> Policy:
     missing = [n for n in ("policy.zip", "vecnormalize.pkl", "settings.json")
                if not (folder / n).is_file()]
     if missing:
-        raise SpecError(f"--policy: {policy!r} is not lqr, zero or a folder of "
-                        f"envs/train_ppo.py (missing {', '.join(missing)})")
+        raise ParameterError(f"--policy: {policy!r} is not lqr, zero or a folder of "
+                             f"envs/train_ppo.py (missing {', '.join(missing)})")
     return LearnedPolicy(folder)
 
 
@@ -185,7 +186,7 @@ def evaluate(policy: str, insect: str, body: str = "free", episodes: int = 50,
     nominal_kwargs = {"reset_noise_scale": RESET_NOISE}
     agent = load_policy(policy, ident, nominal_kwargs)
     if isinstance(agent, LearnedPolicy) and agent.settings["env_id"] != ident:
-        raise SpecError(f"--policy: trained on {agent.settings['env_id']}, not {ident}")
+        raise ParameterError(f"--policy: trained on {agent.settings['env_id']}, not {ident}")
     env_kwargs = {**nominal_kwargs, **({"spec_overrides": overrides} if overrides else {})}
     seeds = [seed + k for k in range(episodes)]
     records = []
@@ -218,13 +219,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.episodes < 1:
-            raise SpecError(f"--episodes: must be >= 1, got {args.episodes}")
+            raise ParameterError(f"--episodes: must be >= 1, got {args.episodes}")
         if args.seed < 0:
-            raise SpecError(f"--seed: must be >= 0, got {args.seed}")
+            raise ParameterError(f"--seed: must be >= 0, got {args.seed}")
         result = evaluate(args.policy, args.insect, args.body, args.episodes, args.seed,
                           args.perturb)
-    except SpecError as exc:
-        print(f"evaluate.py: error: {exc}", file=sys.stderr)
+    except (ParameterError, OutputPathError) as exc:   # SpecError is a ParameterError
+        print(f"evaluate.py: error: {in_flags(exc, option_flags(parser))}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(result))

@@ -26,7 +26,8 @@ import numpy as np
 from evaluate import PERTURBATIONS, evaluate
 from tqdm import tqdm
 
-from mjhover.core.errors import SpecError
+from mjhover.cli import in_flags, option_flags
+from mjhover.core.errors import OutputPathError, ParameterError
 from mjhover.core.io import (
     atomic_path,
     check_output_folder,
@@ -111,14 +112,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.episodes < 1:
-            raise SpecError(f"--episodes: must be >= 1, got {args.episodes}")
+            raise ParameterError(f"--episodes: must be >= 1, got {args.episodes}")
         out = check_output_folder("--out", args.out)
         runs = dict(zip(("PPO", "SAC"), map(Path, args.compare or ()), strict=False))
         for folder in runs.values():
             if not (folder / "curve.csv").is_file():
-                raise SpecError(f"--compare: {str(folder)!r} has no curve.csv")
-    except SpecError as exc:
-        print(f"learning_report.py: error: {exc}", file=sys.stderr)
+                raise ParameterError(f"--compare: {str(folder)!r} has no curve.csv")
+    except (ParameterError, OutputPathError) as exc:   # SpecError is a ParameterError
+        print(f"learning_report.py: error: {in_flags(exc, option_flags(parser))}", file=sys.stderr)
         return 2
     if runs:
         compare(runs, out)

@@ -58,7 +58,8 @@ from tqdm import tqdm
 
 import mjhover
 from mjhover.analysis.periods import threads
-from mjhover.core.errors import SpecError
+from mjhover.cli import in_flags, option_flags
+from mjhover.core.errors import OutputPathError, ParameterError
 from mjhover.core.io import atomic_path, check_output_folder, write_csv_atomic, write_json_atomic
 from mjhover.rl.registration import env_id
 
@@ -202,14 +203,14 @@ def main(argv: list[str] | None = None) -> int:
         ident = env_id(args.insect, args.body)
         for name in ("timesteps", "envs", "episode_wingbeats", "eval_every"):
             if getattr(args, name) < 1:
-                raise SpecError(f"--{name.replace('_', '-')}: must be >= 1, "
-                                f"got {getattr(args, name)}")
+                raise ParameterError(f"--{name.replace('_', '-')}: must be >= 1, "
+                                     f"got {getattr(args, name)}")
         if not args.minutes > 0:
-            raise SpecError(f"--minutes: must be > 0, got {args.minutes}")
+            raise ParameterError(f"--minutes: must be > 0, got {args.minutes}")
         out = check_output_folder("--out", args.out or Path(__file__).parent / "policies"
                                   / args.insect)
-    except SpecError as exc:
-        print(f"train_ppo.py: error: {exc}", file=sys.stderr)
+    except (ParameterError, OutputPathError) as exc:   # SpecError is a ParameterError
+        print(f"train_ppo.py: error: {in_flags(exc, option_flags(parser))}", file=sys.stderr)
         return 2
     torch.set_num_threads(1)   # the cores fly the insects; the network is small
     venv = make_venv(ident, args.envs, args.episode_wingbeats, training=True)

@@ -29,10 +29,11 @@ import threading
 from collections import OrderedDict
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
+from mjhover.core.errors import ParameterError
 from mjhover.core.gl import import_dm_control
 from mjhover.core.io import write_text_atomic
 from mjhover.core.units import M_PER_S2_TO_MM_PER_MS2, period_ms
@@ -44,6 +45,7 @@ import_dm_control()   # dm_control's GL backend is chosen at its first frame, no
 from dm_control import mjcf  # noqa: E402
 
 BodyJoints = Literal["planar", "free"]
+BODIES: tuple[BodyJoints, ...] = ("planar", "free")   # planar sagittal joints, or 6 DoF
 WING_JOINTS = ("stroke", "deviation", "pitch")
 MARKER = "mjhover"     # the custom numeric field: (MARKER_VERSION, attachment stamp)
 MARKER_VERSION = 1
@@ -75,6 +77,15 @@ CAMERA_FOVY_DEG = 45.0
 CAMERAS = {"track": (20.0, 10.0), "portrait": (45.0, -15.0)}
 
 
+def check_body(body: str, name: str = "body") -> BodyJoints:
+    """``body`` as a :data:`BodyJoints`: ``"planar"`` (x, z, pitch) or ``"free"`` (6 DoF);
+    else :class:`~mjhover.core.errors.ParameterError` naming ``name`` (the parameter it came
+    in) and the allowed values."""
+    if not isinstance(body, str) or body not in BODIES:
+        raise ParameterError(f"{name}: {body!r} is not one of {', '.join(BODIES)}")
+    return cast(BodyJoints, body)
+
+
 def _quat_about_y(angle: float) -> np.ndarray:
     return np.array([np.cos(angle / 2), 0.0, np.sin(angle / 2), 0.0])
 
@@ -100,8 +111,7 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
 
     ``integrator`` other than RK4 is for numerical checks only (see mjhover.physics.simulator).
     """
-    if body_joints not in ("planar", "free"):
-        raise ValueError(f"body_joints: {body_joints!r} is not one of planar, free")
+    body_joints = check_body(body_joints, "body_joints")
     root = mjcf.RootElement(model=f"{spec.name}_{body_joints}")
     root.compiler.angle = "radian"
     root.compiler.inertiafromgeom = "false"

@@ -30,7 +30,7 @@ from collections import OrderedDict
 import mujoco
 import numpy as np
 
-from mjhover.core.errors import NotAttachedError
+from mjhover.core.errors import NotAttachedError, ParameterError
 from mjhover.core.units import M_PER_S2_TO_MM_PER_MS2
 from mjhover.insect import bodystate
 from mjhover.insect.kinematics import (
@@ -41,7 +41,7 @@ from mjhover.insect.kinematics import (
     spec_kinematics,
     unpack_userdata,
 )
-from mjhover.insect.model import BodyJoints, model_xml
+from mjhover.insect.model import BodyJoints, check_body, model_xml
 from mjhover.physics.callbacks import REGISTRY, compile_xml
 from mjhover.physics.drive import DRIVE_BANDWIDTH_STEPS, SETTLE_BANDWIDTHS
 from mjhover.physics.handler import WingWrench, attach
@@ -68,6 +68,7 @@ class Simulator:
     def __init__(self, spec: InsectSpec, body_joints: BodyJoints = "planar",
                  aerodynamics: bool = True, integrator: str = "RK4", backend: str = "auto",
                  *, model: mujoco.MjModel | None = None, data: mujoco.MjData | None = None):
+        body_joints = check_body(body_joints, "body_joints")
         self.spec = spec
         self.body_joints = body_joints
         self.model = compile_xml(model_xml(spec, body_joints, integrator)) if model is None \
@@ -75,8 +76,8 @@ class Simulator:
         self.data = mujoco.MjData(self.model) if data is None else data
         free = self.model.njnt > 0 and self.model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
         if free != (body_joints == "free"):
-            raise ValueError(f"body_joints: {body_joints!r} does not match the model, whose "
-                             f"body has {'a free joint' if free else 'planar joints'}")
+            raise ParameterError(f"body_joints: {body_joints!r} does not match the model, "
+                                 f"whose body has {'a free joint' if free else 'planar joints'}")
         self.handler = attach(self.model, spec, aerodynamics, backend)
         self.period = self.handler.period
         self.timestep = float(self.model.opt.timestep)

@@ -10,9 +10,9 @@ from gymnasium import spaces, utils
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 from mjhover.analysis.orbit import hover_cycle
-from mjhover.core.errors import NotAttachedError, SpecError
+from mjhover.core.errors import NotAttachedError, ParameterError
 from mjhover.core.gl import default_backend_chosen, display_available
-from mjhover.insect.model import asset_path
+from mjhover.insect.model import asset_path, check_body
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
 from mjhover.rl.task import HoverTask
@@ -113,7 +113,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
 
     The observation, action mapping, reward and episode end are those of
     :class:`mjhover.rl.task.HoverTask`, shared with the dm_control task. An action of the wrong
-    shape, or one that is not finite, is a ValueError.
+    shape, or one that is not finite, is a ParameterError (a ValueError).
 
     Rendering works headless: with ``MUJOCO_GL`` unset on Linux without a display, the first
     frame is made with EGL (:mod:`mjhover.core.gl`); a ``MUJOCO_GL`` of the user's wins. ``human``
@@ -145,11 +145,10 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
                                 max_position_error_body_lengths, position_scale_body_lengths,
                                 attitude_scale_deg, spec_overrides, render_mode, width, height,
                                 camera_name, **kwargs)
-        if body not in ("free", "planar"):
-            raise SpecError(f"body: {body!r} is not one of free, planar")
+        body = check_body(body)
         if int(wingbeats_per_step) != wingbeats_per_step or wingbeats_per_step < 1:
-            raise SpecError(f"wingbeats_per_step: must be a whole number >= 1, "
-                            f"got {wingbeats_per_step}")
+            raise ParameterError(f"wingbeats_per_step: must be a whole number >= 1, "
+                                 f"got {wingbeats_per_step}")
         nominal = load_spec(insect)
         self.spec = nominal.with_values(dict(spec_overrides)) if spec_overrides else nominal
         self.body = body
@@ -215,7 +214,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
     # -- the parts of a step (the vector env checks all actions, schedules them all, flies the
     # -- physics together, then finishes each step) -----------------------------------------
     def checked_action(self, action: np.ndarray) -> np.ndarray:
-        """The action as the task takes it; NotAttachedError once closed, ValueError if it
+        """The action as the task takes it; NotAttachedError once closed, ParameterError if it
         has the wrong shape or is not finite. Changes nothing."""
         if self.sim.closed:
             raise NotAttachedError("this environment was closed (create a new one)")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-from mjhover.core.errors import SpecError
+from mjhover.core.errors import ParameterError
 
 IDS = {
     "mjhover/DroneflyHover-v0": {"insect": "dronefly", "body": "free"},
@@ -30,12 +30,14 @@ for env_id, kwargs in IDS.items():
 
 
 def env_id(insect: str, body: str = "free") -> str:
-    """The registered id of a built-in insect and body; SpecError naming ``--insect`` (or
-    ``--body``) with the choices if there is none."""
-    if body not in ("free", "planar"):
-        raise SpecError(f"--body: {body!r} is not one of free, planar")
+    """The registered id of a built-in insect and body; ParameterError naming ``insect`` (or
+    ``body``) with the choices if there is none."""
+    # imported here: importing mjhover (which registers the ids) loads no dm_control
+    from mjhover.insect.model import check_body
+
+    body = check_body(body)
     ids = {(kw["insect"], kw["body"]): i for i, kw in IDS.items()}
     if (insect, body) not in ids:
         names = sorted({insect for insect, _ in ids})
-        raise SpecError(f"--insect: {insect!r} has no environment; one of {', '.join(names)}")
+        raise ParameterError(f"insect: {insect!r} has no environment; one of {', '.join(names)}")
     return ids[(insect, body)]

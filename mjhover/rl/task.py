@@ -21,11 +21,11 @@ import mujoco
 import numpy as np
 
 from mjhover.analysis.orbit import HoverCycle
-from mjhover.core.errors import SpecError, require_non_negative, require_positive
+from mjhover.core.errors import ParameterError, require_non_negative, require_positive
 from mjhover.core.units import period_ms
 from mjhover.insect.bodystate import REDUCED, reference_velocity, state_scales
 from mjhover.insect.kinematics import WingKinematics
-from mjhover.insect.model import BodyJoints
+from mjhover.insect.model import BodyJoints, check_body
 from mjhover.physics.guard import DivergenceGuard
 from mjhover.spec import InsectSpec
 
@@ -83,8 +83,7 @@ class HoverTask:
                  max_attitude_deg: float = 90.0,
                  max_position_error_body_lengths: float = 3.0,
                  position_scale_body_lengths: float = 0.5, attitude_scale_deg: float = 10.0):
-        if body not in ACTIONS:
-            raise SpecError(f"body: {body!r} is not one of free, planar")
+        body = check_body(body)
         self.spec = spec
         self.body = body
         self.hover = hover
@@ -118,18 +117,18 @@ class HoverTask:
         return start
 
     def check_action(self, action: Any) -> np.ndarray:
-        """The action as a float array, clipped to [-1, 1]; ValueError if it has the wrong
+        """The action as a float array, clipped to [-1, 1]; ParameterError if it has the wrong
         shape or is not finite."""
         try:
             a = np.asarray(action, dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(f"action: must be an array of numbers, got {action!r}") from None
+            raise ParameterError(f"action: must be an array of numbers, got {action!r}") from None
         n = len(self.action_names)
         if a.shape != (n,):
-            raise ValueError(f"action: expected shape ({n},) for a {self.body} body "
-                             f"({', '.join(self.action_names)}), got {a.shape}")
+            raise ParameterError(f"action: expected shape ({n},) for a {self.body} body "
+                                 f"({', '.join(self.action_names)}), got {a.shape}")
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"action: must be finite, got {a}")
+            raise ParameterError(f"action: must be finite, got {a}")
         return np.clip(a, -1.0, 1.0)
 
     def kinematics(self, action: np.ndarray) -> tuple[WingKinematics, WingKinematics]:

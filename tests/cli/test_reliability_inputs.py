@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import mjhover.rl.dmc as dmc
-from mjhover.core.errors import SpecError
+from mjhover.core.errors import ParameterError
 from mjhover.spec import resolve_insect
 
 BAD_ACTIONS = {
@@ -92,5 +92,5 @@ def test_a_relative_spec_path_works_in_gymnasium_make(tmp_path, monkeypatch):
     ("wingbeats_per_step", 0), ("wingbeats_per_step", 1.5), ("body", "hovering"),
 ])
 def test_environment_arguments_are_checked(argument, value):
-    with pytest.raises(SpecError, match=argument):
+    with pytest.raises(ParameterError, match=rf"^{argument}: "):
         gym.make("mjhover/DroneflyHoverPlanar-v0", **{argument: value})

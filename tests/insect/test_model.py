@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjhover.insect.model import asset_path, model_xml
+from mjhover.core.errors import ParameterError, SpecError
+from mjhover.insect.model import BODIES, asset_path, check_body, model_xml
 from mjhover.insect.planform import beta_shape, wing_inertia, wing_planform
 from mjhover.spec import BUILTIN_INSECTS, load_spec
 
@@ -91,3 +92,13 @@ def test_the_model_does_not_depend_on_the_aerodynamics(specs):
     for joints in ("free", "planar"):
         assert (build_mjcf(spec, joints).to_xml_string(precision=12)
                 == build_mjcf(other, joints).to_xml_string(precision=12))
+
+
+def test_one_check_of_the_body_names_the_parameter_and_the_choices():
+    assert [check_body(b) for b in BODIES] == ["planar", "free"]
+    for bad in ("Free", "", None, 6):
+        with pytest.raises(ParameterError, match=r"^body: .* is not one of planar, free$") as err:
+            check_body(bad)
+        assert not isinstance(err.value, SpecError)   # an argument, not a spec field
+    with pytest.raises(ParameterError, match=r"^body_joints: 'x'"):
+        model_xml(load_spec("dronefly"), "x")
