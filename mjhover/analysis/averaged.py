@@ -24,6 +24,7 @@ import numpy as np
 
 from mjhover.analysis.orbit import OrbitResult
 from mjhover.analysis.trim import cycle_mean
+from mjhover.core.errors import ParameterError
 from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
 from mjhover.insect.bodystate import LONGITUDINAL, reference_velocity, state_scales
 from mjhover.insect.kinematics import SIDES, WingKinematics, joint_state
@@ -42,7 +43,7 @@ def system_matrix(derivatives: dict[str, float], m_plus: float, Iy_plus: float,
     """
     missing = [k for k in DERIVATIVE_NAMES if k not in derivatives]
     if missing:
-        raise ValueError(f"derivatives: missing {', '.join(missing)}")
+        raise ParameterError(f"derivatives: missing {', '.join(missing)}")
     d = derivatives
     return np.array([
         [d["Xu"] / m_plus, d["Xw"] / m_plus, d["Xq"] / m_plus, -g_plus],
@@ -181,7 +182,8 @@ def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: Referenc
     and q+: the air loads (step ``delta``) plus the wings' inertia and gravity
     (:func:`inertial_loads`, whose derivatives vanish: see :func:`derivative_budget`)."""
     if sim.body_joints != "planar":
-        raise ValueError("Sun's derivatives use the planar (longitudinal) model")
+        raise ParameterError(f"sim: Sun's derivatives use the planar (longitudinal) model, got "
+                             f"a {sim.body_joints} one")
     air = _central_differences(_air_loads(sim, kinematics, scales), scales, delta)
     inertia = _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
                                    scales, INERTIAL_DELTA)
@@ -245,7 +247,8 @@ def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     """Cycle average of the Floquet system matrix A(t) along the orbit (per wingbeat)."""
     sim = orbit.sim
     if sim.body_joints != "planar":
-        raise ValueError("the averaged A(t) is computed on the planar model")
+        raise ParameterError(f"orbit: the averaged A(t) is computed on the planar model, got "
+                             f"a {sim.body_joints} one")
     d = mujoco.MjData(sim.model)
     sim.set_kinematics(orbit.kinematics, data=d)
     names = orbit.period_run.names

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from mjhover.analysis.orbit import hover_cycle
 from mjhover.analysis.trim import body_fixed_trim
-from mjhover.core.errors import SpecError, require_positive
+from mjhover.core.errors import OutputPathError, ParameterError, require_positive
 from mjhover.core.io import write_csv_atomic, write_npz_atomic
 from mjhover.core.units import M_PER_S2_TO_MM_PER_MS2
 from mjhover.insect.bodystate import perturbation
@@ -54,7 +54,7 @@ class SimulationResult:
             return write_npz_atomic(path, self.columns)
         if path.suffix == ".csv":
             return write_csv_atomic(path, self.columns)
-        raise SpecError(f"--out: {path.name!r} must end in .npz or .csv")
+        raise OutputPathError(f"path: {path.name!r} must end in .npz or .csv")
 
     def summary(self, sim: Simulator) -> str:
         """A few lines: what was flown, the mean aerodynamic force, where the insect ended."""
@@ -86,22 +86,22 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
     Sun's non-dimensional units. ``progress=None`` shows a bar only on a terminal.
     """
     if not (np.isfinite(wingbeats) and wingbeats > 0):
-        raise SpecError(f"cycles: must be a positive number, got {wingbeats}")
+        raise ParameterError(f"wingbeats: must be a positive number, got {wingbeats}")
     if samples_per_wingbeat < 1:
-        raise SpecError(f"samples_per_wingbeat: must be >= 1, got {samples_per_wingbeat}")
+        raise ParameterError(f"samples_per_wingbeat: must be >= 1, got {samples_per_wingbeat}")
     if start not in STARTS:
-        raise SpecError(f"start: {start!r} is not one of {', '.join(STARTS)}")
+        raise ParameterError(f"start: {start!r} is not one of {', '.join(STARTS)}")
     if start == "given" and kinematics is None:
-        raise SpecError("kinematics: start='given' flies the kinematics you pass; give them")
+        raise ParameterError("kinematics: start='given' flies the kinematics you pass; give them")
     if start != "given" and (kinematics is not None or initial is not None):
-        raise SpecError(
+        raise ParameterError(
             f"kinematics: start={start!r} brings its own kinematics and start state (the "
             f"{'hover limit cycle' if start == 'orbit' else 'body-fixed trim, from rest'}); "
             "pass start='given' to fly the kinematics and initial state you pass")
     n_steps = round(wingbeats * sim.steps_per_wingbeat)
     if n_steps < 1:
-        raise SpecError(f"cycles: {wingbeats:g} wingbeats is less than one timestep; at least "
-                        f"{1 / sim.steps_per_wingbeat:g}")
+        raise ParameterError(f"wingbeats: {wingbeats:g} wingbeats is less than one timestep; "
+                             f"at least {1 / sim.steps_per_wingbeat:g}")
     require_positive("max_attitude_deg", max_attitude_deg)
     if start == "orbit":
         hover = hover_cycle(sim.spec, sim.body_joints, sim.backend)

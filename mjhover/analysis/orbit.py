@@ -25,7 +25,7 @@ import numpy as np
 
 from mjhover.analysis.periods import PeriodRun, run_period, run_periods
 from mjhover.analysis.trim import TrimResult, body_fixed_trim
-from mjhover.core.errors import ConvergenceError
+from mjhover.core.errors import ConvergenceError, ParameterError
 from mjhover.insect.bodystate import (
     LATERAL,
     LONGITUDINAL,
@@ -185,8 +185,8 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
     else:
         z0 = np.array(guess.unknowns, dtype=float)
         if z0.shape != (len(LONGITUDINAL) + len(TRIM_NAMES),):
-            raise ValueError(f"guess: expected {len(LONGITUDINAL) + len(TRIM_NAMES)} "
-                             f"unknowns, got shape {z0.shape}")
+            raise ParameterError(f"guess: expected {len(LONGITUDINAL) + len(TRIM_NAMES)} "
+                                 f"unknowns, got shape {z0.shape}")
 
     def F(x: np.ndarray) -> np.ndarray:
         return _residuals(sim, [x], base, lateral)[0]

@@ -21,7 +21,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from mjhover.core.errors import SpecError
+from mjhover.core.errors import ParameterError
 from mjhover.core.units import HZ_TO_PER_MS, period_ms
 from mjhover.insect.model import BodyJoints
 from mjhover.spec import InsectSpec
@@ -63,18 +63,18 @@ def perturbation(spec: InsectSpec, body_joints: BodyJoints,
                  nondim: dict[str, float]) -> dict[str, float]:
     """A perturbation of the reduced state in Sun's non-dimensional units, in simulation units.
 
-    Raises :class:`~mjhover.core.errors.SpecError` for a state the body does not have, or a value
-    that is not finite.
+    Raises :class:`~mjhover.core.errors.ParameterError` for a state the body does not have, or a
+    value that is not finite.
     """
     allowed = REDUCED[body_joints]
     out = {}
     for key, value in nondim.items():
         if key not in allowed:
-            raise SpecError(f"perturb: unknown state {key!r} for a {body_joints} body; "
-                            f"allowed {', '.join(allowed)}")
+            raise ParameterError(f"perturb: unknown state {key!r} for a {body_joints} body; "
+                                 f"allowed {', '.join(allowed)}")
         value = float(value)
         if not np.isfinite(value):
-            raise SpecError(f"perturb.{key}: must be finite, got {value}")
+            raise ParameterError(f"perturb: {key} must be finite, got {value}")
         out[key] = value * float(state_scales(spec, (key,))[0])
     return out
 

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
+from mjhover.core.errors import ParameterError
+
 KINDS = ("multipliers", "eigenvalues")
 #: a value whose imaginary part is below this counts as real
 IMAG_TOLERANCE = 1e-9
@@ -59,7 +61,7 @@ def crossing_type(value: complex, kind: str) -> str:
 
 def _check_kind(kind: str) -> None:
     if kind not in KINDS:
-        raise ValueError(f"kind: {kind!r} is not one of {', '.join(KINDS)}")
+        raise ParameterError(f"kind: {kind!r} is not one of {', '.join(KINDS)}")
 
 
 def ordered(values: np.ndarray, kind: str) -> np.ndarray:
@@ -79,7 +81,7 @@ def find_crossings(values_a: np.ndarray, values_b: np.ndarray, kind: str) -> lis
     _check_kind(kind)
     a, b = ordered(values_a, kind), ordered(values_b, kind)
     if a.shape != b.shape:
-        raise ValueError(f"values: {a.shape} and {b.shape} differ in shape")
+        raise ParameterError(f"values: {a.shape} and {b.shape} differ in shape")
     count_a, count_b = outside(a, kind), outside(b, kind)
     side = a if count_a > count_b else b
     out: list[Crossing] = []

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjhover.core.errors import ParameterError
+
 StateMap = Callable[[np.ndarray], np.ndarray]   # a period map: state (n,) -> state (n,)
 
 
@@ -31,14 +33,15 @@ def monodromy_matrix(period_map: StateMap | None, x0: np.ndarray, eps: float = 1
     n = x0.size
     steps = eps * (np.ones(n) if scale is None else np.asarray(scale, dtype=float))
     if not np.all(steps > 0):
-        raise ValueError("eps * scale must be positive for every state")
+        raise ParameterError(f"eps, scale: eps * scale must be positive for every state, got "
+                             f"eps = {eps!r}")
     probes = np.concatenate([x0 + np.diag(steps), x0 - np.diag(steps)])
     if batch_map is not None:
         images = np.asarray(batch_map(probes), dtype=float)
     elif period_map is not None:
         images = np.array([period_map(p) for p in probes])
     else:
-        raise ValueError("give period_map or batch_map")
+        raise ParameterError("period_map, batch_map: give one of them, got neither")
     return ((images[:n] - images[n:]) / (2 * steps[:, None])).T
 
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from mjhover.core.errors import ParameterError
 from mjhover.insect.kinematics import SIDES, joint_state
 from mjhover.insect.model import WING_JOINTS
 
@@ -63,9 +64,9 @@ class ModelIndices:
                 found[f"actuator {s}_{j}"] = actuator
         missing = [what for what, index in found.items() if index < 0]
         if missing:
-            raise ValueError(f"model: no {', '.join(missing)} (an mjhover insect model has a "
-                             "body and two wings, each with stroke, deviation and pitch joints "
-                             "and actuators)")
+            raise ParameterError(f"model: no {', '.join(missing)} (an mjhover insect model has "
+                                 "a body and two wings, each with stroke, deviation and pitch "
+                                 "joints and actuators)")
         wing_dof = {s: model.jnt_dofadr[joints[s]] for s in SIDES}
         wing_dofs = np.concatenate([wing_dof[s] for s in SIDES])
         return cls(body_id=body_id, wing_id=wing_id,

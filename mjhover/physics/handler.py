@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from mjhover.core.errors import ParameterError
 from mjhover.core.units import period_ms
 from mjhover.insect.kinematics import SIDES, SPAN_SIGN, cross, joint_motion, joint_state
 from mjhover.insect.model import stamp_address
@@ -147,7 +148,7 @@ def attach(model: mujoco.MjModel, spec: InsectSpec, aerodynamics: bool = True,
     callback applies no air loads (for conservation checks).
     """
     if backend not in BACKENDS:
-        raise ValueError(f"backend: {backend!r} is not one of {', '.join(BACKENDS)}")
+        raise ParameterError(f"backend: {backend!r} is not one of {', '.join(BACKENDS)}")
     handler = WingHandler(model, spec, aerodynamics)
     address = stamp_address(model)
     previous = None if address is None else float(model.numeric_data[address])

@@ -16,6 +16,7 @@ import numpy as np
 from scipy import linalg
 
 from mjhover.analysis.periods import PeriodMap, run_periods
+from mjhover.core.errors import ParameterError
 from mjhover.insect.kinematics import pack_userdata
 from mjhover.numerics.floquet import monodromy_matrix
 from mjhover.rl.hover_env import HoverEnv
@@ -34,7 +35,8 @@ class PeriodicLQR:
                  eps: float = 1e-4):
         env = getattr(env, "unwrapped", env)
         if env.wingbeats_per_step != 1:
-            raise ValueError("PeriodicLQR needs wingbeats_per_step == 1")
+            raise ParameterError(f"env: PeriodicLQR needs wingbeats_per_step == 1, got "
+                                 f"{env.wingbeats_per_step}")
         self.sim = env.sim
         hover = env.hover
         self.period_map = PeriodMap(self.sim, hover.kinematics, hover.state)

@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from mjhover.analysis.orbit import hover_cycle
-from mjhover.core.errors import SpecError
+from mjhover.core.errors import OutputPathError, ParameterError
 from mjhover.core.gl import gl_backend, prepare_gl_context
 from mjhover.core.io import atomic_path, atomic_write
 from mjhover.core.units import period_ms
@@ -145,7 +145,7 @@ def video_writer(out: str | Path, fps: int) -> Iterator[Callable[[np.ndarray], N
     block ends, and none if it raises."""
     out = Path(out)
     if out.suffix not in FORMATS:
-        raise SpecError(f"--out: {out.name!r} must end in .mp4 or .gif")
+        raise OutputPathError(f"out: {out.name!r} must end in .mp4 or .gif")
     kwargs = {"fps": fps} if out.suffix == ".mp4" else {"duration": 1 / fps, "loop": 0}
     with atomic_path(out) as tmp:
         writer = imageio.get_writer(tmp, format=FORMATS[out.suffix], **kwargs)
@@ -179,9 +179,9 @@ def render_flight(spec: InsectSpec, wingbeats: float, out: str | Path,
     steps = frame_steps(spec, frames_per_wingbeat)
     n_frames = round(wingbeats * per_wingbeat / steps)
     if n_frames < 1:
-        raise SpecError(f"cycles: {wingbeats:g} wingbeats give no frame at "
-                        f"{frames_per_wingbeat} frames per wingbeat; at least "
-                        f"{steps / per_wingbeat:g}")
+        raise ParameterError(f"wingbeats: {wingbeats:g} wingbeats give no frame at "
+                             f"{frames_per_wingbeat} frames per wingbeat; at least "
+                             f"{steps / per_wingbeat:g}")
     factor = flight_slow_motion(spec, frames_per_wingbeat, fps)
     with video_writer(out, fps) as append:   # checks the suffix before any work
         sim = _hover_simulator(spec, perturb)
@@ -239,7 +239,7 @@ class StepFilm:
                  wingbeats_per_step: int = 1,
                  sink: Callable[[np.ndarray], None] | None = None):
         if frames_per_step < 1:
-            raise ValueError(f"frames_per_step: must be >= 1, got {frames_per_step}")
+            raise ParameterError(f"frames_per_step: must be >= 1, got {frames_per_step}")
         self.model = model
         self.period = period
         self.frames_per_step = frames_per_step

@@ -6,7 +6,7 @@ under the
 viewer's lock, inside ``REGISTRY.installed()`` (so the callbacks apply the air loads and drive
 the wings), then ``viewer.sync()`` outside the callbacks. A real wingbeat lasts 6 to 40 ms,
 so the flight runs in slow motion: by default one wingbeat per second of wall time (a slowdown
-factor equal to the wingbeat frequency in Hz), or ``--slowdown``.
+factor equal to the wingbeat frequency in Hz), or ``slowdown``.
 
 Keys (:data:`KEY_HELP`; in the passive viewer MuJoCo's own Space, arrows and Enter do nothing,
 and every letter is one of its rendering shortcuts, so the keys here are not letters):
@@ -26,7 +26,7 @@ body weight. A flight that leaves hover (pitch or roll beyond 90 deg, or a MuJoC
 pauses, saying why, until Backspace.
 
 The viewer needs a display: on Linux without ``DISPLAY`` or ``WAYLAND_DISPLAY`` it refuses at
-once (exit 2) rather than let GLFW fail. ``--screenshot`` grabs the viewer's window from the X
+once (exit 2) rather than let GLFW fail. ``screenshot`` grabs the viewer's window from the X
 server (libX11 through ctypes), so it needs an X11 display, such as Xvfb's.
 """
 
@@ -43,7 +43,7 @@ import mujoco
 import numpy as np
 
 from mjhover.analysis.orbit import hover_cycle
-from mjhover.core.errors import MjhoverError, SpecError
+from mjhover.core.errors import MjhoverError, ParameterError
 from mjhover.core.gl import display_available
 from mjhover.core.io import atomic_write
 from mjhover.insect.bodystate import perturbation
@@ -213,8 +213,8 @@ def check_view_options(screenshot: str | Path | None) -> None:
     if not display_available():
         raise MjhoverError(NO_DISPLAY)
     if screenshot is not None and _x11() is None:
-        raise SpecError("--screenshot: grabbing the viewer's window needs an X11 display "
-                        "(DISPLAY set, libX11 loadable)")
+        raise ParameterError("screenshot: grabbing the viewer's window needs an X11 display "
+                             "(DISPLAY set, libX11 loadable)")
 
 
 def run_viewer(spec: InsectSpec, body: BodyJoints = "free", slowdown: float | None = None,
@@ -350,10 +350,10 @@ def grab_window() -> np.ndarray:
     (the viewer's, under Xvfb), as the X server shows it."""
     x = _x11()
     if x is None:
-        raise MjhoverError("--screenshot: no X11 display to read the viewer's window from")
+        raise MjhoverError("screenshot: no X11 display to read the viewer's window from")
     display = x.XOpenDisplay(None)
     if not display:
-        raise MjhoverError("--screenshot: cannot open the X display")
+        raise MjhoverError("screenshot: cannot open the X display")
     try:
         root = x.XDefaultRootWindow(display)
         screen = _XWindowAttributes()
@@ -375,11 +375,11 @@ def grab_window() -> np.ndarray:
         if children:
             x.XFree(children)
         if best is None:
-            raise MjhoverError("--screenshot: the viewer's window is not on the X display")
+            raise MjhoverError("screenshot: the viewer's window is not on the X display")
         left, top, width, height = best
         image = x.XGetImage(display, root, left, top, width, height, _ALL_PLANES, _Z_PIXMAP)
         if not image:
-            raise MjhoverError("--screenshot: the X server returned no image")
+            raise MjhoverError("screenshot: the X server returned no image")
         try:
             return _pixels(image.contents)
         finally:
@@ -391,7 +391,7 @@ def grab_window() -> np.ndarray:
 def _pixels(img: _XImage) -> np.ndarray:
     """RGB out of a 24- or 32-bit ZPixmap XImage, by its channel masks."""
     if img.bits_per_pixel not in (24, 32):
-        raise MjhoverError(f"--screenshot: the X display has {img.bits_per_pixel} bits per "
+        raise MjhoverError(f"screenshot: the X display has {img.bits_per_pixel} bits per "
                            "pixel; run Xvfb with a 24-bit screen (-screen 0 1280x1024x24)")
     size = img.bytes_per_line * img.height
     raw = np.frombuffer(ctypes.string_at(img.data, size), dtype=np.uint8)
