@@ -118,7 +118,8 @@ def format_stability(report: dict) -> str:
     return "\n".join(lines)
 
 
-def _number(x: float | None, digits: int = 3) -> str:
+def _format_number(x: float | None, digits: int = 3) -> str:
+    """``x`` to ``digits`` significant digits; ``-`` for a missing value."""
     return "-" if x is None else f"{x:.{digits}g}"
 
 
@@ -136,10 +137,10 @@ def _sun_xiong_block(report: dict) -> list[str]:
                        ("oscillation period", "oscillatory_period_s"),
                        ("fast subsidence halves in", "fast_subsidence_half_life_s"),
                        ("slow subsidence halves in", "slow_subsidence_half_life_s")):
-        time_rows.append([label, _number(ratios["floquet_mode_times_s"][key]),
-                          _number(ratios["averaged_mode_times_s"][key]),
-                          _number(ref["mode_times_s"][key]),
-                          _number(ratios["averaged_mode_times"][key], 2)])
+        time_rows.append([label, _format_number(ratios["floquet_mode_times_s"][key]),
+                          _format_number(ratios["averaged_mode_times_s"][key]),
+                          _format_number(ref["mode_times_s"][key]),
+                          _format_number(ratios["averaged_mode_times"][key], 2)])
     return ["Averaged derivatives beside the published CFD ones:",
             table(rows, ["", *names]), "",
             "Mode times (s):",
