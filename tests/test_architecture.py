@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import importlib.util
 import os
 import re
@@ -307,3 +308,70 @@ def test_the_dm_control_physics_flies_its_own_model(specs):
     env = dmc.load("dronefly", "hover", body="planar")
     physics = env.physics
     assert physics.sim.model is physics.model.ptr and physics.sim.data is physics.data.ptr
+
+
+# -- the library speaks of parameters, the CLI of flags ---------------------------------------
+CLI_FLAG = re.compile(r"(?<![\w-])--[A-Za-z]")
+#: TEMPORARY: modules another branch rewrites, whose messages still name CLI flags; empty this
+#: set when that branch is merged (issue 19)
+PENDING_OTHER_BRANCH = frozenset({
+    "mjhover/studies/__init__.py",
+    "mjhover/studies/calibration.py",
+    "mjhover/studies/continuation.py",
+    "mjhover/studies/point.py",
+    "mjhover/studies/sweep.py",
+    "mjhover/rl/vector_env.py",
+    "mjhover/rl/dmc.py",
+})
+
+
+def _docstrings(tree: ast.AST) -> set[int]:
+    """The ids of the module, class and function docstrings (documentation may show a
+    command line)."""
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                found.add(id(body[0].value))
+    return found
+
+
+def cli_flags_in_strings(path: Path) -> list[str]:
+    """``line: text`` of each string literal (f-string parts included) naming a CLI flag."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    docs = _docstrings(tree)
+    found = [node for node in ast.walk(tree)
+             if isinstance(node, ast.Constant) and isinstance(node.value, str)
+             and id(node) not in docs and CLI_FLAG.search(node.value)]
+    return [f"{node.lineno}: {node.value!r}"
+            for node in sorted(found, key=lambda n: (n.lineno, n.col_offset))]
+
+
+def library_modules() -> list[str]:
+    return sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "mjhover").rglob("*.py")
+                  if p.relative_to(ROOT).as_posix() != "mjhover/cli.py")
+
+
+def test_the_flag_detector_sees_strings_and_f_string_parts_not_docstrings(tmp_path):
+    module = tmp_path / "m.py"
+    module.write_text('"""Run ``mjhover x --out F``."""\n'
+                      'def f(out):\n    """--out in a docstring."""\n'
+                      '    raise ValueError(f"--out: {out!r} is bad")\n'
+                      'A = "a--b, x-y --, -n"\nB = "give one of --jobs and --ray"\n')
+    assert [line.split(":")[0] for line in cli_flags_in_strings(module)] == ["4", "6"]
+
+
+@pytest.mark.parametrize("module", library_modules())
+def test_library_messages_name_parameters_not_cli_flags(module):
+    """Only mjhover/cli.py (and the envs/ scripts, command lines too) names flags: the
+    library's errors name its parameters (``out: ...``) and the CLI translates them
+    (:func:`mjhover.cli.in_flags`)."""
+    found = cli_flags_in_strings(ROOT / module)
+    if module in PENDING_OTHER_BRANCH:
+        pytest.skip(f"pending another branch; flags: {found}" if found else "pending")
+    assert not found, found
+
+
+def test_the_pending_set_names_existing_modules():
+    assert PENDING_OTHER_BRANCH <= set(library_modules())
