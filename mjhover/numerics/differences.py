@@ -14,14 +14,17 @@ from collections.abc import Callable
 
 import numpy as np
 
+from mjhover.core.errors import ParameterError
+
 
 def central_steps(x0: np.ndarray, eps: float, scale: np.ndarray | None = None) -> np.ndarray:
-    """The steps ``eps * scale`` (``eps`` each where ``scale`` is None); ValueError unless
-    every step is positive and finite."""
+    """The steps ``eps * scale`` (``eps`` each where ``scale`` is None); ParameterError
+    unless every step is positive and finite."""
     n = np.asarray(x0).size
     steps = eps * (np.ones(n) if scale is None else np.asarray(scale, dtype=float))
     if not np.all(np.isfinite(steps) & (steps > 0)):
-        raise ValueError("eps * scale must be positive and finite for every variable")
+        raise ParameterError(f"eps, scale: eps * scale must be positive and finite for every "
+                             f"variable, got eps = {eps!r}")
     return steps
 
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjhover.core.errors import ParameterError
 from mjhover.numerics.differences import central_jacobian, central_steps
 
 StateMap = Callable[[np.ndarray], np.ndarray]   # a period map: state (n,) -> state (n,)
@@ -32,7 +33,7 @@ def monodromy_matrix(period_map: StateMap | None, x0: np.ndarray, eps: float = 1
     ``eps * scale``; ``batch_map`` maps all probes at once)."""
     steps = central_steps(x0, eps, scale)
     if batch_map is None and period_map is None:
-        raise ValueError("give period_map or batch_map")
+        raise ParameterError("period_map, batch_map: give one of them, got neither")
     if batch_map is None:
         def batch_map(probes: np.ndarray) -> np.ndarray:
             return np.array([period_map(p) for p in probes])
