@@ -92,23 +92,39 @@ def parse_assignments(text: str) -> dict[str, float]:
     return out
 
 
-def parse_interval(text: str) -> tuple[str, float, float]:
-    """``"body.mass_mg=1500:1800"`` -> ``("body.mass_mg", 1500.0, 1800.0)``."""
-    key, sep, values = text.partition("=")
-    parts = values.split(":")
-    if not sep or not key.strip() or len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"{text!r} is not of the form KEY=START:STOP")
+def _interval(text: str) -> tuple[str, float, float]:
+    """``--param KEY=START:STOP`` (:func:`mjhover.studies.grid.parse_interval`)."""
+    from mjhover.studies.grid import parse_interval
+
     try:
-        start, stop = (float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: START and STOP must be numbers") from None
-    return key.strip(), start, stop
+        return parse_interval(text)
+    except MjhoverError as exc:
+        raise argparse.ArgumentTypeError(_named_by(str(exc), {"interval": ""})) from None
+
+
+def _named_by(message: str, flags: dict[str, str]) -> str:
+    """A library message in the command line's words: a leading parameter name (``jobs:``,
+    ``ranges KEY:``) becomes its flag (``--jobs:``, ``--param KEY:``); an empty flag drops
+    the name."""
+    for name, flag in flags.items():
+        for sep in (": ", " "):
+            if message.startswith(name + sep):
+                rest = message[len(name) + len(sep):]
+                return f"{flag}{sep}{rest}" if flag else rest
+    return message
+
+
+#: the library's parameter names of each command, and the flags that give them
+CONTINUE_FLAGS = {"interval": "--param", "step": "--step", "out": "--out", "body": "--body",
+                  "max_points": "--max-points", "jobs": "--jobs"}
+SWEEP_FLAGS = {"ranges": "--param", "path": "--points", "out": "--out", "body": "--body",
+               "jobs": "--jobs", "ray_address": "--ray", "ray": "--ray"}
 
 
 def _cmd_continue(args: argparse.Namespace) -> int:
-    from mjhover.analysis.periods import cores_limited
+    from mjhover.core.cpus import cores_limited
     from mjhover.studies.continuation import continue_orbit
-    from mjhover.studies.point import write_points
+    from mjhover.studies.store import write_points
     from mjhover.viz import plots
 
     spec = _load(args)
@@ -260,7 +276,9 @@ def _cmd_stability(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import time
 
-    from mjhover.studies.sweep import MANIFEST, RECORDS, TABLE, grid, plural, read_points, run_sweep
+    from mjhover.studies.grid import grid, read_points
+    from mjhover.studies.store import MANIFEST, RECORDS, TABLE
+    from mjhover.studies.sweep import plural, run_sweep
 
     spec = load_spec(args.insect)
     if args.points is not None:
@@ -441,7 +459,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("continue", help="follow the hover orbit as one spec value changes, "
                        "with Floquet and averaged stability and their changes located")
     p.add_argument("insect", help=INSECT_HELP)
-    p.add_argument("--param", type=parse_interval, required=True, metavar="KEY=START:STOP",
+    p.add_argument("--param", type=_interval, required=True, metavar="KEY=START:STOP",
                    help="the dotted spec key and its range, e.g. "
                         "body.wing_root_offset_body_lengths=0.2:-0.2")
     p.add_argument("--step", type=_positive_float, default=None,
@@ -458,7 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=_positive_int, default=None,
                    help="cores for the batched rollouts (default: all); the points of a "
                         "branch follow each other")
-    p.set_defaults(func=_cmd_continue)
+    p.set_defaults(func=_cmd_continue, flags=CONTINUE_FLAGS)
 
     p = sub.add_parser("sweep", help="a parameter sweep: the stability of each point of a grid "
                        "or of a CSV file's rows, each a full analysis, on a process pool or Ray")
@@ -479,7 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                    help="run the points on Ray: the cluster at ADDRESS, or a local one "
                         "(needs pip install -e \".[ray]\")")
-    p.set_defaults(func=_cmd_sweep)
+    p.set_defaults(func=_cmd_sweep, flags=SWEEP_FLAGS)
 
     p = sub.add_parser("calibrate", help="fit quasi-steady corrections to the bumblebee's "
                        "CFD derivatives and test them on the dronefly and hawkmoth")
@@ -587,7 +605,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             sys.stdout.flush()
             return code
         except MjhoverError as exc:
-            print(f"mjhover: error: {exc}", file=sys.stderr)
+            message = _named_by(str(exc), getattr(args, "flags", {}))
+            print(f"mjhover: error: {message}", file=sys.stderr)
             return exc.exit_code
         except KeyboardInterrupt:
             print("mjhover: interrupted", file=sys.stderr)

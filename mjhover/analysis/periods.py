@@ -12,15 +12,13 @@ solver can mistake it for a small residual.
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 from mujoco import rollout
 
+from mjhover.core.cpus import threads
 from mjhover.insect.bodystate import POSITIONS, REDUCED, nondimensional, pitch_series, state_scales
 from mjhover.insect.kinematics import WingKinematics
 from mjhover.physics.callbacks import REGISTRY
@@ -38,30 +36,6 @@ class PeriodRun:
     mean_theta: float
     samples: np.ndarray | None = None   # (N+1, len(names)) if recorded
     names: tuple[str, ...] = ()
-
-
-def threads() -> int:
-    """Threads for batched rollouts: the cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:   # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
-@contextmanager
-def cores_limited(n: int | None) -> Iterator[None]:
-    """For the block, this process runs on at most ``n`` of its cores (``threads()`` follows;
-    None: all). Threads never change the numbers, only the time. Where the OS cannot pin a
-    process (macOS, Windows), nothing changes."""
-    if n is None or not hasattr(os, "sched_setaffinity"):
-        yield
-        return
-    before = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, set(sorted(before)[:max(1, n)]))
-    try:
-        yield
-    finally:
-        os.sched_setaffinity(0, before)
 
 
 def apply_kinematics(sim: Simulator, kinematics: WingKinematics | np.ndarray,

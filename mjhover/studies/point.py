@@ -15,23 +15,20 @@ JSON's format:
 
 A point whose trim or orbit fails is recorded with ``converged: false`` and the message; it
 never raises an mjhover error (bad input, a :class:`~mjhover.core.errors.SpecError`, still does).
-:func:`flat_record` flattens a record into one CSV row.
+:func:`flat_record` flattens a record into one CSV row (:mod:`mjhover.studies.store` writes
+the points files).
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mjhover.analysis.stability import Options, StabilityReport, analyse
-from mjhover.core.errors import ConvergenceError, DivergenceError
-from mjhover.core.io import to_jsonable, write_text_atomic
+from mjhover.core.errors import ConvergenceError, DivergenceError, ParameterError
+from mjhover.core.io import to_jsonable
 from mjhover.spec import InsectSpec
 
 BODIES = ("planar", "free")
@@ -74,7 +71,7 @@ def failed_record(params: dict[str, Any], message: str) -> dict:
 def analyse_point(spec: InsectSpec, params: dict[str, Any], body: str = "planar") -> dict:
     """The study record of ``spec`` with ``params`` (dotted keys) changed."""
     if body not in BODIES:
-        raise ValueError(f"body: {body!r} is not one of {', '.join(BODIES)}")
+        raise ParameterError(f"body: {body!r} is not one of {', '.join(BODIES)}")
     modified = spec.with_values(params)
     try:
         report = analyse(modified, STUDY_OPTIONS if body == "planar" else STUDY_OPTIONS_FREE)
@@ -106,26 +103,3 @@ def flat_record(record: dict) -> dict[str, Any]:
             row[f"{theory}.re_{j + 1}"] = value["re"]
             row[f"{theory}.im_{j + 1}"] = value["im"]
     return row
-
-
-def jsonl_text(records: list[dict]) -> str:
-    """One JSON object per line (non-finite numbers as null, complex as {re, im})."""
-    return "".join(json.dumps(to_jsonable(r), allow_nan=False) + "\n" for r in records)
-
-
-def csv_text(records: list[dict]) -> str:
-    """The records flattened (:func:`flat_record`), one row each; the columns are the union
-    of the rows' keys in the order they first appear, empty where a row has none."""
-    rows = [flat_record(r) for r in records]
-    columns = list(dict.fromkeys(k for row in rows for k in row))
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=columns, restval="", lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return out.getvalue()
-
-
-def write_points(folder: Path, records: list[dict]) -> list[Path]:
-    """``points.jsonl`` and ``points.csv`` in ``folder``, each written atomically."""
-    return [write_text_atomic(Path(folder) / "points.jsonl", jsonl_text(records)),
-            write_text_atomic(Path(folder) / "points.csv", csv_text(records))]

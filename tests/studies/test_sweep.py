@@ -14,21 +14,13 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from mjhover.analysis.periods import threads
 from mjhover.analysis.stability import Options, analyse
 from mjhover.cli import main
-from mjhover.studies.sweep import (
-    MANIFEST,
-    RECORDS,
-    TABLE,
-    _init_local_worker,
-    _one_core,
-    _shares,
-    grid,
-    point_task,
-    read_points,
-    run_sweep,
-)
+from mjhover.core.cpus import one_free_core, shares, threads
+from mjhover.studies.executors import _init_local_worker, point_task
+from mjhover.studies.grid import grid, read_points
+from mjhover.studies.store import MANIFEST, RECORDS, TABLE
+from mjhover.studies.sweep import run_sweep
 
 # three dronefly points around its 164 Hz (about 1 s each), planar
 GRID = "kinematics.frequency_hz=164:170:3"
@@ -149,7 +141,7 @@ def test_a_worker_exception_is_recorded_with_its_text(monkeypatch, specs):
     def crash(spec, params, body):
         raise RuntimeError("boom at the third strip")
 
-    monkeypatch.setattr("mjhover.studies.sweep.analyse_point", crash)
+    monkeypatch.setattr("mjhover.studies.executors.analyse_point", crash)
     record = point_task(specs["dronefly"], {"kinematics.frequency_hz": 164.0}, "planar")
     assert record == {"params": {"kinematics.frequency_hz": 164.0}, "converged": False,
                       "message": "crashed: RuntimeError: boom at the third strip"}
@@ -254,10 +246,10 @@ def test_the_points_file_is_never_overwritten(capsys, tmp_path):
 
 
 def test_workers_share_the_cores_and_do_not_oversubscribe():
-    assert _shares([0, 1], 2) == [{0}, {1}]
-    assert _shares([0, 1, 2, 3, 4], 2) == [{0, 1}, {2, 3, 4}]
-    assert _shares([0, 1, 2], 1) == [{0, 1, 2}]
-    assert _shares([0, 1], 3) == [{0}, {1}, {0}]
+    assert shares([0, 1], 2) == [{0}, {1}]
+    assert shares([0, 1, 2, 3, 4], 2) == [{0, 1}, {2, 3, 4}]
+    assert shares([0, 1, 2], 1) == [{0, 1, 2}]
+    assert shares([0, 1], 3) == [{0}, {1}, {0}]
     if not hasattr(os, "sched_setaffinity"):
         pytest.skip("no sched_setaffinity here: workers are not pinned")
     before, handler = os.sched_getaffinity(0), signal.getsignal(signal.SIGINT)
@@ -267,7 +259,7 @@ def test_workers_share_the_cores_and_do_not_oversubscribe():
     finally:
         os.sched_setaffinity(0, before)
         signal.signal(signal.SIGINT, handler)
-    with _one_core():   # as a Ray task
+    with one_free_core():   # as a Ray task
         assert threads() == 1
     assert os.sched_getaffinity(0) == before
 

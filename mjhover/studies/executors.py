@@ -1,0 +1,229 @@
+"""Where a sweep's points run: a local pool of worker processes, or Ray.
+
+Both executors take ``(index, params)`` tasks and yield ``(index, record)`` as points
+complete, each record :func:`point_task`'s (JSON as it comes back). The cores are shared out
+(:mod:`mjhover.core.cpus`), so that no worker oversubscribes the machine: a worker's batched
+rollouts use as many threads as it has cores, so each local worker is pinned to its own
+share of the cores (workers x threads = cores), and each Ray task, which asks Ray for one
+CPU, to one core that no other mjhover task on its machine holds. Threads never change
+mjhover's numbers, so both executors give bitwise the same records.
+
+A point whose worker raises any exception is a record (``converged: false`` and the message),
+and so is one whose worker process is killed (a crash in C, the out-of-memory killer; a fresh
+worker takes its place). A worker terminated by SIGTERM, SIGINT or SIGHUP, or one that exits
+(it could not start), raises :class:`SweepStopped` without a record of its point; the local
+workers ignore SIGINT (Ctrl-C is the parent's: it stops the sweep once the points in flight
+are done).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import multiprocessing
+import signal
+import threading
+from collections import deque
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.process import BaseProcess
+
+from mjhover.core.cpus import affinity, one_free_core, pin, shares
+from mjhover.core.errors import ClusterError, MjhoverError
+from mjhover.core.io import to_jsonable
+from mjhover.spec import InsectSpec
+from mjhover.studies.grid import shown
+from mjhover.studies.point import analyse_point, failed_record
+
+RAY_INSTALL = 'pip install -e ".[ray]"'
+#: a worker ended by one of these was asked to stop: the sweep stops, the point is not failed
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP")
+                     if hasattr(signal, name))
+
+#: (index, params) of each point to run
+Tasks = Sequence[tuple[int, dict[str, float]]]
+
+
+class SweepStopped(MjhoverError, RuntimeError):
+    """A worker process was terminated (SIGTERM, say) or could not start: the sweep
+    stopped, its completed points kept; a rerun resumes it."""
+
+    exit_code = 1
+
+
+def point_task(spec: InsectSpec, params: dict[str, float], body: str) -> dict:
+    """One point's record as JSON gives it back; never raises an Exception: a failed trim or
+    orbit, and any other exception (its type and text), is a record with ``converged:
+    false``."""
+    try:
+        record = analyse_point(spec, params, body)
+    except MjhoverError as exc:
+        record = failed_record(params, str(exc))
+    except Exception as exc:
+        record = failed_record(params, f"crashed: {type(exc).__name__}: {exc}")
+    return json.loads(json.dumps(to_jsonable(record), allow_nan=False))
+
+
+# -- the local pool -----------------------------------------------------------------------
+
+def _init_local_worker(cores: set[int]) -> None:
+    """A local worker: pinned to its share of the cores; Ctrl-C is the parent's to handle
+    (the worker finishes its point, which is then not recorded)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    pin(cores)
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored for the block, so that a worker spawned in it starts with SIGINT
+    ignored (an ignored signal stays ignored across exec, and Python keeps it so): a Ctrl-C
+    while a worker imports mjhover then prints no traceback. Main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class _Worker:
+    """One worker process: a single-process executor pinned to its share of the cores (so
+    that a worker that dies takes only its own point with it), and its process, which a
+    broken executor no longer names."""
+
+    def __init__(self, cores: set[int]):
+        self.cores = cores
+        self.process: BaseProcess | None = None
+        context = multiprocessing.get_context("spawn")   # no fork of a threaded parent
+        self.executor = ProcessPoolExecutor(1, mp_context=context,
+                                            initializer=_init_local_worker,
+                                            initargs=(cores,))
+
+    def submit(self, spec: InsectSpec, params: dict[str, float], body: str) -> Future:
+        """Run one point; the executor starts its process at its first task (spawn: within
+        ``submit``), which this finds among the children that ``multiprocessing`` lists."""
+        before = set(multiprocessing.active_children()) if self.process is None else set()
+        with _sigint_ignored():
+            future = self.executor.submit(point_task, spec, params, body)
+        if self.process is None:
+            started = [p for p in multiprocessing.active_children() if p not in before]
+            self.process = started[0] if len(started) == 1 else None
+        return future
+
+    def shutdown(self) -> None:
+        self.executor.shutdown(wait=True, cancel_futures=True)
+
+
+class LocalPool:
+    """Points on ``jobs`` worker processes, each pinned to its share of the cores."""
+
+    def __init__(self, jobs: int):
+        self.jobs = jobs
+
+    def run(self, spec: InsectSpec, tasks: Tasks, body: str) -> Iterator[tuple[int, dict]]:
+        pending = deque(tasks)
+        workers = [_Worker(cores) for cores in shares(affinity(), min(self.jobs, len(pending)))]
+        flying: dict[Future, tuple[int, tuple[int, dict]]] = {}   # -> (worker, task)
+        try:
+            while pending or flying:
+                busy = {worker for worker, _ in flying.values()}
+                for worker in range(len(workers)):
+                    if pending and worker not in busy:
+                        _, params = pending[0]
+                        future = workers[worker].submit(spec, params, body)
+                        flying[future] = (worker, pending.popleft())
+                done, _ = wait(flying, return_when=FIRST_COMPLETED)
+                for future in sorted(done, key=lambda f: flying[f][1][0]):
+                    worker, (index, params) = flying.pop(future)
+                    try:
+                        record = future.result()
+                    except BrokenProcessPool:
+                        dead = workers[worker]
+                        dead.shutdown()
+                        record = _died(dead.process, params)
+                        workers[worker] = _Worker(dead.cores)
+                    yield index, record
+        finally:
+            for worker in workers:
+                worker.shutdown()
+
+    def close(self) -> None:
+        pass
+
+
+def _died(process: BaseProcess | None, params: dict[str, float]) -> dict:
+    """The record of a point whose worker process was killed by a signal (a crash in C, the
+    out-of-memory killer). A worker terminated by a stop signal stops the sweep instead, and
+    so does one that exited (it could not start: its Python exceptions are records); either
+    way the point is not recorded, so that a rerun resumes it."""
+    code = None if process is None else process.exitcode
+    if code is not None and code < 0 and -code in STOP_SIGNALS:
+        raise SweepStopped(f"a worker process was terminated by {signal.Signals(-code).name}")
+    if code is None or code >= 0:
+        status = "" if code is None else f" with status {code}"
+        raise SweepStopped(f"a worker process exited{status} before its point was done (it "
+                           "could not start? its error is above)")
+    return to_jsonable(failed_record(
+        params, f"crashed: the worker process was killed by {signal.Signals(-code).name}"))
+
+
+# -- Ray ----------------------------------------------------------------------------------
+
+def _ray_point_task(spec: InsectSpec, params: dict[str, float], body: str) -> dict:
+    with one_free_core():
+        return point_task(spec, params, body)
+
+
+class RayCluster:
+    """Points as Ray tasks of one CPU each, on a cluster at ``address`` or a local one (a Ray
+    already initialised in this process is used as it is)."""
+
+    def __init__(self, address: str | None):
+        try:
+            import ray
+        except ImportError:
+            raise ClusterError(f"ray: Ray is not installed; install it with {RAY_INSTALL}"
+                               ) from None
+        self.ray = ray
+        self.started = not ray.is_initialized()
+        if self.started:
+            try:
+                ray.init(address=address or None)
+            except Exception as exc:
+                at = f" at {shown(address)}" if address else ""
+                raise ClusterError(f"ray_address: cannot start or reach a Ray cluster{at}: "
+                                   f"{str(exc).splitlines()[0] if str(exc) else exc!r}"
+                                   ) from None
+
+    def run(self, spec: InsectSpec, tasks: Tasks, body: str) -> Iterator[tuple[int, dict]]:
+        ray = self.ray
+        remote = ray.remote(num_cpus=1)(_ray_point_task)
+        spec_ref = ray.put(spec)
+        flying = {remote.remote(spec_ref, params, body): (index, params)
+                  for index, params in tasks}
+        try:
+            while flying:
+                done, _ = ray.wait(list(flying), num_returns=1)
+                for ref in done:
+                    index, params = flying.pop(ref)
+                    try:
+                        record = ray.get(ref)
+                    except ray.exceptions.RayError as exc:
+                        text = str(exc).strip().splitlines()
+                        record = to_jsonable(failed_record(
+                            params, f"crashed: {type(exc).__name__}: "
+                                    f"{text[0] if text else ''}"))
+                    yield index, record
+        finally:
+            for ref in flying:
+                ray.cancel(ref)
+
+    def close(self) -> None:
+        if self.started:
+            self.ray.shutdown()
+
+
+__all__ = ["STOP_SIGNALS", "LocalPool", "RayCluster", "SweepStopped", "point_task"]
