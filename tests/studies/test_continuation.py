@@ -185,9 +185,9 @@ def test_continue_cli_writes_its_files(tmp_path, capsys):
 def test_a_branch_in_pseudo_arclength_lands_on_stop(specs, monkeypatch):
     """With every step counted as steep, the whole branch runs in pseudo-arclength mode and
     still ends exactly at stop, as a success."""
-    import mjhover.studies.continuation as continuation
+    import mjhover.studies.steps as steps
 
-    monkeypatch.setattr(continuation, "FOLD_SLOPE", 1.1)
+    monkeypatch.setattr(steps, "FOLD_SLOPE", 1.1)
     key = "kinematics.body_angle_deg"
     branch = continue_orbit(specs["dronefly"], key, 53.3, 54.3, step=0.25)
     assert branch.success, branch.message
@@ -197,13 +197,13 @@ def test_a_branch_in_pseudo_arclength_lands_on_stop(specs, monkeypatch):
 
 
 def test_a_crossing_that_cannot_be_located_is_kept_unlocated(specs, monkeypatch):
-    import mjhover.studies.continuation as continuation
+    import mjhover.studies.changes as changes
     from mjhover.core.errors import ConvergenceError
 
     def fails(*args, **kwargs):
         raise ConvergenceError("no orbit here", 1.0)
 
-    monkeypatch.setattr(continuation, "_locate", fails)
+    monkeypatch.setattr(changes, "_locate", fails)
     key = "body.wing_root_offset_body_lengths"
     branch = continue_orbit(specs["hawkmoth"], key, -0.01, -0.04, step=0.01)
     assert branch.success
