@@ -34,7 +34,7 @@ import numpy as np
 from mujoco import rollout
 from tqdm import tqdm
 
-from mjhover.analysis.periods import threads
+from mjhover.core.cpus import threads
 from mjhover.analysis.stability import Options, analyse
 from mjhover.analysis.trim import body_fixed_trim
 from mjhover.physics import native

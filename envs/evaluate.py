@@ -35,7 +35,6 @@ together in mjhover's vector environment (batches of at most 50).
 
 from __future__ import annotations
 
-import argparse
 import json
 import pickle
 import sys
@@ -52,7 +51,7 @@ except ImportError:
 
 import gymnasium as gym
 
-from mjhover.cli import in_flags, option_flags
+from mjhover.cli import FlagParser, in_flags
 from mjhover.core.errors import OutputPathError, ParameterError
 from mjhover.rl.control import PeriodicLQR
 from mjhover.rl.registration import env_id
@@ -208,7 +207,7 @@ def evaluate(policy: str, insect: str, body: str = "free", episodes: int = 50,
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = FlagParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", required=True, help="lqr, zero, or a policy folder")
     parser.add_argument("--insect", default="hawkmoth")
     parser.add_argument("--body", default="free", choices=["free", "planar"])
@@ -225,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         result = evaluate(args.policy, args.insect, args.body, args.episodes, args.seed,
                           args.perturb)
     except (ParameterError, OutputPathError) as exc:   # SpecError is a ParameterError
-        print(f"evaluate.py: error: {in_flags(exc, option_flags(parser))}", file=sys.stderr)
+        print(f"evaluate.py: error: {in_flags(exc, parser.flags)}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(result))

@@ -17,7 +17,6 @@ with its data as ``ppo_vs_sac_hawkmoth.csv`` (the README's PPO-against-SAC figur
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 from pathlib import Path
@@ -26,7 +25,7 @@ import numpy as np
 from evaluate import PERTURBATIONS, evaluate
 from tqdm import tqdm
 
-from mjhover.cli import in_flags, option_flags
+from mjhover.cli import FlagParser, in_flags
 from mjhover.core.errors import OutputPathError, ParameterError
 from mjhover.core.io import (
     atomic_path,
@@ -104,7 +103,7 @@ def compare(runs: dict[str, Path], out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = FlagParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--out", default=str(Path(__file__).parents[1] / "docs" / "learning"))
@@ -119,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
             if not (folder / "curve.csv").is_file():
                 raise ParameterError(f"--compare: {str(folder)!r} has no curve.csv")
     except (ParameterError, OutputPathError) as exc:   # SpecError is a ParameterError
-        print(f"learning_report.py: error: {in_flags(exc, option_flags(parser))}", file=sys.stderr)
+        print(f"learning_report.py: error: {in_flags(exc, parser.flags)}", file=sys.stderr)
         return 2
     if runs:
         compare(runs, out)

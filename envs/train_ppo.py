@@ -32,7 +32,6 @@ written atomically):
 
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import platform
@@ -57,8 +56,8 @@ from sb3_vec import Sb3VecEnv
 from tqdm import tqdm
 
 import mjhover
-from mjhover.analysis.periods import threads
-from mjhover.cli import in_flags, option_flags
+from mjhover.core.cpus import threads
+from mjhover.cli import FlagParser, in_flags
 from mjhover.core.errors import OutputPathError, ParameterError
 from mjhover.core.io import atomic_path, check_output_folder, write_csv_atomic, write_json_atomic
 from mjhover.rl.registration import env_id
@@ -186,7 +185,7 @@ def curve_png(rows: list[dict[str, float]], title: str, path: Path,
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = FlagParser(description=__doc__.splitlines()[0])
     parser.add_argument("--insect", default="hawkmoth")
     parser.add_argument("--algo", default="sac", choices=sorted(ALGORITHMS))
     parser.add_argument("--body", default="free", choices=["free", "planar"])
@@ -210,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         out = check_output_folder("--out", args.out or Path(__file__).parent / "policies"
                                   / args.insect)
     except (ParameterError, OutputPathError) as exc:   # SpecError is a ParameterError
-        print(f"train_ppo.py: error: {in_flags(exc, option_flags(parser))}", file=sys.stderr)
+        print(f"train_ppo.py: error: {in_flags(exc, parser.flags)}", file=sys.stderr)
         return 2
     torch.set_num_threads(1)   # the cores fly the insects; the network is small
     venv = make_venv(ident, args.envs, args.episode_wingbeats, training=True)

@@ -25,6 +25,7 @@ import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -45,7 +46,34 @@ INSECT_HELP = f"built-in insect ({', '.join(BUILTIN_INSECTS)}) or a spec .toml p
 # `mjhover info` start without MuJoCo's simulation stack, SciPy, matplotlib or imageio.
 
 
-class _Parser(argparse.ArgumentParser):
+class FlagParser(argparse.ArgumentParser):
+    """argparse that knows which flag stands for which library parameter: ``flags`` maps
+    each option's dest to its long flag (``{"out": "--out", "samples_per_wingbeat":
+    "--samples-per-wingbeat"}``), filled as options are added; :meth:`alias` adds the
+    library's own name for a parameter whose option has another dest. Subcommands' parsers
+    are of the same class (argparse's default), each with its own ``flags``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.flags: dict[str, str] = {}
+        self.commands: dict[str, FlagParser] = {}   # filled by :func:`build_parser`
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
+        action = super().add_argument(*args, **kwargs)
+        return self.record(action) if action.option_strings and action.dest != "help" \
+            else action
+
+    def record(self, action: argparse.Action) -> argparse.Action:
+        """Add the flag of an option added through a group of this parser."""
+        self.flags[action.dest] = max(action.option_strings, key=len)
+        return action
+
+    def alias(self, **names: str) -> None:
+        """``alias(wingbeats="cycles")``: the library's ``wingbeats`` is this ``--cycles``."""
+        self.flags.update({name: self.flags[dest] for name, dest in names.items()})
+
+
+class _Parser(FlagParser):
     """argparse with one-line errors (exit code 2)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
@@ -72,21 +100,8 @@ def _positive_int(text: str) -> int:
     return value
 
 
-#: library parameters a command takes under another name: parameter -> the option's dest
-PARAMETER_DESTS = {"wingbeats": "cycles", "ray_address": "ray"}
 # a message that names a parameter first: "out: ...", or "param KEY: ..."
 _NAMED_FIRST = re.compile(r"(?P<name>[A-Za-z_]\w*)(?=:| [^\s:]+:)")
-
-
-def option_flags(parser: argparse.ArgumentParser) -> dict[str, str]:
-    """The library parameters that ``parser``'s options stand for, each to its flag:
-    ``{"out": "--out", "samples_per_wingbeat": "--samples-per-wingbeat", ...}``, with the
-    parameters of :data:`PARAMETER_DESTS` under their option's flag."""
-    flags = {action.dest: max(action.option_strings, key=len)
-             for action in parser._actions if action.option_strings
-             and not isinstance(action, argparse._HelpAction | argparse._VersionAction)}
-    flags.update({name: flags[dest] for name, dest in PARAMETER_DESTS.items() if dest in flags})
-    return flags
 
 
 def in_flags(error: Exception, flags: Mapping[str, str]) -> str:
@@ -100,14 +115,6 @@ def in_flags(error: Exception, flags: Mapping[str, str]) -> str:
     if match is None or match["name"] not in flags:
         return message
     return flags[match["name"]] + message[match.end("name"):]
-
-
-def _command_parser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
-    """The subcommand's parser."""
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return action.choices[command]
-    return parser
 
 
 TERMINATING_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
@@ -131,23 +138,22 @@ def parse_assignments(text: str) -> dict[str, float]:
     return out
 
 
-def parse_interval(text: str) -> tuple[str, float, float]:
-    """``"body.mass_mg=1500:1800"`` -> ``("body.mass_mg", 1500.0, 1800.0)``."""
-    key, sep, values = text.partition("=")
-    parts = values.split(":")
-    if not sep or not key.strip() or len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"{text!r} is not of the form KEY=START:STOP")
+def _interval(text: str) -> tuple[str, float, float]:
+    """``--param KEY=START:STOP`` (:func:`mjhover.studies.grid.parse_interval`)."""
+    from mjhover.studies.grid import parse_interval
+
     try:
-        start, stop = (float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: START and STOP must be numbers") from None
-    return key.strip(), start, stop
+        return parse_interval(text)
+    except MjhoverError as exc:   # argparse names the flag itself: drop the parameter's name
+        message = str(exc)
+        raise argparse.ArgumentTypeError(message.removeprefix("interval").lstrip(": ")
+                                         or message) from None
 
 
 def _cmd_continue(args: argparse.Namespace) -> int:
-    from mjhover.analysis.periods import cores_limited
+    from mjhover.core.cpus import cores_limited
     from mjhover.studies.continuation import continue_orbit
-    from mjhover.studies.point import write_points
+    from mjhover.studies.store import write_points
     from mjhover.viz import plots
 
     spec = _load(args)
@@ -299,7 +305,9 @@ def _cmd_stability(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import time
 
-    from mjhover.studies.sweep import MANIFEST, RECORDS, TABLE, grid, plural, read_points, run_sweep
+    from mjhover.studies.grid import grid, read_points
+    from mjhover.studies.store import MANIFEST, RECORDS, TABLE
+    from mjhover.studies.sweep import plural, run_sweep
 
     spec = load_spec(args.insect)
     if args.points is not None:
@@ -431,7 +439,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mjhover {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("trim", help="body-fixed hover trim (alpha_d, alpha_u, phi_bar)")
+    def command(name: str, **kwargs: Any) -> FlagParser:
+        parser.commands[name] = sub.add_parser(name, **kwargs)
+        return parser.commands[name]
+
+    p = command("trim", help="body-fixed hover trim (alpha_d, alpha_u, phi_bar)")
     p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--resolve-stroke-amplitude", action="store_true",
@@ -440,9 +452,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
-    p.set_defaults(func=_cmd_trim)
+    p.set_defaults(func=_cmd_trim, flags=p.flags)
 
-    p = sub.add_parser("simulate", help="headless free flight from the hover limit cycle")
+    p = command("simulate", help="headless free flight from the hover limit cycle")
     p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--cycles", type=_positive_float, required=True, help="wingbeats to fly")
     p.add_argument("--perturb", type=parse_assignments, default={},
@@ -459,9 +471,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "wingbeat, 200 for the built-ins)")
     p.add_argument("--max-attitude-deg", type=_positive_float, default=90.0,
                    help="stop as diverged when |pitch| or |roll| exceeds this (default 90)")
-    p.set_defaults(func=_cmd_simulate)
+    p.alias(wingbeats="cycles", path="out")
+    p.set_defaults(func=_cmd_simulate, flags=p.flags)
 
-    p = sub.add_parser("stability", help="hover limit cycle, Floquet and averaged-model "
+    p = command("stability", help="hover limit cycle, Floquet and averaged-model "
                        "stability beside Wu & Sun 2012")
     p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -475,12 +488,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
-    p.set_defaults(func=_cmd_stability)
+    p.set_defaults(func=_cmd_stability, flags=p.flags)
 
-    p = sub.add_parser("continue", help="follow the hover orbit as one spec value changes, "
+    p = command("continue", help="follow the hover orbit as one spec value changes, "
                        "with Floquet and averaged stability and their changes located")
     p.add_argument("insect", help=INSECT_HELP)
-    p.add_argument("--param", type=parse_interval, required=True, metavar="KEY=START:STOP",
+    p.add_argument("--param", type=_interval, required=True, metavar="KEY=START:STOP",
                    help="the dotted spec key and its range, e.g. "
                         "body.wing_root_offset_body_lengths=0.2:-0.2")
     p.add_argument("--step", type=_positive_float, default=None,
@@ -497,17 +510,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=_positive_int, default=None,
                    help="cores for the batched rollouts (default: all); the points of a "
                         "branch follow each other")
-    p.set_defaults(func=_cmd_continue)
+    p.alias(interval="param")
+    p.set_defaults(func=_cmd_continue, flags=p.flags)
 
-    p = sub.add_parser("sweep", help="a parameter sweep: the stability of each point of a grid "
+    p = command("sweep", help="a parameter sweep: the stability of each point of a grid "
                        "or of a CSV file's rows, each a full analysis, on a process pool or Ray")
     p.add_argument("insect", help=INSECT_HELP)
     points = p.add_mutually_exclusive_group(required=True)
-    points.add_argument("--param", action="append", metavar="KEY=START:STOP:NUM",
+    p.record(points.add_argument("--param", action="append", metavar="KEY=START:STOP:NUM",
                         help="a numeric spec key and NUM values from START to STOP (linspace); "
-                             "twice for the full 2-D grid, the first key outer")
-    points.add_argument("--points", metavar="FILE.csv",
-                        help="one point per row, the dotted keys as the header")
+                             "twice for the full 2-D grid, the first key outer"))
+    p.record(points.add_argument("--points", metavar="FILE.csv",
+                                 help="one point per row, the dotted keys as the header"))
     p.add_argument("--out", metavar="DIR", required=True,
                    help="folder of sweep.json, points.jsonl and points.csv; a folder holding "
                         "this sweep's first points resumes it")
@@ -518,17 +532,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                    help="run the points on Ray: the cluster at ADDRESS, or a local one "
                         "(needs pip install -e \".[ray]\")")
-    p.set_defaults(func=_cmd_sweep)
+    p.alias(ranges="param", path="points", ray_address="ray")
+    p.set_defaults(func=_cmd_sweep, flags=p.flags)
 
-    p = sub.add_parser("calibrate", help="fit quasi-steady corrections to the bumblebee's "
+    p = command("calibrate", help="fit quasi-steady corrections to the bumblebee's "
                        "CFD derivatives and test them on the dronefly and hawkmoth")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--out", metavar="DIR",
                    help="write calibration.json and the shipped variant's correction-set "
                         "file into DIR")
-    p.set_defaults(func=_cmd_calibrate)
+    p.set_defaults(func=_cmd_calibrate, flags=p.flags)
 
-    p = sub.add_parser("render", help="video of the hover limit cycle (tracking camera)")
+    p = command("render", help="video of the hover limit cycle (tracking camera)")
     p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--cycles", type=_positive_float, required=True, help="wingbeats to film")
     p.add_argument("--out", required=True, help="FILE.mp4 or FILE.gif")
@@ -539,9 +554,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "factor")
     p.add_argument("--fps", type=_positive_int, default=25,
                    help="video frames per second of playback (default 25)")
-    p.set_defaults(func=_cmd_render)
+    p.alias(wingbeats="cycles")
+    p.set_defaults(func=_cmd_render, flags=p.flags)
 
-    p = sub.add_parser("view", help="MuJoCo's interactive viewer on the hover limit cycle, "
+    p = command("view", help="MuJoCo's interactive viewer on the hover limit cycle, "
                        "in slow motion (needs a display)")
     p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--body", choices=("free", "planar"), default="free",
@@ -556,19 +572,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--screenshot", metavar="FILE.png",
                    help="at the end, write the viewer's window as a PNG (X11 displays, "
                         "such as Xvfb's)")
-    p.set_defaults(func=_cmd_view)
+    p.set_defaults(func=_cmd_view, flags=p.flags)
 
-    p = sub.add_parser("gallery", help="a still of each built-in insect and the hawkmoth's "
+    p = command("gallery", help="a still of each built-in insect and the hawkmoth's "
                        "exponent plot, as PNG files (the README's pictures)")
     p.add_argument("--out", default="docs/gallery",
                    help="folder to write into (default docs/gallery)")
-    p.set_defaults(func=_cmd_gallery)
+    p.set_defaults(func=_cmd_gallery, flags=p.flags)
 
-    p = sub.add_parser("info", help="versions and the aerodynamics backend")
-    p.set_defaults(func=_cmd_info)
+    p = command("info", help="versions and the aerodynamics backend")
+    p.set_defaults(func=_cmd_info, flags=p.flags)
 
-    p = sub.add_parser("build-assets", help="regenerate assets/*.xml from the spec files")
-    p.set_defaults(func=_cmd_build_assets)
+    p = command("build-assets", help="regenerate assets/*.xml from the spec files")
+    p.set_defaults(func=_cmd_build_assets, flags=p.flags)
     return parser
 
 
@@ -626,8 +642,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             sys.stdout.flush()
             return code
         except MjhoverError as exc:   # in the words of the command line: flags
-            flags = option_flags(_command_parser(parser, args.command))
-            print(f"mjhover: error: {in_flags(exc, flags)}", file=sys.stderr)
+            print(f"mjhover: error: {in_flags(exc, args.flags)}", file=sys.stderr)
             return exc.exit_code
         except KeyboardInterrupt:
             print("mjhover: interrupted", file=sys.stderr)

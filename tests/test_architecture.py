@@ -318,9 +318,6 @@ PRIVATES_MODULE = "mjhover/core/privates.py"
 #: info through them, with no public argument for an in-memory model); (class, name)
 SUBCLASS_HOOKS = {("MujocoEnv", "_initialize_simulation"), ("MujocoEnv", "_set_action_space"),
                   ("MujocoEnv", "_get_reset_info")}
-#: (file, name) not yet moved: the sweep reads ProcessPoolExecutor._processes, which the
-#: split of mjhover/studies (another change) removes; then this entry goes
-NOT_YET_MOVED = {("mjhover/studies/sweep.py", "_processes")}
 DOTTED = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)+$")
 
 
@@ -420,25 +417,13 @@ def test_no_module_touches_another_librarys_privates_but_core_privates():
                 elif re.fullmatch(r"_\w+", node.value):
                     names = [node.value]
             for name in names:
-                if (is_private(name) and name not in own
-                        and (path, name) not in NOT_YET_MOVED):
+                if is_private(name) and name not in own:
                     found.append(f"{path}:{node.lineno}: {name}")
     assert not found, "\n".join(found)
 
 
 # -- the library speaks of parameters, the CLI of flags ---------------------------------------
 CLI_FLAG = re.compile(r"(?<![\w-])--[A-Za-z]")
-#: TEMPORARY: modules another branch rewrites, whose messages still name CLI flags; empty this
-#: set when that branch is merged (issue 19)
-PENDING_OTHER_BRANCH = frozenset({
-    "mjhover/studies/__init__.py",
-    "mjhover/studies/calibration.py",
-    "mjhover/studies/continuation.py",
-    "mjhover/studies/point.py",
-    "mjhover/studies/sweep.py",
-    "mjhover/rl/vector_env.py",
-    "mjhover/rl/dmc.py",
-})
 
 
 def _docstrings(tree: ast.AST) -> set[int]:
@@ -484,10 +469,4 @@ def test_library_messages_name_parameters_not_cli_flags(module):
     library's errors name its parameters (``out: ...``) and the CLI translates them
     (:func:`mjhover.cli.in_flags`)."""
     found = cli_flags_in_strings(ROOT / module)
-    if module in PENDING_OTHER_BRANCH:
-        pytest.skip(f"pending another branch; flags: {found}" if found else "pending")
     assert not found, found
-
-
-def test_the_pending_set_names_existing_modules():
-    assert PENDING_OTHER_BRANCH <= set(library_modules())

@@ -21,7 +21,8 @@ import numpy as np
 from mujoco import rollout
 
 from mjhover.analysis.orbit import OrbitResult
-from mjhover.analysis.periods import STATE, PeriodMap, threads
+from mjhover.analysis.periods import STATE, PeriodMap
+from mjhover.core.cpus import threads
 from mjhover.numerics.differences import central_quotient
 from mjhover.numerics.floquet import monodromy_matrix
 from mjhover.physics.callbacks import REGISTRY

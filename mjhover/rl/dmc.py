@@ -35,9 +35,9 @@ import numpy as np
 from dm_env import specs
 
 from mjhover.analysis.orbit import hover_cycle
-from mjhover.core.errors import NotAttachedError
+from mjhover.core.errors import NotAttachedError, ParameterError
 from mjhover.core.gl import import_dm_control
-from mjhover.insect.model import BodyJoints, model_xml
+from mjhover.insect.model import BodyJoints, check_body, model_xml
 from mjhover.physics.callbacks import REGISTRY, compile_xml
 from mjhover.physics.guard import DivergenceGuard
 from mjhover.physics.simulator import Simulator
@@ -222,7 +222,8 @@ def load(insect: str, task: str = "hover", body: BodyJoints = "free",
          environment_kwargs: dict | None = None) -> control.Environment:
     """A dm_control environment of a built-in insect (or spec path) and a task."""
     if task not in TASKS:
-        raise ValueError(f"task: {task!r} is not one of {', '.join(TASKS)}")
+        raise ParameterError(f"task: {task!r} is not one of {', '.join(TASKS)}")
+    body = check_body(body)
     spec = load_spec(insect)
     physics = Physics.for_insect(spec, body)
     task_obj = HoverSuiteTask(spec, body, **(task_kwargs or {}))

@@ -8,7 +8,7 @@
 does what Gymnasium's :class:`~gymnasium.vector.SyncVectorEnv` does over them, with arrays of its
 own, except for the physics of a step: the N wingbeats are flown in one threaded
 ``mujoco.rollout`` call (:func:`mjhover.analysis.periods.fly_rollouts`, the period runs' batch;
-threads: the cores this process may use, :func:`mjhover.analysis.periods.threads`), the wing
+threads: the cores this process may use, :func:`mjhover.core.cpus.threads`), the wing
 kinematics travelling as each rollout's ``userdata`` control. The rest follows SyncVectorEnv
 (Gymnasium 1.4) or is the sub-environment's own code: action checks and kinematics before the
 wingbeat, observation, reward and episode end after it, seeding (``reset(seed=s)`` seeds
@@ -49,7 +49,9 @@ from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space, concatenate, create_empty_array, iterate
 
-from mjhover.analysis.periods import STATE, fly_rollouts, threads
+from mjhover.analysis.periods import STATE, fly_rollouts
+from mjhover.core.cpus import threads
+from mjhover.core.errors import ParameterError
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.rl.hover_env import HoverEnv
 
@@ -136,10 +138,10 @@ class HoverVectorEnv(VectorEnv):
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
                  copy: bool = True, **env_kwargs: Any) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
-            raise ValueError(f"num_envs: must be a whole number >= 1, got {num_envs}")
+            raise ParameterError(f"num_envs: must be a whole number >= 1, got {num_envs}")
         if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps
                                               or max_episode_steps < 1):
-            raise ValueError(f"max_episode_steps: must be a whole number >= 1 or None, "
+            raise ParameterError(f"max_episode_steps: must be a whole number >= 1 or None, "
                              f"got {max_episode_steps}")
         self.copy = copy
         self.autoreset_mode = AutoresetMode(autoreset_mode)
@@ -226,7 +228,7 @@ class HoverVectorEnv(VectorEnv):
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         actions = np.asarray(actions)
         if actions.shape != self.action_space.shape:
-            raise ValueError(f"actions: expected shape {self.action_space.shape} "
+            raise ParameterError(f"actions: expected shape {self.action_space.shape} "
                              f"(num_envs, actions), got {actions.shape}")
         mode = self.autoreset_mode
         if mode == AutoresetMode.DISABLED:   # the user resets the ended ones

@@ -178,7 +178,7 @@ def correction_toml(variant_result: dict, name: str = SHIPPED_SET,
     """The correction-set file (``assets/corrections_<name>.toml``) of a fitted variant."""
     lines = [f"# Correction set {name!r}: written by `mjhover calibrate`, the fit of variant",
              f"# {variant!r} to the bumblebee's CFD derivatives ({SUN_XIONG_SOURCE}).",
-             "# Never applied by default: mjhover stability INSECT --corrections NAME.",
+             "# Never applied by default: InsectSpec.with_corrections(NAME) applies it.",
              "# docs/checks.md#4-calibration-against-cfd", "", "[aero]"]
     source = (f"fitted by mjhover calibrate (variant {variant}) to Sun & Xiong 2005's "
               f"bumblebee derivatives; residual norm {variant_result['residual_norm']:.4f}")

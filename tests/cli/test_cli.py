@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from mjhover.cli import _command_parser, build_parser, in_flags, main, option_flags
+from mjhover.cli import build_parser, in_flags, main
 from mjhover.core.errors import (
     ClusterError,
     ConvergenceError,
@@ -117,7 +117,7 @@ def test_simulate_writes_csv(capsys, tmp_path):
 
 
 def simulate_flags():
-    return option_flags(_command_parser(build_parser(), "simulate"))
+    return build_parser().commands["simulate"].flags
 
 
 def test_the_flags_of_a_command_stand_for_the_library_parameters():
@@ -126,7 +126,7 @@ def test_the_flags_of_a_command_stand_for_the_library_parameters():
     assert flags["samples_per_wingbeat"] == "--samples-per-wingbeat"
     assert flags["wingbeats"] == "--cycles"   # simulate(sim, wingbeats) under --cycles
     assert "insect" not in flags and "help" not in flags   # a positional has no flag
-    sweep = option_flags(_command_parser(build_parser(), "sweep"))
+    sweep = build_parser().commands["sweep"].flags
     assert sweep["ray_address"] == sweep["ray"] == "--ray"
 
 
