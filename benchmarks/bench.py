@@ -34,9 +34,9 @@ import numpy as np
 from mujoco import rollout
 from tqdm import tqdm
 
-from mjhover.core.cpus import threads
 from mjhover.analysis.stability import Options, analyse
 from mjhover.analysis.trim import body_fixed_trim
+from mjhover.core.cpus import threads
 from mjhover.physics import native
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator

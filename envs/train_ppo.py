@@ -56,8 +56,8 @@ from sb3_vec import Sb3VecEnv
 from tqdm import tqdm
 
 import mjhover
-from mjhover.core.cpus import threads
 from mjhover.cli import FlagParser, in_flags
+from mjhover.core.cpus import threads
 from mjhover.core.errors import OutputPathError, ParameterError
 from mjhover.core.io import atomic_path, check_output_folder, write_csv_atomic, write_json_atomic
 from mjhover.rl.registration import env_id
