@@ -38,7 +38,7 @@ from mjhover.core.io import (
     safe_file_stem,
     write_text_atomic,
 )
-from mjhover.spec import BUILTIN_INSECTS, CORRECTION_SETS, InsectSpec, load_spec
+from mjhover.spec import BUILTIN_INSECTS, CORRECTION_SETS, SECTIONS, InsectSpec, load_spec
 
 INSECT_HELP = f"built-in insect ({', '.join(BUILTIN_INSECTS)}) or a spec .toml path"
 
@@ -107,12 +107,13 @@ _NAMED_FIRST = re.compile(r"(?P<name>[A-Za-z_]\w*)(?=:| [^\s:]+:)")
 def in_flags(error: Exception, flags: Mapping[str, str]) -> str:
     """A library error's message in a command line's words: the parameter it names first
     (``out: ...``) becomes the flag the user typed (``--out: ...``). The library speaks of
-    parameters (:mod:`mjhover.core.errors`), the CLI of flags. A :class:`SpecError` names spec
-    fields and sections (``body: missing section``), which no flag stands for: unchanged, as
-    is a message that names no parameter of the command."""
+    parameters (:mod:`mjhover.core.errors`), the CLI of flags. A :class:`SpecError` that
+    names a spec section first (``body: missing section``) speaks of the spec, which no flag
+    stands for: unchanged, as is a message that names no parameter of the command."""
     message = str(error)
-    match = None if isinstance(error, SpecError) else _NAMED_FIRST.match(message)
-    if match is None or match["name"] not in flags:
+    match = _NAMED_FIRST.match(message)
+    if match is None or match["name"] not in flags or (
+            isinstance(error, SpecError) and match["name"] in SECTIONS):
         return message
     return flags[match["name"]] + message[match.end("name"):]
 

@@ -143,6 +143,9 @@ def test_the_flags_of_a_command_stand_for_the_library_parameters():
     (ClusterError("ray: cannot reach"), "ray: cannot reach"),   # no --ray in simulate
     # a spec names fields and sections, which no flag stands for
     (SpecError("body: missing section in moth.toml"), "body: missing section in moth.toml"),
+    # ...but a spec error found through a parameter (a file's line) names that parameter
+    (SpecError("path: p.csv, line 3: wing.mass_mg: -1 is outside"),
+     "--out: p.csv, line 3: wing.mass_mg: -1 is outside"),
     (SpecError("body.mass_mg: -1 is outside"), "body.mass_mg: -1 is outside"),
     (ParameterError("body.x: y"), "body.x: y"),
     (ParameterError("the body diverged: out"), "the body diverged: out"),
