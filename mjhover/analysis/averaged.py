@@ -182,9 +182,9 @@ def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: Referenc
     """Central-difference derivatives of the cycle-mean loads on the held body w.r.t. u+, w+
     and q+: the air loads (step ``delta``) plus the wings' inertia and gravity
     (:func:`inertial_loads`, whose derivatives vanish: see :func:`derivative_budget`)."""
-    if sim.body_joints != "planar":
+    if sim.body != "planar":
         raise ParameterError(f"sim: Sun's derivatives use the planar (longitudinal) model, got "
-                             f"a {sim.body_joints} one")
+                             f"a {sim.body} one")
     air = _central_differences(_air_loads(sim, kinematics, scales), scales, delta)
     inertia = _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
                                    scales, INERTIAL_DELTA)
@@ -247,9 +247,9 @@ def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
 def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     """Cycle average of the Floquet system matrix A(t) along the orbit (per wingbeat)."""
     sim = orbit.sim
-    if sim.body_joints != "planar":
+    if sim.body != "planar":
         raise ParameterError(f"orbit: the averaged A(t) is computed on the planar model, got "
-                             f"a {sim.body_joints} one")
+                             f"a {sim.body} one")
     d = mujoco.MjData(sim.model)
     sim.set_kinematics(orbit.kinematics, data=d)
     names = orbit.period_run.names

@@ -61,7 +61,7 @@ class SimulationResult:
         c = self.columns
         fx, fz = self.mean_aero_force_over_weight
         lines = [
-            f"{sim.spec.name} ({sim.body_joints} body): {self.wingbeats:g} wingbeats, "
+            f"{sim.spec.name} ({sim.body} body): {self.wingbeats:g} wingbeats, "
             f"{c['t_ms'][-1]:.2f} ms simulated, {len(c['t_ms'])} samples",
             f"  mean aerodynamic force / weight over the flight: vertical {fz:.6f}, "
             f"horizontal {round(fx, 6) + 0.0:+.6f} (momentum balance)",
@@ -104,18 +104,18 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
                              f"at least {1 / sim.steps_per_wingbeat:g}")
     require_positive("max_attitude_deg", max_attitude_deg)
     if start == "orbit":
-        hover = hover_cycle(sim.spec, sim.body_joints, sim.backend)
+        hover = hover_cycle(sim.spec, sim.body, sim.backend)
         kinematics, initial = hover.kinematics, hover.state
     elif start == "trim":
         kinematics = body_fixed_trim(sim).kinematics
     sim.set_kinematics(kinematics)
     start = dict(initial or {})
-    for key, value in perturbation(sim.spec, sim.body_joints, perturb or {}).items():
+    for key, value in perturbation(sim.spec, sim.body, perturb or {}).items():
         start[key] = start.get(key, 0.0) + value
     sim.reset(start)
     d = sim.data
     every = max(1, sim.steps_per_wingbeat // samples_per_wingbeat)
-    guard = DivergenceGuard(d, sim.body_joints, max_attitude_deg, from_reset=True)
+    guard = DivergenceGuard(d, sim.body, max_attitude_deg, from_reset=True)
     rows: list[np.ndarray] = []
     names = _column_names(sim)
     rows.append(_record(sim))
@@ -152,7 +152,7 @@ def _centre_of_mass_velocity(sim: Simulator) -> np.ndarray:
 
 def _column_names(sim: Simulator) -> list[str]:
     names = ["t_ms", "u_m_s", "w_m_s", "q_rad_s", "theta_rad", "x_mm", "z_mm"]
-    if sim.body_joints == "free":
+    if sim.body == "free":
         names += ["v_m_s", "p_rad_s", "r_rad_s", "phi_rad", "y_mm", "psi_rad"]
     names += [f"{s}_{j}_rad" for s in SIDES for j in WING_JOINTS]
     names += ["aero_fx_world_mN", "aero_fy_world_mN", "aero_fz_world_mN",
@@ -164,7 +164,7 @@ def _record(sim: Simulator) -> np.ndarray:
     d = sim.data
     s = sim.body_state(d)
     row = [d.time, s["u"], s["w"], s["q"] * 1e3, s["theta"], s["x"], s["z"]]
-    if sim.body_joints == "free":
+    if sim.body == "free":
         row += [s["v"], s["p"] * 1e3, s["r"] * 1e3, s["phi"], s["y"], s["psi"]]
     row += list(sim.wing_angles(d))
     wrenches = sim.aero_wrenches(d)

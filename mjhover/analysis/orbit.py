@@ -84,7 +84,7 @@ class OrbitResult:
 
     @property
     def names(self) -> tuple[str, ...]:
-        return REDUCED[self.sim.body_joints]
+        return REDUCED[self.sim.body]
 
     def amplitudes(self) -> dict[str, float]:
         """Half peak-to-peak oscillation of each body state over the cycle (sim. units); empty
@@ -111,7 +111,7 @@ class OrbitResult:
             "residual": self.residual,
             "iterations": self.nit,
             "residual_history": self.history,
-            "body": self.sim.body_joints,
+            "body": self.sim.body,
             "state_at_phase_0": {n: self.state[n] / s for n, s in
                                  zip(self.names, state_scales(self.sim.spec, self.names),
                                      strict=True)},
@@ -145,7 +145,7 @@ def shooting_residuals(sim: Simulator, zs: list[np.ndarray],
                        base: WingKinematics) -> list[np.ndarray]:
     """The shooting residuals of several unknown vectors (:func:`orbit_unknowns`' layout),
     flown as one batch; ``base`` gives the kinematics that the trim variables do not."""
-    return _residuals(sim, zs, base, sim.body_joints == "free")
+    return _residuals(sim, zs, base, sim.body == "free")
 
 
 def _residuals(sim: Simulator, zs: list[np.ndarray], base: WingKinematics,
@@ -179,7 +179,7 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
     """
     fixed_body = fixed_body or body_fixed_trim(sim)
     base = fixed_body.kinematics
-    lateral = sim.body_joints == "free"
+    lateral = sim.body == "free"
     if guess is None:
         z0 = np.array([0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up, base.mean_stroke])
     else:
@@ -206,7 +206,7 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
                          fixed_body_trim=fixed_body, jacobian=sol.jac)
     if not sol.success:
         raise ConvergenceError(
-            f"{sim.spec.name}: no hover limit cycle found ({sim.body_joints} body) after "
+            f"{sim.spec.name}: no hover limit cycle found ({sim.body} body) after "
             f"{sol.nit} Newton iterations ({sol.message}); fixed-body trim alpha_d="
             f"{np.degrees(base.alpha_down):.2f}, alpha_u={np.degrees(base.alpha_up):.2f} deg",
             sol.history[-1], result)

@@ -54,9 +54,9 @@ def run_period(sim: Simulator, start: dict[str, float],
     d = sim.data if data is None else data
     apply_kinematics(sim, kinematics, d)
     sim.reset(start, time=0.0, data=d)
-    guard = DivergenceGuard(d, sim.body_joints, from_reset=True)
+    guard = DivergenceGuard(d, sim.body, from_reset=True)
     n = sim.steps_per_wingbeat
-    names = REDUCED[sim.body_joints] + POSITIONS[sim.body_joints]
+    names = REDUCED[sim.body] + POSITIONS[sim.body]
     rows = []
     theta_sum = 0.0
     for k in range(n + 1):
@@ -138,7 +138,7 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
             runs.append(run_period(sim, starts[i], kinematics[i]))
             continue
         qpos = np.vstack([x0[i, 1:1 + m.nq], states[i, :, 1:1 + m.nq]])
-        theta = pitch_series(sim.body_joints, qpos)
+        theta = pitch_series(sim.body, qpos)
         mean_theta = (0.5 * (theta[0] + theta[-1]) + theta[1:-1].sum()) / n
         mujoco.mj_setState(m, scratch, states[i, -1], STATE)
         end = sim.body_state(scratch)
@@ -160,7 +160,7 @@ class PeriodMap:
                  state: dict[str, float], names: tuple[str, ...] | None = None):
         self.sim = sim
         self.kinematics = kinematics
-        self.names = names or (REDUCED[sim.body_joints] + POSITIONS[sim.body_joints])
+        self.names = names or (REDUCED[sim.body] + POSITIONS[sim.body])
         self.scales = state_scales(sim.spec, self.names)
         self.x0 = self.nondim({**dict.fromkeys(self.names, 0.0), **state})
 

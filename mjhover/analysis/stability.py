@@ -88,7 +88,7 @@ def mode_table(rho: np.ndarray, vectors: np.ndarray, names: tuple[str, ...],
 
 def _floquet_of(orbit: OrbitResult, eps: float) -> tuple[np.ndarray, object]:
     M = finite_difference_monodromy(orbit, eps)
-    n = len(REDUCED[orbit.sim.body_joints])
+    n = len(REDUCED[orbit.sim.body])
     return M, exponents(M[:n, :n])
 
 

@@ -44,7 +44,7 @@ def fly_perturbed(orbit: OrbitResult, direction: np.ndarray, amplitude: float = 
     d = mujoco.MjData(sim.model)
     sim.set_kinematics(orbit.kinematics, data=d)
     sim.reset(dict(zip(names, (x_orbit + delta) * scales, strict=True)), data=d)
-    guard = DivergenceGuard(d, sim.body_joints, from_reset=True)
+    guard = DivergenceGuard(d, sim.body, from_reset=True)
     out = [delta]
     size0 = np.linalg.norm(delta)
     for _ in range(max_wingbeats):

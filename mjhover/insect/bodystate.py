@@ -53,18 +53,18 @@ def nondimensional(state: dict[str, float], names: tuple[str, ...],
     return np.array([state[n] for n in names]) / scales
 
 
-def perturbation(spec: InsectSpec, body_joints: BodyJoints,
+def perturbation(spec: InsectSpec, body: BodyJoints,
                  nondim: dict[str, float]) -> dict[str, float]:
     """A perturbation of the reduced state in Sun's non-dimensional units, in simulation units.
 
     Raises :class:`~mjhover.core.errors.ParameterError` for a state the body does not have, or a
     value that is not finite.
     """
-    allowed = REDUCED[body_joints]
+    allowed = REDUCED[body]
     out = {}
     for key, value in nondim.items():
         if key not in allowed:
-            raise ParameterError(f"perturb: unknown state {key!r} for a {body_joints} body; "
+            raise ParameterError(f"perturb: unknown state {key!r} for a {body} body; "
                                  f"allowed {', '.join(allowed)}")
         value = float(value)
         if not np.isfinite(value):
@@ -73,10 +73,10 @@ def perturbation(spec: InsectSpec, body_joints: BodyJoints,
     return out
 
 
-def set_body_state(d: mujoco.MjData, body_joints: BodyJoints, state: dict[str, float]) -> None:
+def set_body_state(d: mujoco.MjData, body: BodyJoints, state: dict[str, float]) -> None:
     """Write the body's qpos and qvel from Sun-convention values (missing keys are zero)."""
     g = {k: float(state.get(k, 0.0)) for k in ALL_STATES}
-    if body_joints == "planar":
+    if body == "planar":
         th = g["theta"]
         d.qpos[:3] = [g["x"], g["z"], th]
         d.qvel[:3] = [g["u"] * np.cos(th) + g["w"] * np.sin(th),
@@ -91,9 +91,9 @@ def set_body_state(d: mujoco.MjData, body_joints: BodyJoints, state: dict[str, f
     d.qvel[:6] = [*(rot @ v_body), *(FLIP @ np.array([g["p"], g["q"], g["r"]]))]
 
 
-def body_state(d: mujoco.MjData, body_joints: BodyJoints) -> dict[str, float]:
+def body_state(d: mujoco.MjData, body: BodyJoints) -> dict[str, float]:
     """The body state in Sun's convention, with positions (mm) and heading."""
-    if body_joints == "planar":
+    if body == "planar":
         x, z, th = d.qpos[:3]
         vx, vz, qd = d.qvel[:3]
         return {"u": vx * np.cos(th) + vz * np.sin(th), "w": vx * np.sin(th) - vz * np.cos(th),
@@ -108,9 +108,9 @@ def body_state(d: mujoco.MjData, body_joints: BodyJoints) -> dict[str, float]:
             "x": d.qpos[0], "y": d.qpos[1], "z": d.qpos[2], "psi": psi}
 
 
-def pitch_series(body_joints: BodyJoints, qpos: np.ndarray) -> np.ndarray:
+def pitch_series(body: BodyJoints, qpos: np.ndarray) -> np.ndarray:
     """Sun's nose-up pitch angle theta for rows of qpos."""
-    if body_joints == "planar":
+    if body == "planar":
         return qpos[:, 2]
     w, x, y, z = qpos[:, 3], qpos[:, 4], qpos[:, 5], qpos[:, 6]
     return np.arcsin(np.clip(2 * (x * z - w * y), -1.0, 1.0))

@@ -91,14 +91,14 @@ def _quat_about_y(angle: float) -> np.ndarray:
     return np.array([np.cos(angle / 2), 0.0, np.sin(angle / 2), 0.0])
 
 
-def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
+def build_mjcf(spec: InsectSpec, body: BodyJoints,
                integrator: str = "RK4") -> mjcf.RootElement:
     """The insect as an mjcf.RootElement (not yet compiled).
 
     ``integrator`` other than RK4 is for numerical checks only (see mjhover.physics.simulator).
     """
-    body_joints = check_body(body_joints, "body_joints")
-    root = mjcf.RootElement(model=f"{spec.name}_{body_joints}")
+    body = check_body(body)
+    root = mjcf.RootElement(model=f"{spec.name}_{body}")
     root.compiler.angle = "radian"
     root.compiler.inertiafromgeom = "false"
     root.compiler.autolimits = True
@@ -114,35 +114,35 @@ def build_mjcf(spec: InsectSpec, body_joints: BodyJoints = "free",
     length = spec.body.length_mm
     _add_scene(root, spec)
 
-    body = root.worldbody.add("body", name="body")
-    if body_joints == "planar":
-        body.add("joint", name="x", type="slide", axis=[1, 0, 0])
-        body.add("joint", name="z", type="slide", axis=[0, 0, 1])
-        body.add("joint", name="pitch", type="hinge", axis=[0, -1, 0])
+    trunk = root.worldbody.add("body", name="body")
+    if body == "planar":
+        trunk.add("joint", name="x", type="slide", axis=[1, 0, 0])
+        trunk.add("joint", name="z", type="slide", axis=[0, 0, 1])
+        trunk.add("joint", name="pitch", type="hinge", axis=[0, -1, 0])
     else:
-        body.add("freejoint", name="root")
+        trunk.add("freejoint", name="root")
     chi = np.radians(spec.kinematics.body_angle_deg)
     mass, principal = insect.body_mass_mg, insect.body_principal_inertia
     axis_quat = _quat_about_y(-chi)   # long axis (x) tilted nose-up by chi
-    body.add("inertial", pos=[0, 0, 0], mass=mass, diaginertia=principal, quat=axis_quat)
+    trunk.add("inertial", pos=[0, 0, 0], mass=mass, diaginertia=principal, quat=axis_quat)
     # the mass model's ellipsoid, hidden by default (geom group 3): what the inertia is of
-    body.add("geom", name="body", type="ellipsoid", quat=axis_quat, group=HIDDEN_GROUP,
+    trunk.add("geom", name="body", type="ellipsoid", quat=axis_quat, group=HIDDEN_GROUP,
              size=[0.5 * length, 0.5 * spec.body.diameter_mm, 0.5 * spec.body.diameter_mm],
              rgba=[0.45, 0.3, 0.15, 0.5], **MASSLESS)
-    _add_body_visuals(root, body, spec, axis_quat)
+    _add_body_visuals(root, trunk, spec, axis_quat)
     for name, (elevation, ahead) in CAMERAS.items():
         target, offset = _camera_view(spec, elevation, ahead)
         cam_z = offset / np.linalg.norm(offset)
         cam_x = np.cross([0.0, 0.0, 1.0], cam_z)
         cam_x /= np.linalg.norm(cam_x)
-        body.add("camera", name=name, mode="trackcom", pos=target + offset,
+        trunk.add("camera", name=name, mode="trackcom", pos=target + offset,
                  xyaxes=[*cam_x, *np.cross(cam_z, cam_x)], fovy=CAMERA_FOVY_DEG)
 
     strips = insect.planform
     beta = np.radians(spec.kinematics.stroke_plane_angle_deg)
     for side in SIDES:
         sign = SPAN_SIGN[side]
-        wing = body.add("body", name=f"{side}_wing", pos=insect.wing_roots_mm[side],
+        wing = trunk.add("body", name=f"{side}_wing", pos=insect.wing_roots_mm[side],
                         quat=_quat_about_y(beta))
         for joint, axis in zip(WING_JOINTS, JOINT_AXES[side], strict=True):
             wing.add("joint", name=f"{side}_{joint}", type="hinge", axis=axis)
@@ -326,20 +326,20 @@ _XML_CACHE_SIZE = 16
 _XML_LOCK = threading.Lock()
 
 
-def model_xml(spec: InsectSpec, body_joints: BodyJoints = "free", integrator: str = "RK4") -> str:
+def model_xml(spec: InsectSpec, body: BodyJoints, integrator: str = "RK4") -> str:
     """MJCF text of the insect, loadable with ``mujoco.MjModel.from_xml_string``.
 
     The text does not depend on the aerodynamics (``spec.aero`` lives in the handler), so
     the last few texts are kept by everything else: the derivative budget's variants, which
     differ in their aerodynamics only, share one (a test checks the independence).
     """
-    key = (spec.insect, spec.body, spec.wing, spec.kinematics, spec.simulation, body_joints,
+    key = (spec.insect, spec.body, spec.wing, spec.kinematics, spec.simulation, body,
            integrator)
     with _XML_LOCK:
         if key in _XML_CACHE:
             _XML_CACHE.move_to_end(key)
             return _XML_CACHE[key]
-    text = build_mjcf(spec, body_joints, integrator).to_xml_string(precision=12)
+    text = build_mjcf(spec, body, integrator).to_xml_string(precision=12)
     with _XML_LOCK:
         _XML_CACHE[key] = text
         while len(_XML_CACHE) > _XML_CACHE_SIZE:
@@ -347,10 +347,10 @@ def model_xml(spec: InsectSpec, body_joints: BodyJoints = "free", integrator: st
     return text
 
 
-def asset_path(name: str, body_joints: BodyJoints, directory: Path | None = None) -> Path:
+def asset_path(name: str, body: BodyJoints, directory: Path | None = None) -> Path:
     """Path of a built-in insect's MJCF file: the package data (``assets/`` in a checkout)."""
     directory = directory or Path(str(resources.files("mjhover.assets")))
-    suffix = "" if body_joints == "free" else f"_{body_joints}"
+    suffix = "" if body == "free" else f"_{body}"
     return directory / f"{name}{suffix}.xml"
 
 

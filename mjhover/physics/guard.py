@@ -42,10 +42,10 @@ class DivergenceGuard:
     :class:`~mjhover.core.errors.DivergenceError` with the time and the body state.
     """
 
-    def __init__(self, d: mujoco.MjData, body_joints: BodyJoints,
+    def __init__(self, d: mujoco.MjData, body: BodyJoints,
                  max_attitude_deg: float | None = None, from_reset: bool = False):
         self.data = d
-        self.body_joints = body_joints
+        self.body = body
         self.max_attitude = (None if max_attitude_deg is None else
                              np.radians(require_positive("max_attitude_deg", max_attitude_deg)))
         # from_reset: count every warning since the last mj_resetData (which zeroes the
@@ -69,7 +69,7 @@ class DivergenceGuard:
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             return "state is not finite"
         if self.max_attitude is not None:
-            state = body_state(d, self.body_joints) if state is None else state
+            state = body_state(d, self.body) if state is None else state
             for key in ATTITUDE_ANGLES:
                 if key in state and abs(state[key]) > self.max_attitude:
                     return f"|{key}| exceeded {np.degrees(self.max_attitude):g} deg"
@@ -77,7 +77,7 @@ class DivergenceGuard:
 
     def check(self, state: dict[str, float] | None = None) -> None:
         """Raise :class:`~mjhover.core.errors.DivergenceError` if the flight diverged."""
-        state = body_state(self.data, self.body_joints) if state is None else state
+        state = body_state(self.data, self.body) if state is None else state
         why = self.reason(state)
         if why is not None:
             raise DivergenceError(why, self.data.time, state)

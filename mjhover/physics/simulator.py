@@ -54,7 +54,7 @@ SETTLED_CACHE_SIZE = 1024   # settled wing motions kept per simulator (least rec
 class Simulator:
     """One insect in MuJoCo: model, data, wing drive and aerodynamics.
 
-    ``body_joints`` is ``"planar"`` (x, z, pitch) or ``"free"`` (6 DoF); with
+    ``body`` is ``"planar"`` (x, z, pitch) or ``"free"`` (6 DoF); with
     ``aerodynamics=False`` the passive callback applies no air loads (for conservation
     checks; :meth:`aero_wrenches` still evaluates them); ``integrator`` other than RK4 is for
     numerical checks only; ``backend`` is ``"auto"`` (compiled if built, else numpy),
@@ -66,19 +66,19 @@ class Simulator:
     at a time); a closed simulator refuses to reset or step.
     """
 
-    def __init__(self, spec: InsectSpec | ResolvedInsect, body_joints: BodyJoints = "planar",
+    def __init__(self, spec: InsectSpec | ResolvedInsect, body: BodyJoints = "planar",
                  aerodynamics: bool = True, integrator: str = "RK4", backend: str = "auto",
                  *, model: mujoco.MjModel | None = None, data: mujoco.MjData | None = None):
-        body_joints = check_body(body_joints, "body_joints")
+        body = check_body(body)
         self.insect = resolve(spec)
         self.spec = spec = self.insect.spec
-        self.body_joints = body_joints
-        self.model = compile_xml(model_xml(spec, body_joints, integrator)) if model is None \
+        self.body = body
+        self.model = compile_xml(model_xml(spec, body, integrator)) if model is None \
             else model
         self.data = mujoco.MjData(self.model) if data is None else data
         free = self.model.njnt > 0 and self.model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
-        if free != (body_joints == "free"):
-            raise ParameterError(f"body_joints: {body_joints!r} does not match the model, "
+        if free != (body == "free"):
+            raise ParameterError(f"body: {body!r} does not match the model, "
                                  f"whose body has {'a free joint' if free else 'planar joints'}")
         self.handler = attach(self.model, spec, aerodynamics, backend)
         self.period = self.handler.period
@@ -180,11 +180,11 @@ class Simulator:
     # -- body state ---------------------------------------------------------------------
     def set_body_state(self, state: dict[str, float], data: mujoco.MjData | None = None) -> None:
         """Set the body from Sun-convention values (missing keys are zero)."""
-        bodystate.set_body_state(self.data if data is None else data, self.body_joints, state)
+        bodystate.set_body_state(self.data if data is None else data, self.body, state)
 
     def body_state(self, data: mujoco.MjData | None = None) -> dict[str, float]:
         """The body state in Sun's convention, with positions (mm) and heading."""
-        return bodystate.body_state(self.data if data is None else data, self.body_joints)
+        return bodystate.body_state(self.data if data is None else data, self.body)
 
     def reset(self, body: dict[str, float] | None = None, time: float = 0.0,
               data: mujoco.MjData | None = None) -> None:

@@ -100,5 +100,5 @@ def test_one_check_of_the_body_names_the_parameter_and_the_choices():
         with pytest.raises(ParameterError, match=r"^body: .* is not one of planar, free$") as err:
             check_body(bad)
         assert not isinstance(err.value, SpecError)   # an argument, not a spec field
-    with pytest.raises(ParameterError, match=r"^body_joints: 'x'"):
+    with pytest.raises(ParameterError, match=r"^body: 'x'"):
         model_xml(load_spec("dronefly"), "x")
