@@ -30,7 +30,13 @@ from typing import Any
 import numpy as np
 
 from mjhover import __version__
-from mjhover.core.errors import MjhoverError, SpecError
+from mjhover.core.errors import (
+    ClusterError,
+    MjhoverError,
+    OutputPathError,
+    ParameterError,
+    SpecError,
+)
 from mjhover.core.io import (
     check_output_file,
     check_output_folder,
@@ -38,7 +44,7 @@ from mjhover.core.io import (
     safe_file_stem,
     write_text_atomic,
 )
-from mjhover.spec import BUILTIN_INSECTS, CORRECTION_SETS, SECTIONS, InsectSpec, load_spec
+from mjhover.spec import BUILTIN_INSECTS, CORRECTION_SETS, InsectSpec, load_spec
 
 INSECT_HELP = f"built-in insect ({', '.join(BUILTIN_INSECTS)}) or a spec .toml path"
 
@@ -107,13 +113,17 @@ _NAMED_FIRST = re.compile(r"(?P<name>[A-Za-z_]\w*)(?=:| [^\s:]+:)")
 def in_flags(error: Exception, flags: Mapping[str, str]) -> str:
     """A library error's message in a command line's words: the parameter it names first
     (``out: ...``) becomes the flag the user typed (``--out: ...``). The library speaks of
-    parameters (:mod:`mjhover.core.errors`), the CLI of flags. A :class:`SpecError` that
-    names a spec section first (``body: missing section``) speaks of the spec, which no flag
-    stands for: unchanged, as is a message that names no parameter of the command."""
+    parameters (:mod:`mjhover.core.errors`), the CLI of flags. Only an error about an argument
+    names one first (a :class:`ParameterError`, an :class:`OutputPathError`, a
+    :class:`ClusterError`); a :class:`SpecError` speaks of the spec (``body: missing
+    section``, ``jobs: unknown key`` for a ``--param jobs=...``) and a solver's error of the
+    insect, which no flag stands for: unchanged, as is a message that names no parameter of
+    the command."""
     message = str(error)
-    match = _NAMED_FIRST.match(message)
-    if match is None or match["name"] not in flags or (
-            isinstance(error, SpecError) and match["name"] in SECTIONS):
+    about_an_argument = isinstance(error, OutputPathError | ClusterError) or (
+        isinstance(error, ParameterError) and not isinstance(error, SpecError))
+    match = _NAMED_FIRST.match(message) if about_an_argument else None
+    if match is None or match["name"] not in flags:
         return message
     return flags[match["name"]] + message[match.end("name"):]
 
@@ -511,7 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=_positive_int, default=None,
                    help="cores for the batched rollouts (default: all); the points of a "
                         "branch follow each other")
-    p.alias(interval="param")
+    p.alias(interval="param", start="param", stop="param")
     p.set_defaults(func=_cmd_continue, flags=p.flags)
 
     p = command("sweep", help="a parameter sweep: the stability of each point of a grid "

@@ -193,7 +193,7 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
 
     def jacobian(x: np.ndarray) -> np.ndarray:
         return central_jacobian(lambda probes: _residuals(sim, list(probes), base, lateral),
-                                x, central_steps(x, fd_step))
+                                x, central_steps(x, fd_step, name="fd_step"))
 
     sol = newton_broyden(F, z0, jacobian, tolerance, max_iterations, MAX_STEP,
                          jacobian0=None if guess is None else guess.jacobian)

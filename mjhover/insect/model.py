@@ -78,12 +78,12 @@ CAMERA_FOVY_DEG = 45.0
 CAMERAS = {"track": (20.0, 10.0), "portrait": (45.0, -15.0)}
 
 
-def check_body(body: str, name: str = "body") -> BodyJoints:
+def check_body(body: str) -> BodyJoints:
     """``body`` as a :data:`BodyJoints`: ``"planar"`` (x, z, pitch) or ``"free"`` (6 DoF);
-    else :class:`~mjhover.core.errors.ParameterError` naming ``name`` (the parameter it came
-    in) and the allowed values."""
+    else :class:`~mjhover.core.errors.ParameterError` naming ``body`` and the allowed
+    values."""
     if not isinstance(body, str) or body not in BODIES:
-        raise ParameterError(f"{name}: {body!r} is not one of {', '.join(BODIES)}")
+        raise ParameterError(f"body: {body!r} is not one of {', '.join(BODIES)}")
     return cast(BodyJoints, body)
 
 

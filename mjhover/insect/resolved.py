@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -27,20 +29,21 @@ from mjhover.insect.kinematics import SIDES, SPAN_SIGN
 from mjhover.insect.planform import Planform, WingInertia, wing_inertia, wing_planform
 from mjhover.spec import InsectSpec
 
-#: how many resolved insects the cache keeps (a continuation keeps about six specs alive)
+#: how many resolved insects the cache keeps (a continuation keeps eight specs alive)
 RESOLVED_CACHE_SIZE = 64
 
 
 @dataclass(frozen=True, eq=False)
 class ResolvedInsect:
-    """A validated spec and its derived quantities (mm, mg, ms; body frame)."""
+    """A validated spec and its derived quantities (mm, mg, ms; body frame), read-only: the
+    mappings are proxies and the arrays are not writeable, since every layer shares them."""
 
     spec: InsectSpec
     period_ms: float                      #: one wingbeat, ms
     reference_velocity: float             #: Sun's U = 2 Phi n r2, mm/ms (= m/s)
     planform: Planform                    #: the wing's strips (same for both wings)
-    wing_inertia: dict[str, WingInertia]  #: mass properties of each wing, wing frame
-    wing_roots_mm: dict[str, np.ndarray]  #: each wing root in the body frame, mm
+    wing_inertia: Mapping[str, WingInertia]  #: mass properties of each wing, wing frame
+    wing_roots_mm: Mapping[str, np.ndarray]  #: each wing root in the body frame, mm
     body_mass_mg: float                   #: the body without its wings, mg
     body_principal_inertia: np.ndarray    #: the body ellipsoid's, long axis first, mg mm^2
 
@@ -75,15 +78,27 @@ def body_inertia(spec: InsectSpec) -> tuple[float, np.ndarray]:
     return m, np.array([2 * m * b * b / 5, m * (a * a + b * b) / 5, m * (a * a + b * b) / 5])
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False   # shared by every layer that asks: nobody may change it
+    return array
+
+
 def _resolve(spec: InsectSpec) -> ResolvedInsect:
     strips = wing_planform(spec)
+    for values in (strips.radius_mm, strips.chord_mm):
+        _read_only(values)
+    inertia = {side: wing_inertia(spec, strips, SPAN_SIGN[side]) for side in SIDES}
+    for wing in inertia.values():
+        _read_only(wing.centre_mm)
+        _read_only(wing.inertia_mg_mm2)
     mass, principal = body_inertia(spec)
     return ResolvedInsect(
         spec=spec, period_ms=period_ms(spec.kinematics.frequency_hz),
         reference_velocity=reference_velocity(spec), planform=strips,
-        wing_inertia={side: wing_inertia(spec, strips, SPAN_SIGN[side]) for side in SIDES},
-        wing_roots_mm={side: wing_root_position(spec, side) for side in SIDES},
-        body_mass_mg=mass, body_principal_inertia=principal)
+        wing_inertia=MappingProxyType(inertia),
+        wing_roots_mm=MappingProxyType({side: _read_only(wing_root_position(spec, side))
+                                        for side in SIDES}),
+        body_mass_mg=mass, body_principal_inertia=_read_only(principal))
 
 
 _cache: OrderedDict[int, ResolvedInsect] = OrderedDict()

@@ -17,14 +17,15 @@ import numpy as np
 from mjhover.core.errors import ParameterError
 
 
-def central_steps(x0: np.ndarray, eps: float, scale: np.ndarray | None = None) -> np.ndarray:
+def central_steps(x0: np.ndarray, eps: float, scale: np.ndarray | None = None,
+                  name: str = "eps, scale") -> np.ndarray:
     """The steps ``eps * scale`` (``eps`` each where ``scale`` is None); ParameterError
-    unless every step is positive and finite."""
+    naming ``name`` (the caller's parameters) unless every step is positive and finite."""
     n = np.asarray(x0).size
     steps = eps * (np.ones(n) if scale is None else np.asarray(scale, dtype=float))
     if not np.all(np.isfinite(steps) & (steps > 0)):
-        raise ParameterError(f"eps, scale: eps * scale must be positive and finite for every "
-                             f"variable, got eps = {eps!r}")
+        raise ParameterError(f"{name}: the steps must be positive and finite for every "
+                             f"variable, got {eps!r}" + ("" if scale is None else " * scale"))
     return steps
 
 

@@ -139,7 +139,7 @@ class Branch:
             sim = self.sim(value)
             base = spec_kinematics(sim.spec)
             dz = central_jacobian(lambda probes: shooting_residuals(sim, list(probes), base),
-                                  y[:n], central_steps(y[:n], step))
+                                  y[:n], central_steps(y[:n], step, name="step"))
             dl = central_quotient([self.residual(self.value_of(y[n] + step), y[:n])],
                                   [self.residual(self.value_of(y[n] - step), y[:n])], step)[:, 0]
             return np.vstack([np.column_stack([dz, dl]), tangent])

@@ -95,8 +95,8 @@ def _check_inputs(branch: Branch, key: str, start: float, stop: float,
             raise ParameterError(f"{which}: {value!r} must be finite")
         branch.spec_at(value)   # the key and its range: SpecError (kept for the branch)
     if start == stop:
-        raise ParameterError(f"stop: equal to start ({start:g}) for {key}; allowed a "
-                             "different value")
+        raise ParameterError(f"stop: {stop:g} equals the start of {key}; allowed a stop "
+                             "other than the start")
     span = abs(stop - start)
     if step is not None and not (np.isfinite(step) and 0 < step <= span):
         raise ParameterError(f"step: {step!r} is outside the allowed range (0, {span:g}]")

@@ -182,8 +182,8 @@ def _header(cells: list[str], line: str) -> tuple[str, ...]:
             raise ParameterError(f"{line}: column {j + 1} of the header has no key")
         try:
             check_numeric_key(key)
-        except SpecError as exc:
-            raise SpecError(f"{line}: {exc}") from None
+        except SpecError as exc:   # a bad header of the points file: the argument ``path``
+            raise ParameterError(f"{line}: {exc}") from None
         if key in cells[:j]:
             raise ParameterError(f"{line}: {key} is given twice")
     return tuple(cells)
@@ -193,7 +193,9 @@ def _check_point(spec: InsectSpec, point: dict[str, float], where: str | None = 
     try:
         spec.with_values(point)
     except SpecError as exc:
-        raise SpecError(f"{where}: {exc}" if where else str(exc)) from None
+        if where is None:
+            raise
+        raise ParameterError(f"{where}: {exc}") from None   # a row of the file ``path``
 
 
 def check_points(spec: InsectSpec, points: Iterable[dict[str, float]]) -> None:

@@ -103,8 +103,8 @@ def _check_jobs(jobs: int | None, ray: bool) -> None:
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ParameterError(f"jobs: {jobs!r} is not an integer >= 1")
     if ray and jobs is not None:
-        raise ParameterError("jobs: the local pool's size; Ray runs one point per CPU of its "
-                             "cluster, so give jobs or ray, not both")
+        raise ParameterError("jobs: the local pool's size, not used on Ray, which runs one "
+                             "point per CPU of its cluster; give one of the two")
 
 
 def _message(records: list[dict]) -> str:

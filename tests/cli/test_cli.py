@@ -143,8 +143,13 @@ def test_the_flags_of_a_command_stand_for_the_library_parameters():
     (ClusterError("ray: cannot reach"), "ray: cannot reach"),   # no --ray in simulate
     # a spec names fields and sections, which no flag stands for
     (SpecError("body: missing section in moth.toml"), "body: missing section in moth.toml"),
-    # ...but a spec error found through a parameter (a file's line) names that parameter
-    (SpecError("path: p.csv, line 3: wing.mass_mg: -1 is outside"),
+    # ...a spec key given as an argument's value, and a spec named like an option, too
+    (SpecError("out: unknown key; a key is SECTION.FIELD"),
+     "out: unknown key; a key is SECTION.FIELD"),
+    (ConvergenceError("body: no hover limit cycle", 1.0),
+     "body: no hover limit cycle (residual 1.000e+00)"),
+    # ...but a bad row of an argument's file names the argument
+    (ParameterError("path: p.csv, line 3: wing.mass_mg: -1 is outside"),
      "--out: p.csv, line 3: wing.mass_mg: -1 is outside"),
     (SpecError("body.mass_mg: -1 is outside"), "body.mass_mg: -1 is outside"),
     (ParameterError("body.x: y"), "body.x: y"),
