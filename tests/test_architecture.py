@@ -313,11 +313,6 @@ def test_the_dm_control_physics_flies_its_own_model(specs):
 # -- other libraries' privates: read, written or overridden only in mjhover/core/privates.py --
 
 PRIVATES_MODULE = "mjhover/core/privates.py"
-#: underscored methods of a library's base class that mjhover's subclass overrides because the
-#: library asks subclasses to (Gymnasium's MujocoEnv builds its model, action space and reset
-#: info through them, with no public argument for an in-memory model); (class, name)
-SUBCLASS_HOOKS = {("MujocoEnv", "_initialize_simulation"), ("MujocoEnv", "_set_action_space"),
-                  ("MujocoEnv", "_get_reset_info")}
 DOTTED = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)+$")
 
 
@@ -374,8 +369,7 @@ def test_no_module_touches_another_librarys_privates_but_core_privates():
     names: elsewhere an attribute ``x._name``, a ``from lib import _name``, a string that is
     a private name (``getattr(x, "_name")``, a thread's name) or a dotted path through one,
     must name something mjhover defines itself; and no mjhover class defines a private name
-    of a library base class (an override, or an instance attribute it shares), but for the
-    subclass hooks a library asks for (SUBCLASS_HOOKS)."""
+    of a library base class (an override, or an instance attribute it shares)."""
     import importlib
 
     sources = mjhover_sources()
@@ -389,10 +383,8 @@ def test_no_module_touches_another_librarys_privates_but_core_privates():
             if not isinstance(klass, type):
                 continue
             for name in sorted(defined_by(node) & foreign_privates_of(klass)):
-                if (klass.__mro__[1].__name__, name) not in SUBCLASS_HOOKS and not any(
-                        (b.__name__, name) in SUBCLASS_HOOKS for b in klass.__mro__):
-                    found.append(f"{path}: {node.name}.{name} is a private of a library base")
-                    own.discard(name)
+                found.append(f"{path}: {node.name}.{name} is a private of a library base")
+                own.discard(name)
     for path, tree in sources.items():
         if path == PRIVATES_MODULE:
             continue

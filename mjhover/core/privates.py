@@ -27,6 +27,14 @@ private here is one that has no public route; why, and the version it was checke
     :func:`dm_control_backend_names`, :func:`dm_control_no_renderer_names`,
     :func:`set_dm_control_backend`.
 
+``gymnasium.envs.mujoco.MujocoEnv``'s ``_initialize_simulation``, ``_set_action_space`` and
+``_get_reset_info`` (gymnasium 1.4.0)
+    MujocoEnv builds its model and data, its action space and its reset info through these
+    three methods, which a subclass overrides; it takes no model already in memory (only a
+    file path) and no action space as arguments. :class:`MujocoEnvHooks` overrides them, each
+    by a public method of the subclass (``initial_simulation``, ``build_action_space``,
+    ``reset_info``).
+
 Not here, because a public route was found: Gymnasium's SyncVectorEnv arrays (the vector env
 is its own ``VectorEnv``), dm_control's ``Physics._reload_from_data`` and
 ``MjData._make_copy`` (the public ``after_reset`` hook, ``MjData.ptr`` and the constructor),
@@ -94,3 +102,18 @@ def set_dm_control_backend(name: str, renderer: Any) -> None:
     render = _render_module()
     render.BACKEND, render.Renderer = name, renderer
     render.USING_GPU = name in render.constants.EGL + render.constants.GLFW
+
+
+class MujocoEnvHooks:
+    """Put before ``MujocoEnv`` among a subclass's bases: Gymnasium's three underscored
+    construction hooks call the subclass's public ``initial_simulation()`` (the model and
+    data), ``build_action_space()`` and ``reset_info()``."""
+
+    def _initialize_simulation(self) -> Any:
+        return self.initial_simulation()
+
+    def _set_action_space(self) -> Any:
+        return self.build_action_space()
+
+    def _get_reset_info(self) -> Any:
+        return self.reset_info()

@@ -12,6 +12,7 @@ from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from mjhover.analysis.orbit import hover_cycle
 from mjhover.core.errors import NotAttachedError, ParameterError
 from mjhover.core.gl import default_backend_chosen, display_available
+from mjhover.core.privates import MujocoEnvHooks
 from mjhover.insect.model import asset_path, check_body
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
@@ -19,7 +20,7 @@ from mjhover.rl.task import HoverTask
 from mjhover.spec import BUILTIN_INSECTS, load_spec, resolve_insect
 
 
-class HoverEnv(MujocoEnv, utils.EzPickle):
+class HoverEnv(MujocoEnvHooks, MujocoEnv, utils.EzPickle):
     """Hold a flapping insect at a hover point.
 
     A dronefly or a hawkmoth (or any spec file) flies on mjhover's physics: a MuJoCo
@@ -167,7 +168,7 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         n_frames = self.wingbeats_per_step * self.sim.steps_per_wingbeat
         dt_s = self.sim.timestep * n_frames * 1e-3
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / dt_s))}
-        # MujocoEnv only checks the file exists (the model is ours, see _initialize_simulation),
+        # MujocoEnv only checks the file exists (the model is ours, see initial_simulation),
         # and would look for a relative path in Gymnasium's own assets: give it an absolute one
         model_path = (asset_path(self.spec.name, body)
                       if insect in BUILTIN_INSECTS else resolve_insect(insect).resolve())
@@ -180,13 +181,15 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
                                    "elevation": -10.0, "azimuth": 90.0}, **kwargs)
 
     # -- MujocoEnv hooks ----------------------------------------------------------------
-    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    def initial_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        """The model and data MujocoEnv steps: the simulator's own."""
         model = self.sim.model
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
         return model, self.sim.data
 
-    def _set_action_space(self) -> spaces.Box:
+    def build_action_space(self) -> spaces.Box:
+        """``Box(-1, 1, (n,))``, one value per action name of the task."""
         n = len(self.task.action_names)
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
         return self.action_space
@@ -253,5 +256,6 @@ class HoverEnv(MujocoEnv, utils.EzPickle):
         with default_backend_chosen():
             return super().render()
 
-    def _get_reset_info(self) -> dict[str, float]:
+    def reset_info(self) -> dict[str, float]:
+        """The info of ``reset``: no wingbeat flown yet."""
         return {"wingbeats": 0.0}
