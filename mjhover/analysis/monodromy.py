@@ -18,10 +18,9 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from mujoco import rollout
 
 from mjhover.analysis.orbit import OrbitResult
-from mjhover.analysis.periods import STATE, PeriodMap
+from mjhover.analysis.periods import STATE, PeriodMap, fly_rollouts
 from mjhover.core.cpus import threads
 from mjhover.numerics.differences import central_quotient
 from mjhover.numerics.floquet import monodromy_matrix
@@ -114,9 +113,7 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
     mujoco.mj_getState(m, d, x0, spec)
     control = d.userdata.copy()[None, None, :]
     workers = sim.rollout_workers(threads())
-    with REGISTRY.installed():
-        nominal, _ = rollout.rollout(m, workers, x0[None], control, nstep=n,
-                                     control_spec=mujoco.mjtState.mjSTATE_USERDATA)
+    nominal, _ = fly_rollouts(m, workers, x0[None], control, n)
     path = np.vstack([x0[None], nominal[0, :-1]])        # state at the start of each step
     scratch = mujoco.MjData(m)
     probes = np.zeros((n, 2 * nb, 2, path.shape[1]))
@@ -128,9 +125,7 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
                 scratch.qpos[:], scratch.qvel[:] = _perturbed(m, qpos, qvel, j, sign * h, nb,
                                                               body)
                 mujoco.mj_getState(m, scratch, probes[k, j, i], spec)
-    with REGISTRY.installed():
-        after, _ = rollout.rollout(m, workers, probes.reshape(-1, path.shape[1]), control,
-                                   nstep=1, control_spec=mujoco.mjtState.mjSTATE_USERDATA)
+    after, _ = fly_rollouts(m, workers, probes.reshape(-1, path.shape[1]), control, 1)
     after = after.reshape(n, 2 * nb, 2, -1)
     out = []
     for k in range(n):
