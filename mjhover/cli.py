@@ -451,8 +451,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def command(name: str, **kwargs: Any) -> FlagParser:
-        parser.commands[name] = sub.add_parser(name, **kwargs)
-        return parser.commands[name]
+        """A subcommand's parser; its ``flags``, filled as its options are added, reach
+        :func:`main` as ``args.flags``."""
+        p = parser.commands[name] = sub.add_parser(name, **kwargs)
+        p.set_defaults(flags=p.flags)
+        return p
 
     p = command("trim", help="body-fixed hover trim (alpha_d, alpha_u, phi_bar)")
     p.add_argument("insect", help=INSECT_HELP)
@@ -463,7 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
-    p.set_defaults(func=_cmd_trim, flags=p.flags)
+    p.set_defaults(func=_cmd_trim)
 
     p = command("simulate", help="headless free flight from the hover limit cycle")
     p.add_argument("insect", help=INSECT_HELP)
@@ -483,10 +486,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-attitude-deg", type=_positive_float, default=90.0,
                    help="stop as diverged when |pitch| or |roll| exceeds this (default 90)")
     p.alias(wingbeats="cycles", path="out")
-    p.set_defaults(func=_cmd_simulate, flags=p.flags)
+    p.set_defaults(func=_cmd_simulate)
 
     p = command("stability", help="hover limit cycle, Floquet and averaged-model "
-                       "stability beside Wu & Sun 2012")
+                                  "stability beside Wu & Sun 2012")
     p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--validate", action="store_true",
@@ -499,10 +502,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
-    p.set_defaults(func=_cmd_stability, flags=p.flags)
+    p.set_defaults(func=_cmd_stability)
 
     p = command("continue", help="follow the hover orbit as one spec value changes, "
-                       "with Floquet and averaged stability and their changes located")
+                                 "with Floquet and averaged stability and their changes located")
     p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--param", type=_interval, required=True, metavar="KEY=START:STOP",
                    help="the dotted spec key and its range, e.g. "
@@ -522,17 +525,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cores for the batched rollouts (default: all); the points of a "
                         "branch follow each other")
     p.alias(interval="param", start="param", stop="param")
-    p.set_defaults(func=_cmd_continue, flags=p.flags)
+    p.set_defaults(func=_cmd_continue)
 
-    p = command("sweep", help="a parameter sweep: the stability of each point of a grid "
-                       "or of a CSV file's rows, each a full analysis, on a process pool or Ray")
+    p = command("sweep", help="a parameter sweep: the stability of each point of a grid or "
+                              "of a CSV file's rows, each a full analysis, on a process pool "
+                              "or Ray")
     p.add_argument("insect", help=INSECT_HELP)
     points = p.add_mutually_exclusive_group(required=True)
-    p.record(points.add_argument("--param", action="append", metavar="KEY=START:STOP:NUM",
-                        help="a numeric spec key and NUM values from START to STOP (linspace); "
-                             "twice for the full 2-D grid, the first key outer"))
-    p.record(points.add_argument("--points", metavar="FILE.csv",
-                                 help="one point per row, the dotted keys as the header"))
+    p.record(points.add_argument(
+        "--param", action="append", metavar="KEY=START:STOP:NUM",
+        help="a numeric spec key and NUM values from START to STOP (linspace); twice for the "
+             "full 2-D grid, the first key outer"))
+    p.record(points.add_argument(
+        "--points", metavar="FILE.csv", help="one point per row, the dotted keys as the header"))
     p.add_argument("--out", metavar="DIR", required=True,
                    help="folder of sweep.json, points.jsonl and points.csv; a folder holding "
                         "this sweep's first points resumes it")
@@ -544,15 +549,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the points on Ray: the cluster at ADDRESS, or a local one "
                         "(needs pip install -e \".[ray]\")")
     p.alias(ranges="param", path="points", ray_address="ray")
-    p.set_defaults(func=_cmd_sweep, flags=p.flags)
+    p.set_defaults(func=_cmd_sweep)
 
     p = command("calibrate", help="fit quasi-steady corrections to the bumblebee's "
-                       "CFD derivatives and test them on the dronefly and hawkmoth")
+                                  "CFD derivatives and test them on the dronefly and hawkmoth")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--out", metavar="DIR",
                    help="write calibration.json and the shipped variant's correction-set "
                         "file into DIR")
-    p.set_defaults(func=_cmd_calibrate, flags=p.flags)
+    p.set_defaults(func=_cmd_calibrate)
 
     p = command("render", help="video of the hover limit cycle (tracking camera)")
     p.add_argument("insect", help=INSECT_HELP)
@@ -566,10 +571,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=_positive_int, default=25,
                    help="video frames per second of playback (default 25)")
     p.alias(wingbeats="cycles")
-    p.set_defaults(func=_cmd_render, flags=p.flags)
+    p.set_defaults(func=_cmd_render)
 
     p = command("view", help="MuJoCo's interactive viewer on the hover limit cycle, "
-                       "in slow motion (needs a display)")
+                             "in slow motion (needs a display)")
     p.add_argument("insect", help=INSECT_HELP)
     p.add_argument("--body", choices=("free", "planar"), default="free",
                    help="a 6-DoF free body (default) or planar sagittal joints")
@@ -583,19 +588,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--screenshot", metavar="FILE.png",
                    help="at the end, write the viewer's window as a PNG (X11 displays, "
                         "such as Xvfb's)")
-    p.set_defaults(func=_cmd_view, flags=p.flags)
+    p.set_defaults(func=_cmd_view)
 
     p = command("gallery", help="a still of each built-in insect and the hawkmoth's "
-                       "exponent plot, as PNG files (the README's pictures)")
+                                "exponent plot, as PNG files (the README's pictures)")
     p.add_argument("--out", default="docs/gallery",
                    help="folder to write into (default docs/gallery)")
-    p.set_defaults(func=_cmd_gallery, flags=p.flags)
+    p.set_defaults(func=_cmd_gallery)
 
     p = command("info", help="versions and the aerodynamics backend")
-    p.set_defaults(func=_cmd_info, flags=p.flags)
+    p.set_defaults(func=_cmd_info)
 
     p = command("build-assets", help="regenerate assets/*.xml from the spec files")
-    p.set_defaults(func=_cmd_build_assets, flags=p.flags)
+    p.set_defaults(func=_cmd_build_assets)
     return parser
 
 

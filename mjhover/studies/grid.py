@@ -50,7 +50,7 @@ def _quoted(text: str) -> str:
     return repr(text[:QUOTED_CHARS]) + ("..." if len(text) > QUOTED_CHARS else "")
 
 
-def _number(text: str) -> float | None:
+def _parse_finite(text: str) -> float | None:
     """A finite float, or None."""
     try:
         value = float(text)
@@ -74,7 +74,7 @@ def _start_stop(key: str, texts: Sequence[str], form: str, name: str) -> tuple[f
     """START and STOP as finite floats, else ParameterError naming ``name`` and the key."""
     numbers = []
     for which, given in zip(("START", "STOP"), texts, strict=True):
-        value = _number(given)
+        value = _parse_finite(given)
         if value is None:
             raise ParameterError(f"{name} {key}: {which} {_quoted(given.strip())} is not a "
                                  f"finite number; allowed {form}")
@@ -157,7 +157,7 @@ def read_points(spec: InsectSpec, path: str | Path) -> tuple[tuple[str, ...], li
                                      "of the header")
             point = {}
             for key, cell in zip(keys, cells, strict=True):
-                value = _number(cell)
+                value = _parse_finite(cell)
                 if value is None:
                     raise ParameterError(f"{line}: {key}: {_quoted(cell)} is not a finite "
                                          "number")
