@@ -6,9 +6,12 @@ Prints the step cost of a bare ``mj_step`` of the insect model (no callbacks), t
 with the numpy and the compiled aerodynamics, their ratio; the wall time of the stability
 analysis (trim, orbit, Floquet and both averaged models, no validation) per built-in insect,
 and of the whole of ``mjhover stability`` (``stability_full_s``); the wall time per point of a
-hawkmoth continuation (``continuation_s_per_point``) and of a small hawkmoth sweep on all
-cores (``sweep_s_per_point``); the
-environment's simulated wingbeats per second; the native vector environment's, for N = 1, 2, 8
+hawkmoth continuation (``continuation_s_per_point``), of the hawkmoth branch from the command
+line (``continuation_cli``: ``mjhover continue`` in a fresh process, start-up included) and of
+a small hawkmoth sweep on all cores (``sweep_s_per_point``); the
+environment's simulated wingbeats per second beside its physical limit, one compiled-aero step
+of this run per MuJoCo timestep (``env_limit_wingbeats_per_s``, and the bare step's limit
+``env_bare_limit_wingbeats_per_s``); the native vector environment's, for N = 1, 2, 8
 and 32 sub-environments, with its speed-up over the single environment
 (``vector_env_wingbeats_per_s``); and Gymnasium's Hopper-v5 steps per second as
 an outside anchor when gymnasium's MuJoCo environments are importable.
@@ -22,7 +25,9 @@ import gc
 import json
 import os
 import platform
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -158,6 +163,40 @@ def continuation_seconds_per_point(name: str, repeats: int) -> tuple[float, int]
         points.append(len(result.records))
 
     return median_time(run, repeats) / points[-1], points[-1]
+
+
+#: the branch ``continuation_cli`` runs: issue 21's hawkmoth command, its points capped
+CLI_BRANCH = ("hawkmoth", "--param", "body.wing_root_offset_body_lengths=0.2:-0.1",
+              "--step", "0.003", "--max-points", "100")
+
+
+def continuation_cli_seconds() -> dict[str, float | int]:
+    """Wall time of ``mjhover continue`` (:data:`CLI_BRANCH`) as a user runs it, interpreter
+    start-up and the written files included, and its number of points (one run)."""
+    command = shutil.which("mjhover", path=os.path.dirname(sys.executable)) or "mjhover"
+    with tempfile.TemporaryDirectory() as folder:
+        t0 = time.perf_counter()
+        run = subprocess.run([command, "continue", *CLI_BRANCH, "--out", folder],
+                             capture_output=True, text=True)
+        if run.returncode:
+            raise RuntimeError(f"the benchmark's mjhover continue failed: {run.stderr.strip()}")
+        seconds = time.perf_counter() - t0
+        with open(os.path.join(folder, "points.jsonl"), encoding="utf-8") as points_file:
+            points = sum(1 for line in points_file if line.strip())
+    return {"seconds": seconds, "points": points, "s_per_point": seconds / points}
+
+
+def env_limits(result: dict) -> tuple[dict[str, float], dict[str, float]]:
+    """The wingbeats per second a bare loop of this run's measured steps would fly, per env
+    insect: compiled-aero step and bare step, times the spec's steps per wingbeat."""
+    costs = {"hawkmoth": result, "dronefly": result["dronefly_step"]}
+    aero, bare = {}, {}
+    for name in ENV_INSECTS:
+        steps = load_spec(name).simulation.steps_per_wingbeat
+        if costs[name].get("c_aero_step_us"):
+            aero[name] = 1e6 / (costs[name]["c_aero_step_us"] * steps)
+        bare[name] = 1e6 / (costs[name]["bare_step_us"] * steps)
+    return aero, bare
 
 
 def sweep_seconds_per_point(name: str, repeats: int) -> float:
@@ -304,10 +343,15 @@ def main(argv: list[str] | None = None) -> int:
             ("continuation_s_per_point", "continuation_points"),
             continuation_seconds_per_point("hawkmoth", max(1, args.repeats // 2)),
             strict=True))),
+        ("continuation from the command line, hawkmoth", lambda: result.__setitem__(
+            "continuation_cli", continuation_cli_seconds())),
         ("sweep, hawkmoth", lambda: result.__setitem__(
             "sweep_s_per_point", sweep_seconds_per_point("hawkmoth", args.repeats))),
         ("environment wingbeats", lambda: result.__setitem__(
             "env_wingbeats_per_s", {n: env_wingbeats_per_s(n, 100) for n in ENV_INSECTS})),
+        ("environment limits", lambda: result.update(zip(
+            ("env_limit_wingbeats_per_s", "env_bare_limit_wingbeats_per_s"),
+            env_limits(result), strict=True))),
         ("vector environment wingbeats", lambda: result.__setitem__(
             "vector_env_wingbeats_per_s", {n: vector_env_wingbeats_per_s(n, args.repeats)
                                            for n in ENV_INSECTS})),
