@@ -6,6 +6,11 @@ modes; the monodromy again as the product of one-step Jacobians; an eps sweep an
 timestep-halved rerun; Sun's averaged model and the cycle average of A(t); optionally the
 6-DoF orbit for the lateral exponents and the nonlinear validation. Exponents are per wingbeat
 (t+ = t/T) unless a key says ``per_s``.
+
+The timestep-halved rerun (``diagnostics.timestep_halving``: per exponent the absolute and
+relative change and whether the growth rate's sign is resolved, :func:`halving_changes`)
+covers the longitudinal exponents only: the lateral ones would need a second 6-DoF orbit at
+twice the steps, the dearest stage of the analysis.
 """
 
 from __future__ import annotations
@@ -31,12 +36,22 @@ from mjhover.analysis.validation import fit_mode, fly_perturbed
 from mjhover.core.errors import require_positive
 from mjhover.core.io import to_jsonable
 from mjhover.insect.bodystate import LATERAL, LONGITUDINAL, REDUCED
-from mjhover.numerics.floquet import display_order, exponents, mode_labels, mode_shape, sort_order
+from mjhover.numerics.floquet import (
+    display_names,
+    display_order,
+    exponents,
+    mode_labels,
+    mode_shape,
+    sort_order,
+)
 from mjhover.physics.simulator import Simulator
 from mjhover.spec import InsectSpec
 
 EPS = 1e-6
 EPS_SWEEP = (1e-4, 1e-5, 1e-6, 1e-7)
+#: a growth rate's sign counts as resolved when |Re rho| > SIGN_SAFETY * |Re change under
+#: timestep halving| (:func:`halving_changes` argues the factor)
+SIGN_SAFETY = 2.0
 
 
 @dataclass(frozen=True)
@@ -70,6 +85,41 @@ def _rel_change(a: np.ndarray, b: np.ndarray) -> float:
     a, b = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
     b = b[match(a, b)]
     return float(np.max(np.abs(a - b) / np.maximum(np.abs(a), 1e-12)))
+
+
+def halving_changes(coarse: np.ndarray, fine: np.ndarray,
+                    safety: float = SIGN_SAFETY) -> dict[str, dict]:
+    """Per exponent, what halving the timestep changed: ``coarse`` the exponents at N steps
+    per wingbeat, ``fine`` at 2N (per wingbeat, any order).
+
+    Keyed ``rho_1``, ``rho_2``, ... in :func:`~mjhover.numerics.floquet.display_order` (the
+    tables' names, :func:`~mjhover.numerics.floquet.display_names`); each fine value is
+    matched one to one to a coarse one (:func:`match`), so a conjugate pair gives two entries
+    with the same changes. Each entry: ``exponent`` (at N), ``halved`` (at 2N),
+    ``abs_change`` = |halved - exponent|, ``re_abs_change`` = |Re halved - Re exponent|,
+    ``rel_change`` = ``abs_change`` / |exponent| and ``sign_resolved``: whether the numerics
+    tell the growth rate's sign (growing or decaying), |Re exponent| > ``safety`` *
+    ``re_abs_change``.
+
+    Why a factor 2: with an error e(N) ~ C N^-p of order p >= 1, halving changes a value by
+    d = e(N) - e(2N) = (1 - 2^-p) e(N), so the error left at N is e(N) = d / (1 - 2^-p)
+    <= 2 d. A growth rate farther than 2 d from zero therefore keeps its sign all the way to
+    the converged value; one within 2 d may have either sign. The hawkmoth's measured errors
+    fall faster than first order (docs/checks.md, 2.4), so 2 is on the safe side there. A
+    relative change cannot say this: near a stability boundary Re rho is near 0, and the
+    largest relative change is set by the large exponents.
+    """
+    a = display_order(np.asarray(coarse, dtype=complex))
+    fine = np.asarray(fine, dtype=complex)
+    b = fine[match(a, fine)]
+    out: dict[str, dict] = {}
+    for name, x, y in zip(display_names(a.size), a, b, strict=True):
+        d_re = abs(x.real - y.real)
+        out[name] = {"exponent": complex(x), "halved": complex(y),
+                     "abs_change": float(abs(x - y)), "re_abs_change": float(d_re),
+                     "rel_change": float(abs(x - y) / max(abs(x), 1e-12)),
+                     "sign_resolved": bool(abs(x.real) > safety * d_re)}
+    return out
 
 
 def mode_table(rho: np.ndarray, vectors: np.ndarray, names: tuple[str, ...],
@@ -239,6 +289,11 @@ def _analyse_on(sim: Simulator, spec: InsectSpec, options: Options, bar: tqdm,
             fine.close()   # its slot in the compiled backend's table
         diagnostics["timestep_halved_exponents"] = fine_rho
         diagnostics["timestep_halving_max_rel_change"] = _rel_change(fl.exponents, fine_rho)
+        changes = halving_changes(fl.exponents, fine_rho)
+        diagnostics["timestep_halving_max_abs_change"] = max(
+            c["abs_change"] for c in changes.values())
+        diagnostics["timestep_halving"] = changes
+        diagnostics["timestep_halving_sign_safety"] = SIGN_SAFETY
         stage("timestep halved")
     report = StabilityReport(insect=spec.name, period_ms=sim.period,
                              steps_per_wingbeat=sim.steps_per_wingbeat, trim=fixed, orbit=orbit,

@@ -54,6 +54,12 @@ def display_order(values: np.ndarray) -> np.ndarray:
     return np.array([p for x in pairs for p in (x, np.conj(x))] + real)
 
 
+def display_names(count: int) -> list[str]:
+    """The names of ``count`` exponents in :func:`display_order`: ``rho_1``, ``rho_2``, ...
+    (the names the tables, the study records and the stability diagnostics use)."""
+    return [f"rho_{j}" for j in range(1, count + 1)]
+
+
 @dataclass(frozen=True)
 class FloquetResult:
     """Multipliers, exponents (per ``period``) and eigenvectors, sorted by :func:`sort_order`."""

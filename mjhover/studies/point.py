@@ -37,7 +37,7 @@ from mjhover.analysis.stability import Options, StabilityReport, analyse, match
 from mjhover.core.errors import ConvergenceError, DivergenceError
 from mjhover.core.io import complex_values, to_jsonable
 from mjhover.insect.model import check_body
-from mjhover.numerics.floquet import display_order, mode_labels
+from mjhover.numerics.floquet import display_names, display_order, mode_labels
 from mjhover.spec import InsectSpec
 
 #: What a study point computes: no eps sweep, no timestep-halving rerun, no derivative budget
@@ -69,11 +69,12 @@ def named_modes(values: np.ndarray, rows: list[dict] | None = None) -> dict[str,
     values = np.asarray(values, dtype=complex)
     labels = mode_labels(values) if rows is None else [row["label"] for row in rows]
     out: dict[str, dict] = {}
-    for j, i in enumerate(match(display_order(values), values), 1):
+    order = match(display_order(values), values)
+    for name, i in zip(display_names(order.size), order, strict=True):
         entry: dict[str, Any] = {"label": labels[i], "exponent": values[i]}
         if rows is not None:
             entry.update({k: rows[i][k] for k in MODE_TIMES if k in rows[i]})
-        out[f"rho_{j}"] = entry
+        out[name] = entry
     return out
 
 

@@ -105,7 +105,12 @@ def format_stability(report: dict) -> str:
     if "eps_sweep_max_rel_spread" in d:
         lines += [f"  eps sweep {', '.join(d['eps_sweep'])}: max rel. spread "
                   f"{d['eps_sweep_max_rel_spread']:.2e}",
-                  f"  timestep halved: max rel. change {d['timestep_halving_max_rel_change']:.2e}"]
+                  f"  timestep halved: max rel. change {d['timestep_halving_max_rel_change']:.2e}"
+                  + (f", max abs. change {d['timestep_halving_max_abs_change']:.2e}"
+                     if "timestep_halving_max_abs_change" in d else "")]
+        if "timestep_halving" in d:
+            lines += _halving_block(d["timestep_halving"], report["steps_per_wingbeat"],
+                                    d.get("timestep_halving_sign_safety", 2.0))
     val = report.get("validation")
     if val:
         lines += ["", "Nonlinear validation (fit of once-per-wingbeat samples):"]
@@ -118,6 +123,47 @@ def format_stability(report: dict) -> str:
         lines.append(table(vrows, ["mode", "growth fit", "freq fit", "err vs Floquet",
                                    "freq err", "err vs averaged", "wingbeats"]))
     return "\n".join(lines)
+
+
+def _pairs(changes: dict) -> list[tuple[str, dict]]:
+    """The entries of ``diagnostics.timestep_halving``, a conjugate pair once
+    (``rho_1,2``)."""
+    items, out, j = list(changes.items()), [], 0
+    while j < len(items):
+        name, c = items[j]
+        z = complex_value(c["exponent"])
+        if (z.imag > 1e-12 and j + 1 < len(items)
+                and abs(complex_value(items[j + 1][1]["exponent"]) - z.conjugate()) < 1e-12):
+            out.append((f"{name},{items[j + 1][0].removeprefix('rho_')}", c))
+            j += 2
+        else:
+            out.append((name, c))
+            j += 1
+    return out
+
+
+def _halving_block(changes: dict, steps: int, safety: float) -> list[str]:
+    """Per exponent, the change under timestep halving, and a warning for each growth rate
+    whose sign the grid does not resolve (:func:`mjhover.analysis.stability.halving_changes`)."""
+    rows, warnings = [], []
+    for name, c in _pairs(changes):
+        resolved = c["sign_resolved"]
+        pm = (lambda z: _c(z).replace("+ ", "± ").replace("- ", "± ")) if "," in name else _c
+        rows.append([name, pm(c["exponent"]), pm(c["halved"]), f"{c['abs_change']:.1e}",
+                     f"{c['re_abs_change']:.1e}", f"{c['rel_change']:.1e}",
+                     "resolved" if resolved else "NOT resolved"])
+        if not resolved:
+            re = complex_value(c["exponent"]).real
+            warnings.append(
+                f"  WARNING: the growth rate of {name} (Re {re:+.2e} per wingbeat) is within "
+                f"{safety:g} x its change under timestep halving ({c['re_abs_change']:.1e}):")
+            warnings.append("    its sign is not resolved (the numerics cannot tell whether the "
+                            "mode grows or decays); raise simulation.steps_per_wingbeat")
+    header = ["exponent", f"at {steps} steps", f"at {2 * steps}", "abs change", "Re change",
+              "rel change", "sign of Re"]
+    return ([f"  per exponent (the sign of Re is resolved where |Re| > {safety:g} x its "
+             "change):"]
+            + ["    " + x.rstrip() for x in table(rows, header).splitlines()] + warnings)
 
 
 def _format_number(x: float | None, digits: int = 3) -> str:

@@ -14,12 +14,13 @@ import pytest
 
 from mjhover.analysis.averaged import system_matrix
 from mjhover.analysis.orbit import OrbitGuess, find_orbit, orbit_unknowns
-from mjhover.analysis.stability import Options, analyse
+from mjhover.analysis.stability import SIGN_SAFETY, Options, analyse, halving_changes
 from mjhover.cli import main
 from mjhover.core.errors import ConvergenceError
 from mjhover.core.io import complex_values, dumps
 from mjhover.numerics.floquet import display_order
 from mjhover.physics.simulator import Simulator
+from mjhover.viz.text import format_stability
 
 INSECTS = ("dronefly", "hawkmoth")
 
@@ -47,6 +48,10 @@ def test_numerics(reports, name):
     assert d["monodromy_methods_rel_diff"] < 1e-6
     assert d["eps_sweep_max_rel_spread"] < 0.01
     assert d["timestep_halving_max_rel_change"] < 1e-3
+    # far from a stability boundary, every growth rate's sign is resolved
+    changes = d["timestep_halving"]
+    assert all(c["sign_resolved"] for c in changes.values())
+    assert "WARNING" not in format_stability(reports[name])
     lat = reports[name]["lateral"]
     assert np.all(np.abs(complex_values(lat["symmetry_multipliers"]) - 1) < 1e-6)
     assert lat["longitudinal_rel_diff_vs_planar"] < 1e-6   # 6 DoF reproduces the planar model
@@ -219,3 +224,72 @@ def test_lateral_text_of_a_wu_sun_insect(reports, name):
     line = next(x for x in format_stability(reports[name]).splitlines()
                 if x.startswith("Lateral exponents"))
     assert "not given by Wu & Sun" in line
+
+
+def test_halving_changes_per_exponent():
+    """The halving diagnostic names the exponents in display order, matches the halved ones
+    one to one whatever their order, and tells a sign flip of a small growth rate that the
+    relative change hides."""
+    coarse = np.array([0.001 + 0.3j, 0.001 - 0.3j, -0.5, -0.1])
+    fine = np.array([-0.1002, -0.5001, -0.0005 - 0.3001j, -0.0005 + 0.3001j])
+    c = halving_changes(coarse, fine)
+    assert list(c) == ["rho_1", "rho_2", "rho_3", "rho_4"]
+    assert c["rho_1"]["exponent"].imag > 0 and c["rho_2"]["exponent"] == np.conj(
+        c["rho_1"]["exponent"])
+    assert c["rho_1"]["halved"] == -0.0005 + 0.3001j and c["rho_2"]["halved"] == -0.0005 - 0.3001j
+    assert c["rho_3"]["halved"] == -0.5001 and c["rho_4"]["halved"] == -0.1002
+    for entry in c.values():   # the complex change bounds the real part's
+        assert entry["abs_change"] >= entry["re_abs_change"]
+        assert entry["rel_change"] == pytest.approx(entry["abs_change"]
+                                                    / abs(entry["exponent"]))
+    # the pair's growth rate changes sign: unresolved, though its relative change is small
+    assert not c["rho_1"]["sign_resolved"] and not c["rho_2"]["sign_resolved"]
+    assert c["rho_1"]["rel_change"] < 1e-2 < c["rho_1"]["re_abs_change"] / 0.001
+    assert c["rho_3"]["sign_resolved"] and c["rho_4"]["sign_resolved"]
+    # the rule is |Re| > SIGN_SAFETY * |Re change|, strictly
+    at = SIGN_SAFETY * 0.25
+    assert not halving_changes(np.array([-at]), np.array([-at + 0.25]))["rho_1"]["sign_resolved"]
+    assert halving_changes(np.array([-at]), np.array([-at + 0.2]))["rho_1"]["sign_resolved"]
+
+
+def test_sign_unresolved_at_the_halved_grids_own_boundary(specs):
+    """Issue 21, item 2: near a Neimark-Sacker boundary (the hawkmoth's wing-root offset) a
+    coarse grid's growth rate is within its halving change of zero, and the diagnostic and the
+    text say that its sign is not resolved.
+
+    The point is located, not copied: a secant search on the wing-root offset for Re rho_1 = 0
+    at the halved grid (2N steps). There the coarse value differs from zero by just its
+    change, |Re rho_1(N)| ~ |Re change| < SIGN_SAFETY * |Re change|, whatever the numerics'
+    accuracy. A deliberately coarse grid (100 steps per wingbeat) keeps it fast."""
+    spec = specs["hawkmoth"].with_values({"simulation.steps_per_wingbeat": 100})
+    options = Options(lateral=False, budget=False, cross_check=False)
+
+    def at(offset: float) -> dict:
+        report = analyse(spec.with_values({"body.wing_root_offset_body_lengths": offset}),
+                         options)
+        report.orbit.sim.close()
+        return report.to_dict()
+
+    def re_fine(data: dict) -> float:
+        return data["diagnostics"]["timestep_halving"]["rho_1"]["halved"]["re"]
+
+    points = [(x, at(x)) for x in (-0.027, -0.015)]
+    for _ in range(6):
+        (x0, d0), (x1, d1) = points[-2:]
+        change = d1["diagnostics"]["timestep_halving"]["rho_1"]["re_abs_change"]
+        if abs(re_fine(d1)) < 0.25 * change:
+            break
+        x2 = x1 - re_fine(d1) * (x1 - x0) / (re_fine(d1) - re_fine(d0))
+        points.append((x2, at(x2)))
+    data = points[-1][1]
+    changes = data["diagnostics"]["timestep_halving"]
+    assert abs(re_fine(data)) < 0.25 * changes["rho_1"]["re_abs_change"]
+    assert not changes["rho_1"]["sign_resolved"] and not changes["rho_2"]["sign_resolved"]
+    assert changes["rho_3"]["sign_resolved"] and changes["rho_4"]["sign_resolved"]
+    text = format_stability(data)
+    lines = text.splitlines()
+    at_warning = [j for j, line in enumerate(lines) if "WARNING" in line]
+    assert len(at_warning) == 1 and "rho_1,2" in lines[at_warning[0]]
+    advice = " ".join(lines[at_warning[0]:at_warning[0] + 2])
+    assert "simulation.steps_per_wingbeat" in advice and "--" not in advice   # no CLI flag
+    assert json.loads(json.dumps(data, allow_nan=False)) == data
