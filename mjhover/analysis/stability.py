@@ -101,13 +101,15 @@ def halving_changes(coarse: np.ndarray, fine: np.ndarray,
     tell the growth rate's sign (growing or decaying), |Re exponent| > ``safety`` *
     ``re_abs_change``.
 
-    Why a factor 2: with an error e(N) ~ C N^-p of order p >= 1, halving changes a value by
-    d = e(N) - e(2N) = (1 - 2^-p) e(N), so the error left at N is e(N) = d / (1 - 2^-p)
-    <= 2 d. A growth rate farther than 2 d from zero therefore keeps its sign all the way to
-    the converged value; one within 2 d may have either sign. The hawkmoth's measured errors
-    fall faster than first order (docs/checks.md, 2.4), so 2 is on the safe side there. A
-    relative change cannot say this: near a stability boundary Re rho is near 0, and the
-    largest relative change is set by the large exponents.
+    Why a factor 2: if halving the timestep at least halves the error, |e(2N)| <= |e(N)| / 2
+    (any method of order p >= 1 in its asymptotic range: e(2N) = 2^-p e(N)), the change
+    d = |e(N) - e(2N)| >= |e(N)| / 2, so the error left at N is at most 2 d. A growth rate
+    farther than 2 d from zero therefore has the converged value's sign; one within 2 d may
+    have either. The hawkmoth's errors against 3200 steps fall by factors 2.5 to 29 a halving
+    (docs/checks.md, 2.4), so 2 is on the safe side there; a larger factor would flag
+    resolved signs as unresolved for no gain. A relative change cannot say this: near a
+    stability boundary Re rho is near 0, and the largest relative change is set by the large
+    exponents.
     """
     a = display_order(np.asarray(coarse, dtype=complex))
     fine = np.asarray(fine, dtype=complex)

@@ -54,6 +54,7 @@ def test_new_insects_hover_with_checked_numerics(new_reports, name):
     assert d["orbit_residual"] < 1e-10
     assert np.all(np.abs(complex_values(d["symmetry_multipliers"]) - 1) < 1e-6)
     assert d["monodromy_methods_rel_diff"] < 1e-6
+    assert all(c["sign_resolved"] for c in d["timestep_halving"].values())   # far from 0
     # light wings (0.26 % and 0.12 % of the mass per wing): Floquet and averaged agree
     fl = display_order(complex_values(r["floquet"]["exponents"]))
     av = display_order(complex_values(r["averaged"]["eigenvalues"]))
