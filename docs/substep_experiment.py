@@ -1,12 +1,16 @@
 """The experiment of docs/checks.md 2.7: a finer timestep only where the rotational switch acts.
 
     python docs/substep_experiment.py [--offset L1] [--steps N] [--refine K,W ...]
+                                      [--around PHASES] [--hold-drive]
 
 The hawkmoth's exponents at ``N`` uniform steps per wingbeat, and at ``N`` steps of which the
 few around each crossing of the rotational-force switch (v_c = 0 at the wing tip, where the
 wing passes 90 deg angle of attack) are each flown as ``K`` steps of 1/K the size, within
 ``W`` outer steps either side of the crossing; against the uniform 3200-step grid. The
-crossings are read from that reference orbit, flown once at 3200 steps.
+crossings are read from that reference orbit, flown once at 3200 steps, or given
+(``--around 0,0.5``: the reversals).
+With ``--hold-drive`` the refined steps fly a second model whose wing drive keeps the outer
+step's feedback bandwidth (the drive's is set per timestep, 1 / (10 dt)).
 
 A prototype, not the library's method: the refined grid runs here through
 :class:`RefinedSimulator`, whose ``step`` changes ``model.opt.timestep`` around each crossing,
@@ -31,6 +35,7 @@ from mjhover.analysis.stability import EPS
 from mjhover.analysis.trim import body_fixed_trim
 from mjhover.insect.bodystate import REDUCED
 from mjhover.numerics.floquet import display_order, exponents
+from mjhover.physics import native
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
 from mjhover.spec import InsectSpec, builtin_spec
@@ -65,15 +70,26 @@ def tip_crossings(sim: Simulator, orbit: OrbitResult) -> np.ndarray:
 class RefinedSimulator(Simulator):
     """A simulator whose outer steps marked in ``refined`` are flown as ``factor`` substeps."""
 
-    def __init__(self, spec: InsectSpec, refined: np.ndarray, factor: int):
+    def __init__(self, spec: InsectSpec, refined: np.ndarray, factor: int,
+                 hold_drive: bool = False):
         super().__init__(spec, "planar")
         self.refined, self.factor = refined, factor
+        self.fine: Simulator | None = None
+        if hold_drive and factor > 1:   # the same insect at 1/K the timestep, drive K times slower
+            with mock.patch.object(native, "DRIVE_BANDWIDTH_STEPS",
+                                   native.DRIVE_BANDWIDTH_STEPS * factor):
+                self.fine = Simulator(spec.with_values({"simulation.steps_per_wingbeat":
+                                                        self.steps_per_wingbeat * factor}),
+                                      "planar")
 
     def step(self, n: int = 1, data: mujoco.MjData | None = None) -> None:
         d = self.data if data is None else data
         for _ in range(n):
             k = round(d.time / self.timestep) % self.steps_per_wingbeat
-            if self.refined[k]:
+            if self.refined[k] and self.fine is not None:
+                with REGISTRY.installed():
+                    mujoco.mj_step(self.fine.model, d, nstep=self.factor)
+            elif self.refined[k]:
                 self.model.opt.timestep = self.timestep / self.factor
                 try:
                     super().step(self.factor, data)
@@ -106,6 +122,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=200, help="outer steps per wingbeat")
     parser.add_argument("--refine", nargs="*", default=["8,1", "4,1", "4,0.5"],
                         help="substeps K and half-width W (outer steps) of each refinement")
+    parser.add_argument("--around", default="",
+                        help="phases to refine around, comma-separated (default: the crossings)")
+    parser.add_argument("--hold-drive", action="store_true",
+                        help="the refined steps' drive at the outer step's bandwidth")
     args = parser.parse_args(argv)
     spec = builtin_spec("hawkmoth").with_values({KEY: args.offset})
     reference_sim = Simulator(spec.with_values(
@@ -114,8 +134,10 @@ def main(argv: list[str] | None = None) -> int:
     crossings = tip_crossings(reference_sim, find_orbit(reference_sim,
                                                         body_fixed_trim(reference_sim)))
     reference_sim.close()
+    if args.around:
+        crossings = np.array([float(p) for p in args.around.split(",")])
     coarse = spec.with_values({"simulation.steps_per_wingbeat": args.steps})
-    print(f"hawkmoth, {KEY} = {args.offset:g}; tip v_c crossings at phases "
+    print(f"hawkmoth, {KEY} = {args.offset:g}; refined around phases "
           + ", ".join(f"{p:.4f}" for p in crossings))
     print("grid                      steps  Re rho_1,2   Im rho_1,2   rho_3        rho_4"
           "        worst error")
@@ -127,10 +149,12 @@ def main(argv: list[str] | None = None) -> int:
         for item in args.refine:
             factor, width = int(item.split(",")[0]), float(item.split(",")[1])
             marked = refined_steps(crossings, args.steps, width)
-            sim = RefinedSimulator(coarse, marked, factor)
+            sim = RefinedSimulator(coarse, marked, factor, args.hold_drive)
             rows.append((f"{args.steps}, x{factor} within {width:g}", args.steps
                          + int(marked.sum()) * (factor - 1), longitudinal_exponents(sim)))
             sim.close()
+            if sim.fine is not None:
+                sim.fine.close()
     for name, steps, values in rows:
         parts = np.array([values[0].real, values[0].imag, values[1].real, values[2].real])
         ref = np.array([reference[0].real, reference[0].imag, reference[1].real,
