@@ -16,6 +16,7 @@ no partial file and no temporary one.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import re
@@ -54,6 +55,7 @@ from mjhover.spec import (
     BUILTIN_INSECTS,
     CORRECTION_SETS,
     InsectSpec,
+    SimulationSpec,
     builtin_spec,
     correction_path,
     load_spec,
@@ -146,6 +148,10 @@ JOBS = bounded(int, 1, MAX_JOBS)
 SECONDS = bounded(float, 0, MAX_SECONDS, low_open=True)
 POSITIVE = bounded(float, 0, None, low_open=True)   # any positive finite number
 BRANCH_POINTS = bounded(int, 1, MAX_BRANCH_POINTS)
+#: ``simulation.steps_per_wingbeat``, in the spec field's own range
+_STEPS_FIELD = next(f for f in dataclasses.fields(SimulationSpec)
+                    if f.name == "steps_per_wingbeat").metadata
+STEPS_PER_WINGBEAT = bounded(int, _STEPS_FIELD["lo"], _STEPS_FIELD["hi"])
 
 
 def _steps_help() -> str:
@@ -410,6 +416,8 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     from mjhover.viz.text import format_stability
 
     spec = _load(args)
+    if args.steps_per_wingbeat is not None:
+        spec = spec.with_values({"simulation.steps_per_wingbeat": args.steps_per_wingbeat})
     stem = safe_file_stem(spec.name)
     plot_files = {kind: f"{stem}_{kind}.png" for kind in ("exponents", "orbit", "validation")}
     folder = None if args.plot is None else check_output_folder(
@@ -657,6 +665,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the eps sweep and the timestep-halving rerun")
     p.add_argument("--no-lateral", action="store_true",
                    help="skip the 6-DoF orbit and the lateral exponents")
+    p.add_argument("--steps-per-wingbeat", type=STEPS_PER_WINGBEAT, default=None,
+                   help=f"MuJoCo timesteps per wingbeat, {STEPS_PER_WINGBEAT.allowed} "
+                        f"(default: the spec's simulation.steps_per_wingbeat, {_steps_help()}); "
+                        "raise it where the report says a growth rate's sign is not resolved")
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")

@@ -103,6 +103,8 @@ BOUNDS = [
      "--max-attitude-deg", ["0", "nan", "x"]),
     (["continue", "hawkmoth", "--param", "kinematics.frequency_hz=26:27", "--out", "d",
       "--step", "{v}"], "--step", ["-1", "inf"]),
+    (["stability", "hawkmoth", "--steps-per-wingbeat", "{v}"], "--steps-per-wingbeat",
+     ["19", "100001", "1e3", "nan"]),
 ]
 
 
@@ -119,7 +121,8 @@ def test_every_count_has_a_range(argv, flag, value, tmp_path, monkeypatch, capsy
 def test_each_bounded_flag_states_its_range_in_its_help():
     parser = build_parser()
     for command, flag in [("simulate", "--cycles"), ("render", "--fps"),
-                          ("continue", "--max-points"), ("sweep", "--ray-timeout")]:
+                          ("continue", "--max-points"), ("sweep", "--ray-timeout"),
+                          ("stability", "--steps-per-wingbeat")]:
         action = next(a for a in parser.commands[command]._actions if flag in a.option_strings)
         assert action.type.allowed in action.help
 

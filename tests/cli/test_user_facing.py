@@ -74,3 +74,12 @@ def test_info_names_the_dependencies_and_the_build(capsys):
     for name in ("mujoco", "dm-control", "gymnasium", "numpy", "scipy", "matplotlib", "Python",
                  "aerodynamics backend", "MJHOVER_BACKEND", "OpenGL backend"):
         assert name in out
+
+
+def test_stability_flies_the_grid_asked_for_and_halves_it(capsys):
+    """``--steps-per-wingbeat`` is the grid the report says it used, and the timestep-halving
+    check reruns at twice it (the warning's advice is something the CLI can do)."""
+    assert load_spec("dronefly").simulation.steps_per_wingbeat != 60
+    assert main(["stability", "dronefly", "--steps-per-wingbeat", "60", "--no-lateral"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "at 60 steps at 120" in text
