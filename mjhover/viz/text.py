@@ -110,7 +110,7 @@ def format_stability(report: dict) -> str:
                      if "timestep_halving_max_abs_change" in d else "")]
         if "timestep_halving" in d:
             lines += _halving_block(d["timestep_halving"], report["steps_per_wingbeat"],
-                                    d.get("timestep_halving_sign_safety", 2.0))
+                                    d["timestep_halving_sign_safety"])
     val = report.get("validation")
     if val:
         lines += ["", "Nonlinear validation (fit of once-per-wingbeat samples):"]
