@@ -74,12 +74,15 @@ def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, fl
     m, d = sim.model, mujoco.MjData(sim.model)
     sim.set_kinematics(kinematics, data=d)
     body = sim.handler.indices.body_id
+    wings = [sim.handler.indices.wing_id[s] for s in SIDES]
     y_axis = np.array([0.0, 1.0, 0.0])
+    principal = {b: np.diag(m.body_inertia[b]) for b in (body, *wings)}
+    ximat, xipos, xpos = d.ximat, d.xipos, d.xpos
 
     def inertia_about_centre(b: int) -> float:
-        rot = d.ximat[b].reshape(3, 3)
-        own = y_axis @ rot @ np.diag(m.body_inertia[b]) @ rot.T @ y_axis
-        arm = d.xipos[b] - d.xpos[body]
+        rot = ximat[b].reshape(3, 3)
+        own = y_axis @ rot @ principal[b] @ rot.T @ y_axis
+        arm = xipos[b] - xpos[body]
         return own + m.body_mass[b] * (arm[0] ** 2 + arm[2] ** 2)
 
     n = sim.steps_per_wingbeat
@@ -87,7 +90,7 @@ def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, fl
     for k in range(n):
         sim.place_wings(k * sim.period / n, data=d)
         mujoco.mj_kinematics(m, d)
-        total += sum(inertia_about_centre(sim.handler.indices.wing_id[s]) for s in SIDES)
+        total += sum(inertia_about_centre(b) for b in wings)
     mujoco.mj_kinematics(m, d)
     body_only = inertia_about_centre(body)
     return body_only, body_only + total / n
@@ -139,10 +142,12 @@ def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: Reference
     totals = np.zeros((len(velocities), 3))
     for k in range(n):
         t = k * sim.period / n
-        sim.place_wings(t, data=d)
         d.qacc[:] = 0.0
-        for side in SIDES:
-            d.qacc[ix.wing_dof[side]] = joint_state(d.userdata, side, t, sim.period)[2]
+        for side in SIDES:   # the wings on their kinematics (Simulator.place_wings), exactly
+            q, qd, qdd = joint_state(d.userdata, side, t, sim.period)
+            d.qpos[ix.wing_qpos[side]] = q
+            d.qvel[ix.wing_dof[side]] = qd
+            d.qacc[ix.wing_dof[side]] = qdd
         d.time = t
         for i, qvel in enumerate(body_qvel):
             d.qvel[:3] = qvel           # the body's joints only: the wings stay put
@@ -230,11 +235,12 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
     return out
 
 
-def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
+def vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
                   scales: np.ndarray) -> np.ndarray:
     """Non-dimensional d(u+, w+, q+, theta)/dt+ of the planar body at ``state``, with the
     wings and the time as ``d`` has them (the callbacks installed by the caller); ``scales``:
-    ``state_scales`` of the longitudinal state."""
+    ``state_scales`` of the longitudinal state. The definition :func:`along_orbit_matrix`
+    evaluates, batched (a test checks they agree bitwise)."""
     sim.set_body_state(state, d)
     mujoco.mj_forward(sim.model, d)
     th, q = d.qpos[2], d.qvel[2]
@@ -248,31 +254,61 @@ def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
 
 def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     """Cycle average of the Floquet system matrix A(t) along the orbit (per wingbeat;
-    central differences of step ``eps`` in the non-dimensional state)."""
+    central differences of step ``eps`` in the non-dimensional state).
+
+    At each of the N phases the wings are placed once and the body is set to the orbit's
+    state with one of u, w, q, theta moved by +-eps (one ``mj_forward`` each); the
+    arithmetic is :func:`vector_field`'s and
+    :func:`~mjhover.numerics.differences.central_quotient`'s, written out for the planar
+    body's three joints (x, z, pitch: ``bodystate.set_body_state``), with the quotients
+    summed phase by phase in order.
+    """
     eps = require_positive("eps", eps)
     sim = orbit.sim
     if sim.body != "planar":
         raise ParameterError(f"orbit: the averaged A(t) is computed on the planar model, got "
                              f"a {sim.body} one")
-    d = mujoco.MjData(sim.model)
+    m, d = sim.model, mujoco.MjData(sim.model)
     sim.set_kinematics(orbit.kinematics, data=d)
     names = orbit.period_run.names
-    scales = state_scales(sim.spec, LONGITUDINAL)
     n = sim.steps_per_wingbeat
-    total = np.zeros((4, 4))
+    rows = orbit.period_run.samples[:n]
+    scales = state_scales(sim.spec, LONGITUDINAL)
+    nvar = len(LONGITUDINAL)
+    # the probes of phase k, in the order they are flown: u+, u-, w+, w-, q+, q-, th+, th-
+    base = rows[:, [names.index(v) for v in LONGITUDINAL]]
+    state = np.repeat(base[:, None, :], 2 * nvar, axis=1)   # (phase, probe, u w q theta)
+    for j in range(nvar):
+        offset = eps * scales[j]
+        state[:, 2 * j, j] = base[:, j] + offset
+        state[:, 2 * j + 1, j] = base[:, j] - offset
+    u, w, q, th = (state[..., i] for i in range(nvar))
+    cos, sin = np.empty_like(th), np.empty_like(th)
+    for k in range(n):   # scalar np.cos and np.sin, as bodystate.set_body_state takes them
+        for p in range(2 * nvar):
+            cos[k, p], sin[k, p] = np.cos(float(th[k, p])), np.sin(float(th[k, p]))
+    vx, vz = u * cos + w * sin, u * sin - w * cos   # the planar joints' velocities
+    xz = rows[:, [names.index("x"), names.index("z")]]
+    qpos = np.concatenate([np.repeat(xz[:, None, :], 2 * nvar, axis=1), th[..., None]], axis=2)
+    qvel = np.stack([vx, vz, q], axis=2)
+    qacc = np.empty_like(qvel)
     with REGISTRY.installed():
         for k in range(n):
-            base = dict(zip(names, orbit.period_run.samples[k], strict=True))
             t = k * sim.period / n
             sim.place_wings(t, data=d)   # once per phase: the body's state moves the body only
             d.time = t
-            plus, minus = [], []
-            for j, var in enumerate(LONGITUDINAL):
-                hi, lo = dict(base), dict(base)
-                hi[var] += eps * scales[j]
-                lo[var] -= eps * scales[j]
-                plus.append(_vector_field(sim, d, hi, scales))
-                minus.append(_vector_field(sim, d, lo, scales))
-            total += central_quotient(plus, minus, eps)
+            for p in range(2 * nvar):
+                d.qpos[:3] = qpos[k, p]
+                d.qvel[:3] = qvel[k, p]
+                mujoco.mj_forward(m, d)
+                qacc[k, p] = d.qacc[:3]
+    ax, az, aq = qacc[..., 0], qacc[..., 1], qacc[..., 2]
+    ub, wb = vx * cos + vz * sin, vx * sin - vz * cos   # bodystate.body_state's u and w
+    rates = np.stack([ax * cos + az * sin - q * wb, ax * sin - az * cos + q * ub, aq, q],
+                     axis=2)
+    vectors = rates * sim.period / scales   # (phase, probe, d(u+ w+ q+ theta)/dt+)
+    two_h = 2 * np.broadcast_to(np.asarray(eps, dtype=float), (nvar,))[:, None]
+    total = np.zeros((4, 4))
+    for k in range(n):   # central_quotient, summed phase by phase in order
+        total += ((vectors[k, 0::2] - vectors[k, 1::2]) / two_h).T
     return total / n
-

@@ -20,6 +20,7 @@ wings have the same joint angles when they flap symmetrically.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields, replace
 
@@ -119,14 +120,21 @@ def blend_weight(t: float, t_switch: float, period: float) -> tuple[float, float
     return tau - s / TWO_PI, (1 - c) / period, TWO_PI * s / period**2
 
 
+@functools.lru_cache(maxsize=256)
+def _kinematics_of(raw: bytes) -> WingKinematics:
+    """The WingKinematics of one userdata block's bytes (:meth:`WingKinematics.from_array`,
+    kept: the callbacks and the analyses read the same few blocks at every step)."""
+    return WingKinematics.from_array(np.frombuffer(raw))
+
+
 def joint_state(userdata: np.ndarray, side: str, t: float, period: float) -> JointState:
     """(angles, rates, accelerations) of one wing's joints at t from the userdata layout."""
     off = side_offset(side)
     t_switch = float(userdata[SWITCH])
-    new = WingKinematics.from_array(userdata[NEW + off:NEW + off + N_PARAMS])
+    new = _kinematics_of(userdata[NEW + off:NEW + off + N_PARAMS].tobytes())
     if t >= t_switch + period:
         return joint_angles(new, t, period)
-    old = WingKinematics.from_array(userdata[OLD + off:OLD + off + N_PARAMS])
+    old = _kinematics_of(userdata[OLD + off:OLD + off + N_PARAMS].tobytes())
     if t < t_switch:
         return joint_angles(old, t, period)
     b, bd, bdd = blend_weight(t, t_switch, period)
@@ -168,7 +176,8 @@ def joint_angles(k: WingKinematics, t: float, period: float) -> JointState:
     """(stroke, deviation, pitch) angles, rates and accelerations at time t, each (3,)."""
     phi = stroke_angle(k, t, period)
     eta = pitch_angle(k, t, period)
-    return tuple(np.array([p, 0.0, e]) for p, e in zip(phi, eta, strict=True))
+    return (np.array([phi[0], 0.0, eta[0]]), np.array([phi[1], 0.0, eta[1]]),
+            np.array([phi[2], 0.0, eta[2]]))
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -399,6 +399,36 @@ _XML_CACHE_SIZE = 16
 _XML_LOCK = threading.Lock()
 
 
+#: significant digits of the MJCF text's numbers (dm_control's ``%.12g``)
+XML_PRECISION = 12
+#: the mesh attributes written by :func:`mjcf_text` itself
+MESH_ARRAYS = ("vertex", "face")
+
+
+def mjcf_text(root) -> str:
+    """``root.to_xml_string(precision=12)``, character for character, with the meshes'
+    vertex and face arrays (most of the numbers) formatted here in one pass rather than by
+    dm_control's one ``np.savetxt`` row per number: each number ``%.12g``, separated by
+    single spaces, as ``savetxt`` writes a one-dimensional array. ``root`` is left with the
+    placeholders; a test checks the text equals dm_control's."""
+    fmt = f"%.{XML_PRECISION}g"
+    texts = {}
+    for mesh in root.asset.find_all("mesh"):
+        for attr in MESH_ARRAYS:
+            values = getattr(mesh, attr)
+            if values is None:
+                continue
+            marker = 900000000001 + len(texts)   # a number no model holds, "%.12g" exact
+            texts[f'"{fmt % marker}"'] = '"' + " ".join(fmt % v for v in values) + '"'
+            setattr(mesh, attr, [marker])
+    text = root.to_xml_string(precision=XML_PRECISION)
+    for marker, values in texts.items():
+        if text.count(marker) != 1:
+            raise RuntimeError(f"mjcf_text: the placeholder {marker} is not unique")
+        text = text.replace(marker, values)
+    return text
+
+
 def model_xml(spec: InsectSpec, body: BodyJoints, integrator: str = "RK4") -> str:
     """MJCF text of the insect, loadable with ``mujoco.MjModel.from_xml_string``.
 
@@ -412,7 +442,7 @@ def model_xml(spec: InsectSpec, body: BodyJoints, integrator: str = "RK4") -> st
         if key in _XML_CACHE:
             _XML_CACHE.move_to_end(key)
             return _XML_CACHE[key]
-    text = build_mjcf(spec, body, integrator).to_xml_string(precision=12)
+    text = mjcf_text(build_mjcf(spec, body, integrator))
     with _XML_LOCK:
         _XML_CACHE[key] = text
         while len(_XML_CACHE) > _XML_CACHE_SIZE:

@@ -20,7 +20,9 @@ before.
 
 from __future__ import annotations
 
+import copy
 import threading
+from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Protocol
@@ -208,6 +210,27 @@ def _is_python(callback: object) -> bool:
 REGISTRY = CallbackRegistry()
 
 
+#: compiled models kept, by their MJCF text (never attached: each caller gets a copy)
+COMPILED_CACHE_SIZE = 8
+_COMPILED: OrderedDict[str, mujoco.MjModel] = OrderedDict()
+_COMPILED_LOCK = threading.Lock()
+
+
 def compile_xml(xml: str) -> mujoco.MjModel:
-    """Compile MJCF text; safe while other threads step (see :class:`CallbackRegistry`)."""
-    return REGISTRY.compile(xml)
+    """Compile MJCF text; safe while other threads step (see :class:`CallbackRegistry`).
+
+    The last few texts' models are kept unattached, and each call returns a fresh copy
+    (``mj_copyModel``: the compiler's model, every array equal), so the simulators of one
+    insect (the derivative budget's variants, a branch's corrector, repeated analyses) compile
+    it once."""
+    with _COMPILED_LOCK:
+        model = _COMPILED.get(xml)
+        if model is not None:
+            _COMPILED.move_to_end(xml)
+            return copy.copy(model)
+    model = REGISTRY.compile(xml)
+    with _COMPILED_LOCK:
+        _COMPILED[xml] = model
+        while len(_COMPILED) > COMPILED_CACHE_SIZE:
+            _COMPILED.popitem(last=False)
+        return copy.copy(model)

@@ -9,16 +9,20 @@ from __future__ import annotations
 
 import json
 
+import mujoco
 import numpy as np
 import pytest
 
-from mjhover.analysis.averaged import system_matrix
+from mjhover.analysis.averaged import along_orbit_matrix, system_matrix, vector_field
 from mjhover.analysis.orbit import OrbitGuess, find_orbit, orbit_unknowns
 from mjhover.analysis.stability import Options, analyse
 from mjhover.cli import main
 from mjhover.core.errors import ConvergenceError
 from mjhover.core.io import complex_values, dumps
+from mjhover.insect.bodystate import LONGITUDINAL, state_scales
+from mjhover.numerics.differences import central_quotient
 from mjhover.numerics.floquet import display_order
+from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
 
 INSECTS = ("dronefly", "hawkmoth")
@@ -219,3 +223,33 @@ def test_lateral_text_of_a_wu_sun_insect(reports, name):
     line = next(x for x in format_stability(reports[name]).splitlines()
                 if x.startswith("Lateral exponents"))
     assert "not given by Wu & Sun" in line
+
+
+def test_the_cycle_average_of_a_is_the_one_probevector_field_bitwise(specs, trims):
+    """along_orbit_matrix, written for the planar joints, is the plain definition: per phase
+    the wings placed, each state moved by +-eps, vector_field, central_quotient, summed in
+    order; equal to the last bit."""
+    sim = Simulator(specs["dronefly"])
+    orbit = find_orbit(sim, trims["dronefly"])
+    eps = 1e-6
+    d = mujoco.MjData(sim.model)
+    sim.set_kinematics(orbit.kinematics, data=d)
+    scales = state_scales(sim.spec, LONGITUDINAL)
+    n = sim.steps_per_wingbeat
+    total = np.zeros((4, 4))
+    with REGISTRY.installed():
+        for k in range(n):
+            base = dict(zip(orbit.period_run.names, orbit.period_run.samples[k], strict=True))
+            t = k * sim.period / n
+            sim.place_wings(t, data=d)
+            d.time = t
+            plus, minus = [], []
+            for j, var in enumerate(LONGITUDINAL):
+                hi, lo = dict(base), dict(base)
+                hi[var] += eps * scales[j]
+                lo[var] -= eps * scales[j]
+                plus.append(vector_field(sim, d, hi, scales))
+                minus.append(vector_field(sim, d, lo, scales))
+            total += central_quotient(plus, minus, eps)
+    assert along_orbit_matrix(orbit, eps).tobytes() == (total / n).tobytes()
+    sim.close()

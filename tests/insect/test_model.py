@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from mjhover.core.errors import ParameterError, SpecError
-from mjhover.insect.model import BODIES, asset_path, check_body, model_xml
+from mjhover.insect.model import (
+    BODIES,
+    asset_path,
+    build_mjcf,
+    check_body,
+    mjcf_text,
+    model_xml,
+)
 from mjhover.insect.planform import beta_shape, wing_inertia, wing_planform
 from mjhover.spec import BUILTIN_INSECTS, load_spec
 
@@ -19,6 +26,13 @@ def test_committed_xml_matches_regeneration(name, joints):
     path = asset_path(name, joints)
     assert path.read_text() == model_xml(load_spec(name), joints), (
         f"{path.name} is stale: run `mjhover build-assets`")
+
+
+@pytest.mark.parametrize(("name", "joints"), CASES)
+def test_the_mesh_text_is_dm_controls_character_for_character(name, joints):
+    spec = load_spec(name)
+    assert mjcf_text(build_mjcf(spec, joints, "RK4")) == build_mjcf(
+        spec, joints, "RK4").to_xml_string(precision=12)
 
 
 @pytest.mark.parametrize(("name", "joints"), CASES)

@@ -8,6 +8,7 @@ import pytest
 
 from mjhover.analysis.flight import simulate
 from mjhover.core.errors import DivergenceError, ParameterError
+from mjhover.insect.model import attachment_stamp, model_xml
 from mjhover.physics.callbacks import REGISTRY, compile_xml
 from mjhover.physics.simulator import Simulator
 
@@ -319,3 +320,20 @@ def test_simulate_refuses_what_is_not_a_finite_number(specs, trims, keyword, val
         return
     with pytest.raises(ParameterError, match=needle):
         simulate(sim, **kwargs)
+
+
+def test_a_compiled_model_is_kept_and_each_caller_gets_its_own_copy(specs):
+    """compile_xml hands out copies of one compile: every array equal to a fresh compile's,
+    and attaching one (a simulator) stamps that copy only."""
+    xml = model_xml(specs["dronefly"], "planar")
+    fresh = REGISTRY.compile(xml)
+    sim = Simulator(specs["dronefly"], "planar")
+    other = compile_xml(xml)
+    assert other is not sim.model
+    assert attachment_stamp(sim.model) != 0 and attachment_stamp(other) == 0
+    for name in dir(fresh):
+        value = getattr(fresh, name)
+        if isinstance(value, np.ndarray) and name != "numeric_data":
+            assert value.tobytes() == getattr(other, name).tobytes(), name
+    assert fresh.numeric_data.tobytes() == other.numeric_data.tobytes()
+    sim.close()
