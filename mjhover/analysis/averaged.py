@@ -71,7 +71,13 @@ class ReferenceScales:
 
 def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, float]:
     """(body alone, body + stroke-averaged wings) pitch inertia about the body CoM."""
-    m, d = sim.model, mujoco.MjData(sim.model)
+    with sim.scratch() as d:
+        return _pitch_inertia_on(sim, d, kinematics)
+
+
+def _pitch_inertia_on(sim: Simulator, d: mujoco.MjData,
+                      kinematics: WingKinematics) -> tuple[float, float]:
+    m = sim.model
     sim.set_kinematics(kinematics, data=d)
     body = sim.handler.indices.body_id
     wings = [sim.handler.indices.wing_id[s] for s in SIDES]
@@ -131,7 +137,14 @@ def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: Reference
     ``mj_inverse`` without the air loads gives the generalized force that holds the body,
     whose opposite is the load of the wings' inertia and of the weights.
     """
-    m, d = sim.model, mujoco.MjData(sim.model)
+    with sim.scratch() as d:
+        return _inertial_loads_on(sim, d, kinematics, scales, velocities)
+
+
+def _inertial_loads_on(sim: Simulator, d: mujoco.MjData, kinematics: WingKinematics,
+                       scales: ReferenceScales, velocities: list[dict[str, float]]
+                       ) -> list[np.ndarray]:
+    m = sim.model
     sim.set_kinematics(kinematics, data=d)
     ix = sim.handler.indices
     n = sim.steps_per_wingbeat
@@ -268,7 +281,13 @@ def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     if sim.body != "planar":
         raise ParameterError(f"orbit: the averaged A(t) is computed on the planar model, got "
                              f"a {sim.body} one")
-    m, d = sim.model, mujoco.MjData(sim.model)
+    with sim.scratch() as d:
+        return _along_orbit_on(orbit, d, eps)
+
+
+def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndarray:
+    sim = orbit.sim
+    m = sim.model
     sim.set_kinematics(orbit.kinematics, data=d)
     names = orbit.period_run.names
     n = sim.steps_per_wingbeat

@@ -118,8 +118,13 @@ def run_periods(sim: Simulator, starts: list[dict[str, float]],
     """
     if not REGISTRY.dispatches_natively():
         return [run_period(sim, st, k) for st, k in zip(starts, kinematics, strict=True)]
+    with sim.scratch() as scratch:
+        return _run_periods_on(sim, scratch, starts, kinematics)
+
+
+def _run_periods_on(sim: Simulator, scratch: mujoco.MjData, starts: list[dict[str, float]],
+                    kinematics: list[WingKinematics | np.ndarray]) -> list[PeriodRun]:
     m = sim.model
-    scratch = mujoco.MjData(m)
     x0 = np.zeros((len(starts), mujoco.mj_stateSize(m, STATE)))
     controls = np.zeros((len(starts), 1, m.nuserdata))
     blown = np.zeros(len(starts), dtype=bool)

@@ -64,19 +64,19 @@ def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinema
 
     Works on a scratch MjData: the simulator's own state is left as it was.
     """
-    d = mujoco.MjData(sim.model)
-    if isinstance(kinematics, WingKinematics):
-        sim.set_kinematics(kinematics, data=d)
-    else:
-        sim.set_kinematics(kinematics["left"], kinematics["right"], data=d)
-    sim.set_body_state(body_velocity or {}, d)
-    n = sim.steps_per_wingbeat
-    if sim.handler.native:
-        out = native.cycle_mean(sim.model, d, n)
-        return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],
-                         wing_weight_moment=out[6:9],
-                         per_wing_force={"left": out[9:12], "right": out[12:15]})
-    return _numpy_cycle_mean(sim, d, n)
+    with sim.scratch() as d:
+        if isinstance(kinematics, WingKinematics):
+            sim.set_kinematics(kinematics, data=d)
+        else:
+            sim.set_kinematics(kinematics["left"], kinematics["right"], data=d)
+        sim.set_body_state(body_velocity or {}, d)
+        n = sim.steps_per_wingbeat
+        if sim.handler.native:
+            out = native.cycle_mean(sim.model, d, n)
+            return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],
+                             wing_weight_moment=out[6:9],
+                             per_wing_force={"left": out[9:12], "right": out[12:15]})
+        return _numpy_cycle_mean(sim, d, n)
 
 
 def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> CycleMean:

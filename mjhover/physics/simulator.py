@@ -25,7 +25,10 @@ kinematics.
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import mujoco
 import numpy as np
@@ -90,6 +93,8 @@ class Simulator:
         self._settled: OrderedDict[tuple[bytes, float, float | None],
                                    tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._workers: list[mujoco.MjData] = []
+        self._spare: list[mujoco.MjData] = []   # scratch data lent by scratch()
+        self._spare_lock = threading.Lock()
         self.set_kinematics(spec_kinematics(spec))
 
     # -- lifetime -----------------------------------------------------------------------
@@ -165,14 +170,15 @@ class Simulator:
             self._settled.move_to_end(key)
         else:
             steps = int(SETTLE_BANDWIDTHS * DRIVE_BANDWIDTH_STEPS)
-            scratch = mujoco.MjData(self.model)
-            scratch.userdata[:] = d.userdata
-            scratch.time = t - steps * self.timestep
-            self.place_wings(scratch.time, scratch)
-            with REGISTRY.installed():
-                mujoco.mj_forward(self.model, scratch)
-            self.step(steps, scratch)
-            self._settled[key] = (scratch.qpos[qpos_idx].copy(), scratch.qvel[wings].copy())
+            with self.scratch() as scratch:
+                scratch.userdata[:] = d.userdata
+                scratch.time = t - steps * self.timestep
+                self.place_wings(scratch.time, scratch)
+                with REGISTRY.installed():
+                    mujoco.mj_forward(self.model, scratch)
+                self.step(steps, scratch)
+                self._settled[key] = (scratch.qpos[qpos_idx].copy(),
+                                      scratch.qvel[wings].copy())
             if len(self._settled) > SETTLED_CACHE_SIZE:
                 self._settled.popitem(last=False)
         d.qpos[qpos_idx], d.qvel[wings] = self._settled[key]
@@ -216,6 +222,23 @@ class Simulator:
         with REGISTRY.installed():
             for _ in range(n):
                 mujoco.mj_step(self.model, d)
+
+    @contextmanager
+    def scratch(self) -> Iterator[mujoco.MjData]:
+        """A scratch MjData of this model for the ``with`` block, as a fresh one: kept ones
+        are lent again after ``mj_resetData`` (which leaves every field as ``MjData(model)``
+        does; a test checks), as allocating one (its arena) costs about 1 ms."""
+        with self._spare_lock:
+            d = self._spare.pop() if self._spare else None
+        if d is None:
+            d = mujoco.MjData(self.model)
+        else:
+            mujoco.mj_resetData(self.model, d)
+        try:
+            yield d
+        finally:
+            with self._spare_lock:
+                self._spare.append(d)
 
     def rollout_workers(self, n: int) -> list[mujoco.MjData]:
         """``n`` scratch MjData for threaded ``mujoco.rollout`` calls (kept between calls)."""

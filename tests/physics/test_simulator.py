@@ -337,3 +337,25 @@ def test_a_compiled_model_is_kept_and_each_caller_gets_its_own_copy(specs):
             assert value.tobytes() == getattr(other, name).tobytes(), name
     assert fresh.numeric_data.tobytes() == other.numeric_data.tobytes()
     sim.close()
+
+
+def test_scratch_data_is_lent_as_a_fresh_one(specs):
+    """Simulator.scratch lends a used MjData again only after mj_resetData, which leaves
+    every array and count as a fresh MjData(model) has them."""
+    sim = Simulator(specs["dronefly"])
+    with sim.scratch() as used:
+        sim.reset({"u": 0.1, "q": 0.01}, data=used)
+        sim.step(20, data=used)
+        mujoco.mj_inverse(sim.model, used)
+    with sim.scratch() as again:
+        assert again is used
+        fresh = mujoco.MjData(sim.model)
+        for name in dir(fresh):
+            value = getattr(fresh, name) if not name.startswith("_") else None
+            if isinstance(value, np.ndarray):
+                assert value.tobytes() == getattr(again, name).tobytes(), name
+            elif isinstance(value, int | float):
+                assert value == getattr(again, name), name
+        with sim.scratch() as other:   # lent twice at once: two data
+            assert other is not again
+    sim.close()
