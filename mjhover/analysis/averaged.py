@@ -195,18 +195,29 @@ def _air_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScal
 INERTIAL_DELTA = 1.0
 
 
+def inertial_derivatives(sim: Simulator, kinematics: WingKinematics,
+                         scales: ReferenceScales) -> dict[str, float]:
+    """The derivatives of the wings' inertia and gravity (:func:`inertial_loads`, step
+    :data:`INERTIAL_DELTA`): the part of :func:`sun_derivatives` and the
+    ``wing_inertia_and_gravity`` ingredient of :func:`derivative_budget`."""
+    return _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
+                                scales, INERTIAL_DELTA)
+
+
 def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                    delta: float = 1e-4) -> dict[str, float]:
+                    delta: float = 1e-4, inertia: dict[str, float] | None = None
+                    ) -> dict[str, float]:
     """Central-difference derivatives of the cycle-mean loads on the held body w.r.t. u+, w+
     and q+: the air loads (step ``delta``) plus the wings' inertia and gravity
-    (:func:`inertial_loads`, whose derivatives vanish: see :func:`derivative_budget`)."""
+    (:func:`inertial_derivatives`, whose derivatives vanish: see :func:`derivative_budget`;
+    ``inertia``: those of the same sim, kinematics and scales, computed already)."""
     delta = require_positive("delta", delta)
     if sim.body != "planar":
         raise ParameterError(f"sim: Sun's derivatives use the planar (longitudinal) model, got "
                              f"a {sim.body} one")
     air = _central_differences(_air_loads(sim, kinematics, scales), scales, delta)
-    inertia = _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
-                                   scales, INERTIAL_DELTA)
+    if inertia is None:
+        inertia = inertial_derivatives(sim, kinematics, scales)
     return {k: air[k] + inertia[k] for k in DERIVATIVE_NAMES}
 
 
@@ -222,7 +233,8 @@ BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity")
 
 
 def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                      delta: float = 1e-4) -> dict[str, dict[str, float]]:
+                      delta: float = 1e-4, inertia: dict[str, float] | None = None
+                      ) -> dict[str, dict[str, float]]:
     """Each of the nine derivatives of :func:`sun_derivatives`, split by the ingredient
     that makes it: translational lift and drag, rotational force, added mass (each computed
     alone, on the same kinematics and scales), and the wings' inertia and gravity.
@@ -232,7 +244,8 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
     reference model's added mass does not depend on the body's velocity at all, and the
     wings' inertia and gravity have no cycle-mean derivative (Galilean invariance for u and
     w; for q, the Coriolis pitch moment is the time derivative of a periodic quantity), see
-    docs/equations.md#35-the-derivative-budget.
+    docs/equations.md#35-the-derivative-budget. ``inertia``: :func:`inertial_derivatives`
+    of the same sim, kinematics and scales, computed already.
     """
     delta = require_positive("delta", delta)
     out = {}
@@ -243,8 +256,8 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
                                                    scales, delta)
         finally:
             part.close()
-    out["wing_inertia_and_gravity"] = _central_differences(
-        lambda v: inertial_loads(sim, kinematics, scales, v), scales, INERTIAL_DELTA)
+    out["wing_inertia_and_gravity"] = dict(
+        inertial_derivatives(sim, kinematics, scales) if inertia is None else inertia)
     return out
 
 

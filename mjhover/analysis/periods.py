@@ -59,16 +59,18 @@ def run_period(sim: Simulator, start: dict[str, float],
     names = REDUCED[sim.body] + POSITIONS[sim.body]
     rows = []
     theta_sum = 0.0
-    for k in range(n + 1):
-        if k:
-            sim.step(data=d)
-        state = sim.body_state(d)
-        if k == n and guard.warned() is not None:
-            state = dict.fromkeys(state, np.nan)
-        weight = 0.5 if k in (0, n) else 1.0
-        theta_sum += weight * state["theta"]
-        if record:
-            rows.append([state[name] for name in names])
+    m = sim.model
+    with REGISTRY.installed():   # once for the period (Simulator.step installs per call)
+        for k in range(n + 1):
+            if k:
+                mujoco.mj_step(m, d)
+            state = sim.body_state(d)
+            if k == n and guard.warned() is not None:
+                state = dict.fromkeys(state, np.nan)
+            weight = 0.5 if k in (0, n) else 1.0
+            theta_sum += weight * state["theta"]
+            if record:
+                rows.append([state[name] for name in names])
     return PeriodRun(end=state, mean_theta=theta_sum / n,
                      samples=np.array(rows) if record else None, names=names)
 

@@ -19,6 +19,7 @@ from tqdm import tqdm
 from mjhover.analysis.averaged import (
     along_orbit_matrix,
     derivative_budget,
+    inertial_derivatives,
     reference_scales,
     sun_derivatives,
     system_matrix,
@@ -192,14 +193,15 @@ def _analyse_on(sim: Simulator, spec: InsectSpec, options: Options, bar: tqdm,
         "monodromy": M[:n, :n],
     }
     scales = reference_scales(sim, fixed.kinematics)
-    derivatives = sun_derivatives(sim, fixed.kinematics, scales)
+    inertia = inertial_derivatives(sim, fixed.kinematics, scales)   # shared with the budget
+    derivatives = sun_derivatives(sim, fixed.kinematics, scales, inertia=inertia)
     A = system_matrix(derivatives, scales.m_plus, scales.Iy_plus, scales.g_plus)
     eig, vec = np.linalg.eig(A)
     order = sort_order(eig)
     averaged = {
         "eigenvalues": eig[order],
         "derivatives": derivatives,
-        **({"budget": derivative_budget(sim, fixed.kinematics, scales)}
+        **({"budget": derivative_budget(sim, fixed.kinematics, scales, inertia=inertia)}
            if options.budget else {}),
         "m_plus": scales.m_plus, "Iy_plus": scales.Iy_plus, "g_plus": scales.g_plus,
         "Iy_body_mg_mm2": scales.Iy_body, "Iy_insect_mg_mm2": scales.Iy_insect,
