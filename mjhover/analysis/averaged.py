@@ -27,7 +27,7 @@ from mjhover.analysis.trim import cycle_mean
 from mjhover.core.errors import ParameterError, require_positive
 from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
 from mjhover.insect.bodystate import LONGITUDINAL, state_scales
-from mjhover.insect.kinematics import SIDES, WingKinematics, joint_state
+from mjhover.insect.kinematics import SIDES, WingKinematics
 from mjhover.numerics.differences import central_quotient
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
@@ -93,8 +93,11 @@ def _pitch_inertia_on(sim: Simulator, d: mujoco.MjData,
 
     n = sim.steps_per_wingbeat
     total = 0.0
-    for k in range(n):
-        sim.place_wings(k * sim.period / n, data=d)
+    ix = sim.handler.indices
+    for phase in sim.phase_joint_states(n, d):   # Simulator.place_wings at t = k T / n
+        for side in SIDES:
+            d.qpos[ix.wing_qpos[side]] = phase[side][0]
+            d.qvel[ix.wing_dof[side]] = phase[side][1]
         mujoco.mj_kinematics(m, d)
         total += sum(inertia_about_centre(b) for b in wings)
     mujoco.mj_kinematics(m, d)
@@ -153,11 +156,11 @@ def _inertial_loads_on(sim: Simulator, d: mujoco.MjData, kinematics: WingKinemat
         sim.set_body_state(velocity, d)
         body_qvel.append(d.qvel[:3].copy())
     totals = np.zeros((len(velocities), 3))
-    for k in range(n):
+    for k, phase in enumerate(sim.phase_joint_states(n, d)):
         t = k * sim.period / n
         d.qacc[:] = 0.0
         for side in SIDES:   # the wings on their kinematics (Simulator.place_wings), exactly
-            q, qd, qdd = joint_state(d.userdata, side, t, sim.period)
+            q, qd, qdd = phase[side]
             d.qpos[ix.wing_qpos[side]] = q
             d.qvel[ix.wing_dof[side]] = qd
             d.qacc[ix.wing_dof[side]] = qdd

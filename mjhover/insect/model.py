@@ -25,6 +25,7 @@ light, and two cameras that follow the insect (``track``, ``portrait``).
 
 from __future__ import annotations
 
+import functools
 import threading
 from collections import OrderedDict
 from pathlib import Path
@@ -405,6 +406,13 @@ XML_PRECISION = 12
 MESH_ARRAYS = ("vertex", "face")
 
 
+@functools.lru_cache(maxsize=64)
+def _array_text(dtype: str, raw: bytes) -> str:
+    """One mesh array as dm_control writes it (kept: the meshes of nearby specs agree)."""
+    fmt = f"%.{XML_PRECISION}g"
+    return " ".join(fmt % v for v in np.frombuffer(raw, dtype=dtype))
+
+
 def mjcf_text(root) -> str:
     """``root.to_xml_string(precision=12)``, character for character, with the meshes'
     vertex and face arrays (most of the numbers) formatted here in one pass rather than by
@@ -419,7 +427,7 @@ def mjcf_text(root) -> str:
             if values is None:
                 continue
             marker = 900000000001 + len(texts)   # a number no model holds, "%.12g" exact
-            texts[f'"{fmt % marker}"'] = '"' + " ".join(fmt % v for v in values) + '"'
+            texts[f'"{fmt % marker}"'] = f'"{_array_text(values.dtype.str, values.tobytes())}"'
             setattr(mesh, attr, [marker])
     text = root.to_xml_string(precision=XML_PRECISION)
     for marker, values in texts.items():

@@ -52,6 +52,7 @@ from mjhover.physics.handler import WingWrench, attach
 from mjhover.spec import InsectSpec
 
 SETTLED_CACHE_SIZE = 1024   # settled wing motions kept per simulator (least recently used go)
+PHASE_TABLES_KEPT = 4       # phase_joint_states tables kept per simulator
 
 
 class Simulator:
@@ -93,6 +94,7 @@ class Simulator:
         self._settled: OrderedDict[tuple[bytes, float, float | None],
                                    tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._workers: list[mujoco.MjData] = []
+        self._phases: OrderedDict[tuple[bytes, int], list] = OrderedDict()
         self._spare: list[mujoco.MjData] = []   # scratch data lent by scratch()
         self._spare_lock = threading.Lock()
         self.set_kinematics(spec_kinematics(spec))
@@ -142,6 +144,31 @@ class Simulator:
             q, qd, _ = joint_state(d.userdata, side, t, self.period)
             d.qpos[self.handler.indices.wing_qpos[side]] = q
             d.qvel[self.handler.indices.wing_dof[side]] = qd
+
+    def phase_joint_states(self, n: int, data: mujoco.MjData | None = None
+                           ) -> list[dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+        """The analytic (angles, rates, accelerations) of each wing at the ``n`` phases
+        t = k T / n (k = 0 .. n-1) of the kinematics in ``data``, as :meth:`place_wings`
+        takes them (kept for the last few kinematics: the cycle means of one trim share
+        them). Read-only arrays."""
+        d = self.data if data is None else data
+        key = (d.userdata.tobytes(), n)
+        table = self._phases.get(key)
+        if table is None:
+            table = []
+            for k in range(n):
+                t = k * self.period / n
+                row = {side: joint_state(d.userdata, side, t, self.period) for side in SIDES}
+                for arrays in row.values():
+                    for a in arrays:
+                        a.flags.writeable = False
+                table.append(row)
+            self._phases[key] = table
+            while len(self._phases) > PHASE_TABLES_KEPT:
+                self._phases.popitem(last=False)
+        else:
+            self._phases.move_to_end(key)
+        return table
 
     def settle_wings(self, t: float, data: mujoco.MjData | None = None) -> None:
         """Put the wing joints on the drive's settled periodic motion at time t (ms).

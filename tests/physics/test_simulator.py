@@ -359,3 +359,22 @@ def test_scratch_data_is_lent_as_a_fresh_one(specs):
         with sim.scratch() as other:   # lent twice at once: two data
             assert other is not again
     sim.close()
+
+
+def test_the_phase_table_is_the_kinematics_at_each_phase(specs):
+    """phase_joint_states is joint_state at t = k T / n, kept read-only and per kinematics."""
+    from mjhover.insect.kinematics import SIDES, joint_state
+
+    sim = Simulator(specs["dronefly"])
+    n = 16
+    table = sim.phase_joint_states(n)
+    assert len(table) == n and sim.phase_joint_states(n) is table
+    for k, row in enumerate(table):
+        for side in SIDES:
+            expected = joint_state(sim.data.userdata, side, k * sim.period / n, sim.period)
+            for got, want in zip(row[side], expected, strict=True):
+                assert got.tobytes() == want.tobytes() and not got.flags.writeable
+    other = mujoco.MjData(sim.model)
+    sim.set_kinematics(sim.kinematics()["left"].with_changes(alpha_down=0.5), data=other)
+    assert sim.phase_joint_states(n, other) is not table
+    sim.close()
