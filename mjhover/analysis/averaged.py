@@ -319,8 +319,11 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
         state[:, 2 * j + 1, j] = base[:, j] - offset
     u, w, q, th = (state[..., i] for i in range(nvar))
     cos, sin = np.empty_like(th), np.empty_like(th)
+    turned = 2 * LONGITUDINAL.index("theta")   # the probes th+ and th-; the others: the orbit's
     for k in range(n):   # scalar np.cos and np.sin, as bodystate.set_body_state takes them
-        for p in range(2 * nvar):
+        orbit_theta = float(base[k, LONGITUDINAL.index("theta")])
+        cos[k], sin[k] = np.cos(orbit_theta), np.sin(orbit_theta)
+        for p in (turned, turned + 1):
             cos[k, p], sin[k, p] = np.cos(float(th[k, p])), np.sin(float(th[k, p]))
     vx, vz = u * cos + w * sin, u * sin - w * cos   # the planar joints' velocities
     xz = rows[:, [names.index("x"), names.index("z")]]
