@@ -20,7 +20,7 @@ import pytest
 from mjhover.analysis.flight import simulate
 from mjhover.core.errors import MjhoverError
 from mjhover.insect.model import model_xml
-from mjhover.physics.callbacks import REGISTRY, compile_xml
+from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
 
 ACTIONS = np.linspace(-0.4, 0.4, 7)
@@ -97,7 +97,7 @@ def test_compiling_leaves_a_stepping_threads_callbacks_in_place(specs):
         watcher = threading.Thread(target=watch)
         watcher.start()
         for _ in range(5):
-            compile_xml(xml)
+            REGISTRY.compile(xml)   # a compile each time (compile_xml would copy a kept one)
         stop.set()
         watcher.join()
         sim.step(10)
@@ -121,7 +121,7 @@ def test_a_compile_under_python_callbacks_waits_for_other_steppers(specs):
     t = threading.Thread(target=stepper)
     t.start()
     inside.wait(timeout=30)
-    compiler = threading.Thread(target=lambda: (compile_xml(xml), done.append("compile")))
+    compiler = threading.Thread(target=lambda: (REGISTRY.compile(xml), done.append("compile")))
     compiler.start()
     time.sleep(0.3)
     assert done == []                    # the compile is waiting for the stepper
@@ -146,7 +146,7 @@ def test_a_compile_inside_a_block_that_would_deadlock_is_refused(specs):
     inside.wait(timeout=30)
     try:
         with REGISTRY.installed(), pytest.raises(MjhoverError, match="compile before"):
-            compile_xml(xml)
+            REGISTRY.compile(xml)
     finally:
         leave.set()
         t.join()
