@@ -27,7 +27,7 @@ from mjhover.analysis.trim import cycle_mean
 from mjhover.core.errors import ParameterError, require_positive
 from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
 from mjhover.insect.bodystate import LONGITUDINAL, state_scales
-from mjhover.insect.kinematics import SIDES, WingKinematics, joint_state
+from mjhover.insect.kinematics import SIDES, WingKinematics
 from mjhover.numerics.differences import central_quotient
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
@@ -71,23 +71,35 @@ class ReferenceScales:
 
 def pitch_inertia(sim: Simulator, kinematics: WingKinematics) -> tuple[float, float]:
     """(body alone, body + stroke-averaged wings) pitch inertia about the body CoM."""
-    m, d = sim.model, mujoco.MjData(sim.model)
+    with sim.scratch() as d:
+        return _pitch_inertia_on(sim, d, kinematics)
+
+
+def _pitch_inertia_on(sim: Simulator, d: mujoco.MjData,
+                      kinematics: WingKinematics) -> tuple[float, float]:
+    m = sim.model
     sim.set_kinematics(kinematics, data=d)
     body = sim.handler.indices.body_id
+    wings = [sim.handler.indices.wing_id[s] for s in SIDES]
     y_axis = np.array([0.0, 1.0, 0.0])
+    principal = {b: np.diag(m.body_inertia[b]) for b in (body, *wings)}
+    ximat, xipos, xpos = d.ximat, d.xipos, d.xpos
 
     def inertia_about_centre(b: int) -> float:
-        rot = d.ximat[b].reshape(3, 3)
-        own = y_axis @ rot @ np.diag(m.body_inertia[b]) @ rot.T @ y_axis
-        arm = d.xipos[b] - d.xpos[body]
+        rot = ximat[b].reshape(3, 3)
+        own = y_axis @ rot @ principal[b] @ rot.T @ y_axis
+        arm = xipos[b] - xpos[body]
         return own + m.body_mass[b] * (arm[0] ** 2 + arm[2] ** 2)
 
     n = sim.steps_per_wingbeat
     total = 0.0
-    for k in range(n):
-        sim.place_wings(k * sim.period / n, data=d)
+    ix = sim.handler.indices
+    for phase in sim.phase_joint_states(n, d):   # Simulator.place_wings at t = k T / n
+        for side in SIDES:
+            d.qpos[ix.wing_qpos[side]] = phase[side][0]
+            d.qvel[ix.wing_dof[side]] = phase[side][1]
         mujoco.mj_kinematics(m, d)
-        total += sum(inertia_about_centre(sim.handler.indices.wing_id[s]) for s in SIDES)
+        total += sum(inertia_about_centre(b) for b in wings)
     mujoco.mj_kinematics(m, d)
     body_only = inertia_about_centre(body)
     return body_only, body_only + total / n
@@ -128,7 +140,14 @@ def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: Reference
     ``mj_inverse`` without the air loads gives the generalized force that holds the body,
     whose opposite is the load of the wings' inertia and of the weights.
     """
-    m, d = sim.model, mujoco.MjData(sim.model)
+    with sim.scratch() as d:
+        return _inertial_loads_on(sim, d, kinematics, scales, velocities)
+
+
+def _inertial_loads_on(sim: Simulator, d: mujoco.MjData, kinematics: WingKinematics,
+                       scales: ReferenceScales, velocities: list[dict[str, float]]
+                       ) -> list[np.ndarray]:
+    m = sim.model
     sim.set_kinematics(kinematics, data=d)
     ix = sim.handler.indices
     n = sim.steps_per_wingbeat
@@ -137,12 +156,14 @@ def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: Reference
         sim.set_body_state(velocity, d)
         body_qvel.append(d.qvel[:3].copy())
     totals = np.zeros((len(velocities), 3))
-    for k in range(n):
+    for k, phase in enumerate(sim.phase_joint_states(n, d)):
         t = k * sim.period / n
-        sim.place_wings(t, data=d)
         d.qacc[:] = 0.0
-        for side in SIDES:
-            d.qacc[ix.wing_dof[side]] = joint_state(d.userdata, side, t, sim.period)[2]
+        for side in SIDES:   # the wings on their kinematics (Simulator.place_wings), exactly
+            q, qd, qdd = phase[side]
+            d.qpos[ix.wing_qpos[side]] = q
+            d.qvel[ix.wing_dof[side]] = qd
+            d.qacc[ix.wing_dof[side]] = qdd
         d.time = t
         for i, qvel in enumerate(body_qvel):
             d.qvel[:3] = qvel           # the body's joints only: the wings stay put
@@ -177,18 +198,29 @@ def _air_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScal
 INERTIAL_DELTA = 1.0
 
 
+def inertial_derivatives(sim: Simulator, kinematics: WingKinematics,
+                         scales: ReferenceScales) -> dict[str, float]:
+    """The derivatives of the wings' inertia and gravity (:func:`inertial_loads`, step
+    :data:`INERTIAL_DELTA`): the part of :func:`sun_derivatives` and the
+    ``wing_inertia_and_gravity`` ingredient of :func:`derivative_budget`."""
+    return _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
+                                scales, INERTIAL_DELTA)
+
+
 def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                    delta: float = 1e-4) -> dict[str, float]:
+                    delta: float = 1e-4, inertia: dict[str, float] | None = None
+                    ) -> dict[str, float]:
     """Central-difference derivatives of the cycle-mean loads on the held body w.r.t. u+, w+
     and q+: the air loads (step ``delta``) plus the wings' inertia and gravity
-    (:func:`inertial_loads`, whose derivatives vanish: see :func:`derivative_budget`)."""
+    (:func:`inertial_derivatives`, whose derivatives vanish: see :func:`derivative_budget`;
+    ``inertia``: those of the same sim, kinematics and scales, computed already)."""
     delta = require_positive("delta", delta)
     if sim.body != "planar":
         raise ParameterError(f"sim: Sun's derivatives use the planar (longitudinal) model, got "
                              f"a {sim.body} one")
     air = _central_differences(_air_loads(sim, kinematics, scales), scales, delta)
-    inertia = _central_differences(lambda v: inertial_loads(sim, kinematics, scales, v),
-                                   scales, INERTIAL_DELTA)
+    if inertia is None:
+        inertia = inertial_derivatives(sim, kinematics, scales)
     return {k: air[k] + inertia[k] for k in DERIVATIVE_NAMES}
 
 
@@ -204,7 +236,8 @@ BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity")
 
 
 def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                      delta: float = 1e-4) -> dict[str, dict[str, float]]:
+                      delta: float = 1e-4, inertia: dict[str, float] | None = None
+                      ) -> dict[str, dict[str, float]]:
     """Each of the nine derivatives of :func:`sun_derivatives`, split by the ingredient
     that makes it: translational lift and drag, rotational force, added mass (each computed
     alone, on the same kinematics and scales), and the wings' inertia and gravity.
@@ -214,7 +247,8 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
     reference model's added mass does not depend on the body's velocity at all, and the
     wings' inertia and gravity have no cycle-mean derivative (Galilean invariance for u and
     w; for q, the Coriolis pitch moment is the time derivative of a periodic quantity), see
-    docs/equations.md#35-the-derivative-budget.
+    docs/equations.md#35-the-derivative-budget. ``inertia``: :func:`inertial_derivatives`
+    of the same sim, kinematics and scales, computed already.
     """
     delta = require_positive("delta", delta)
     out = {}
@@ -225,16 +259,17 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
                                                    scales, delta)
         finally:
             part.close()
-    out["wing_inertia_and_gravity"] = _central_differences(
-        lambda v: inertial_loads(sim, kinematics, scales, v), scales, INERTIAL_DELTA)
+    out["wing_inertia_and_gravity"] = dict(
+        inertial_derivatives(sim, kinematics, scales) if inertia is None else inertia)
     return out
 
 
-def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
+def vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
                   scales: np.ndarray) -> np.ndarray:
     """Non-dimensional d(u+, w+, q+, theta)/dt+ of the planar body at ``state``, with the
     wings and the time as ``d`` has them (the callbacks installed by the caller); ``scales``:
-    ``state_scales`` of the longitudinal state."""
+    ``state_scales`` of the longitudinal state. The definition :func:`along_orbit_matrix`
+    evaluates, batched (a test checks they agree bitwise)."""
     sim.set_body_state(state, d)
     mujoco.mj_forward(sim.model, d)
     th, q = d.qpos[2], d.qvel[2]
@@ -248,31 +283,70 @@ def _vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
 
 def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     """Cycle average of the Floquet system matrix A(t) along the orbit (per wingbeat;
-    central differences of step ``eps`` in the non-dimensional state)."""
+    central differences of step ``eps`` in the non-dimensional state).
+
+    At each of the N phases the wings are placed once and the body is set to the orbit's
+    state with one of u, w, q, theta moved by +-eps (one ``mj_forward`` each); the
+    arithmetic is :func:`vector_field`'s and
+    :func:`~mjhover.numerics.differences.central_quotient`'s, written out for the planar
+    body's three joints (x, z, pitch: ``bodystate.set_body_state``), with the quotients
+    summed phase by phase in order.
+    """
     eps = require_positive("eps", eps)
     sim = orbit.sim
     if sim.body != "planar":
         raise ParameterError(f"orbit: the averaged A(t) is computed on the planar model, got "
                              f"a {sim.body} one")
-    d = mujoco.MjData(sim.model)
+    with sim.scratch() as d:
+        return _along_orbit_on(orbit, d, eps)
+
+
+def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndarray:
+    sim = orbit.sim
+    m = sim.model
     sim.set_kinematics(orbit.kinematics, data=d)
     names = orbit.period_run.names
-    scales = state_scales(sim.spec, LONGITUDINAL)
     n = sim.steps_per_wingbeat
-    total = np.zeros((4, 4))
+    rows = orbit.period_run.samples[:n]
+    scales = state_scales(sim.spec, LONGITUDINAL)
+    nvar = len(LONGITUDINAL)
+    # the probes of phase k, in the order they are flown: u+, u-, w+, w-, q+, q-, th+, th-
+    base = rows[:, [names.index(v) for v in LONGITUDINAL]]
+    state = np.repeat(base[:, None, :], 2 * nvar, axis=1)   # (phase, probe, u w q theta)
+    for j in range(nvar):
+        offset = eps * scales[j]
+        state[:, 2 * j, j] = base[:, j] + offset
+        state[:, 2 * j + 1, j] = base[:, j] - offset
+    u, w, q, th = (state[..., i] for i in range(nvar))
+    cos, sin = np.empty_like(th), np.empty_like(th)
+    turned = 2 * LONGITUDINAL.index("theta")   # the probes th+ and th-; the others: the orbit's
+    for k in range(n):   # scalar np.cos and np.sin, as bodystate.set_body_state takes them
+        orbit_theta = float(base[k, LONGITUDINAL.index("theta")])
+        cos[k], sin[k] = np.cos(orbit_theta), np.sin(orbit_theta)
+        for p in (turned, turned + 1):
+            cos[k, p], sin[k, p] = np.cos(float(th[k, p])), np.sin(float(th[k, p]))
+    vx, vz = u * cos + w * sin, u * sin - w * cos   # the planar joints' velocities
+    xz = rows[:, [names.index("x"), names.index("z")]]
+    qpos = np.concatenate([np.repeat(xz[:, None, :], 2 * nvar, axis=1), th[..., None]], axis=2)
+    qvel = np.stack([vx, vz, q], axis=2)
+    qacc = np.empty_like(qvel)
     with REGISTRY.installed():
         for k in range(n):
-            base = dict(zip(names, orbit.period_run.samples[k], strict=True))
             t = k * sim.period / n
             sim.place_wings(t, data=d)   # once per phase: the body's state moves the body only
             d.time = t
-            plus, minus = [], []
-            for j, var in enumerate(LONGITUDINAL):
-                hi, lo = dict(base), dict(base)
-                hi[var] += eps * scales[j]
-                lo[var] -= eps * scales[j]
-                plus.append(_vector_field(sim, d, hi, scales))
-                minus.append(_vector_field(sim, d, lo, scales))
-            total += central_quotient(plus, minus, eps)
+            for p in range(2 * nvar):
+                d.qpos[:3] = qpos[k, p]
+                d.qvel[:3] = qvel[k, p]
+                mujoco.mj_forward(m, d)
+                qacc[k, p] = d.qacc[:3]
+    ax, az, aq = qacc[..., 0], qacc[..., 1], qacc[..., 2]
+    ub, wb = vx * cos + vz * sin, vx * sin - vz * cos   # bodystate.body_state's u and w
+    rates = np.stack([ax * cos + az * sin - q * wb, ax * sin - az * cos + q * ub, aq, q],
+                     axis=2)
+    vectors = rates * sim.period / scales   # (phase, probe, d(u+ w+ q+ theta)/dt+)
+    two_h = 2 * np.broadcast_to(np.asarray(eps, dtype=float), (nvar,))[:, None]
+    total = np.zeros((4, 4))
+    for k in range(n):   # central_quotient, summed phase by phase in order
+        total += ((vectors[k, 0::2] - vectors[k, 1::2]) / two_h).T
     return total / n
-

@@ -25,7 +25,10 @@ kinematics.
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import mujoco
 import numpy as np
@@ -49,6 +52,7 @@ from mjhover.physics.handler import WingWrench, attach
 from mjhover.spec import InsectSpec
 
 SETTLED_CACHE_SIZE = 1024   # settled wing motions kept per simulator (least recently used go)
+PHASE_TABLES_KEPT = 4       # phase_joint_states tables kept per simulator
 
 
 class Simulator:
@@ -90,6 +94,9 @@ class Simulator:
         self._settled: OrderedDict[tuple[bytes, float, float | None],
                                    tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._workers: list[mujoco.MjData] = []
+        self._phases: OrderedDict[tuple[bytes, int], list] = OrderedDict()
+        self._spare: list[mujoco.MjData] = []   # scratch data lent by scratch()
+        self._spare_lock = threading.Lock()
         self.set_kinematics(spec_kinematics(spec))
 
     # -- lifetime -----------------------------------------------------------------------
@@ -138,6 +145,31 @@ class Simulator:
             d.qpos[self.handler.indices.wing_qpos[side]] = q
             d.qvel[self.handler.indices.wing_dof[side]] = qd
 
+    def phase_joint_states(self, n: int, data: mujoco.MjData | None = None
+                           ) -> list[dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+        """The analytic (angles, rates, accelerations) of each wing at the ``n`` phases
+        t = k T / n (k = 0 .. n-1) of the kinematics in ``data``, as :meth:`place_wings`
+        takes them (kept for the last few kinematics: the cycle means of one trim share
+        them). Read-only arrays."""
+        d = self.data if data is None else data
+        key = (d.userdata.tobytes(), n)
+        table = self._phases.get(key)
+        if table is None:
+            table = []
+            for k in range(n):
+                t = k * self.period / n
+                row = {side: joint_state(d.userdata, side, t, self.period) for side in SIDES}
+                for arrays in row.values():
+                    for a in arrays:
+                        a.flags.writeable = False
+                table.append(row)
+            self._phases[key] = table
+            while len(self._phases) > PHASE_TABLES_KEPT:
+                self._phases.popitem(last=False)
+        else:
+            self._phases.move_to_end(key)
+        return table
+
     def settle_wings(self, t: float, data: mujoco.MjData | None = None) -> None:
         """Put the wing joints on the drive's settled periodic motion at time t (ms).
 
@@ -165,14 +197,15 @@ class Simulator:
             self._settled.move_to_end(key)
         else:
             steps = int(SETTLE_BANDWIDTHS * DRIVE_BANDWIDTH_STEPS)
-            scratch = mujoco.MjData(self.model)
-            scratch.userdata[:] = d.userdata
-            scratch.time = t - steps * self.timestep
-            self.place_wings(scratch.time, scratch)
-            with REGISTRY.installed():
-                mujoco.mj_forward(self.model, scratch)
-            self.step(steps, scratch)
-            self._settled[key] = (scratch.qpos[qpos_idx].copy(), scratch.qvel[wings].copy())
+            with self.scratch() as scratch:
+                scratch.userdata[:] = d.userdata
+                scratch.time = t - steps * self.timestep
+                self.place_wings(scratch.time, scratch)
+                with REGISTRY.installed():
+                    mujoco.mj_forward(self.model, scratch)
+                self.step(steps, scratch)
+                self._settled[key] = (scratch.qpos[qpos_idx].copy(),
+                                      scratch.qvel[wings].copy())
             if len(self._settled) > SETTLED_CACHE_SIZE:
                 self._settled.popitem(last=False)
         d.qpos[qpos_idx], d.qvel[wings] = self._settled[key]
@@ -216,6 +249,23 @@ class Simulator:
         with REGISTRY.installed():
             for _ in range(n):
                 mujoco.mj_step(self.model, d)
+
+    @contextmanager
+    def scratch(self) -> Iterator[mujoco.MjData]:
+        """A scratch MjData of this model for the ``with`` block, as a fresh one: kept ones
+        are lent again after ``mj_resetData`` (which leaves every field as ``MjData(model)``
+        does; a test checks), as allocating one (its arena) costs about 1 ms."""
+        with self._spare_lock:
+            d = self._spare.pop() if self._spare else None
+        if d is None:
+            d = mujoco.MjData(self.model)
+        else:
+            mujoco.mj_resetData(self.model, d)
+        try:
+            yield d
+        finally:
+            with self._spare_lock:
+                self._spare.append(d)
 
     def rollout_workers(self, n: int) -> list[mujoco.MjData]:
         """``n`` scratch MjData for threaded ``mujoco.rollout`` calls (kept between calls)."""

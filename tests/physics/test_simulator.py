@@ -8,6 +8,7 @@ import pytest
 
 from mjhover.analysis.flight import simulate
 from mjhover.core.errors import DivergenceError, ParameterError
+from mjhover.insect.model import attachment_stamp, model_xml
 from mjhover.physics.callbacks import REGISTRY, compile_xml
 from mjhover.physics.simulator import Simulator
 
@@ -319,3 +320,61 @@ def test_simulate_refuses_what_is_not_a_finite_number(specs, trims, keyword, val
         return
     with pytest.raises(ParameterError, match=needle):
         simulate(sim, **kwargs)
+
+
+def test_a_compiled_model_is_kept_and_each_caller_gets_its_own_copy(specs):
+    """compile_xml hands out copies of one compile: every array equal to a fresh compile's,
+    and attaching one (a simulator) stamps that copy only."""
+    xml = model_xml(specs["dronefly"], "planar")
+    fresh = REGISTRY.compile(xml)
+    sim = Simulator(specs["dronefly"], "planar")
+    other = compile_xml(xml)
+    assert other is not sim.model
+    assert attachment_stamp(sim.model) != 0 and attachment_stamp(other) == 0
+    for name in dir(fresh):
+        value = getattr(fresh, name)
+        if isinstance(value, np.ndarray) and name != "numeric_data":
+            assert value.tobytes() == getattr(other, name).tobytes(), name
+    assert fresh.numeric_data.tobytes() == other.numeric_data.tobytes()
+    sim.close()
+
+
+def test_scratch_data_is_lent_as_a_fresh_one(specs):
+    """Simulator.scratch lends a used MjData again only after mj_resetData, which leaves
+    every array and count as a fresh MjData(model) has them."""
+    sim = Simulator(specs["dronefly"])
+    with sim.scratch() as used:
+        sim.reset({"u": 0.1, "q": 0.01}, data=used)
+        sim.step(20, data=used)
+        mujoco.mj_inverse(sim.model, used)
+    with sim.scratch() as again:
+        assert again is used
+        fresh = mujoco.MjData(sim.model)
+        for name in dir(fresh):
+            value = getattr(fresh, name) if not name.startswith("_") else None
+            if isinstance(value, np.ndarray):
+                assert value.tobytes() == getattr(again, name).tobytes(), name
+            elif isinstance(value, int | float):
+                assert value == getattr(again, name), name
+        with sim.scratch() as other:   # lent twice at once: two data
+            assert other is not again
+    sim.close()
+
+
+def test_the_phase_table_is_the_kinematics_at_each_phase(specs):
+    """phase_joint_states is joint_state at t = k T / n, kept read-only and per kinematics."""
+    from mjhover.insect.kinematics import SIDES, joint_state
+
+    sim = Simulator(specs["dronefly"])
+    n = 16
+    table = sim.phase_joint_states(n)
+    assert len(table) == n and sim.phase_joint_states(n) is table
+    for k, row in enumerate(table):
+        for side in SIDES:
+            expected = joint_state(sim.data.userdata, side, k * sim.period / n, sim.period)
+            for got, want in zip(row[side], expected, strict=True):
+                assert got.tobytes() == want.tobytes() and not got.flags.writeable
+    other = mujoco.MjData(sim.model)
+    sim.set_kinematics(sim.kinematics()["left"].with_changes(alpha_down=0.5), data=other)
+    assert sim.phase_joint_states(n, other) is not table
+    sim.close()
