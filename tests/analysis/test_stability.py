@@ -299,7 +299,7 @@ def test_sign_unresolved_at_the_halved_grids_own_boundary(specs):
     assert json.loads(json.dumps(data, allow_nan=False)) == data
 
 
-def test_the_cycle_average_of_a_is_the_one_probevector_field_bitwise(specs, trims):
+def test_the_cycle_average_of_a_is_the_one_probe_vector_field_bitwise(specs, trims):
     """along_orbit_matrix, written for the planar joints, is the plain definition: per phase
     the wings placed, each state moved by +-eps, vector_field, central_quotient, summed in
     order; equal to the last bit."""
