@@ -110,9 +110,8 @@ def halving_changes(coarse: np.ndarray, fine: np.ndarray,
     switch (the hawkmoth's rotational force at 200 to 400 steps, docs/checks.md 2.7) the
     error need not fall at every halving (there Re rho_1,2 moved away from its converged
     value from 200 to 400 steps), a halving can understate it, and only a much finer grid
-    shows it. A relative change cannot say this: near a
-    stability boundary Re rho is near 0, and the largest relative change is set by the large
-    exponents.
+    shows it. A relative change cannot say this: near a stability boundary Re rho is near 0,
+    and the largest relative change is set by the large exponents.
     """
     a = display_order(np.asarray(coarse, dtype=complex))
     fine = np.asarray(fine, dtype=complex)
