@@ -74,6 +74,7 @@ class RefinedSimulator(Simulator):
                  hold_drive: bool = False):
         super().__init__(spec, "planar")
         self.refined, self.factor = refined, factor
+        self.refined_flown = 0   # refined steps flown: none means the grid was bypassed
         self.fine: Simulator | None = None
         if hold_drive and factor > 1:   # the same insect at 1/K the timestep, drive K times slower
             with mock.patch.object(native, "DRIVE_BANDWIDTH_STEPS",
@@ -86,6 +87,7 @@ class RefinedSimulator(Simulator):
         d = self.data if data is None else data
         for _ in range(n):
             k = round(d.time / self.timestep) % self.steps_per_wingbeat
+            self.refined_flown += bool(self.refined[k])
             if self.refined[k] and self.fine is not None:
                 with REGISTRY.installed():
                     mujoco.mj_step(self.fine.model, d, nstep=self.factor)
@@ -152,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
             sim = RefinedSimulator(coarse, marked, factor, args.hold_drive)
             rows.append((f"{args.steps}, x{factor} within {width:g}", args.steps
                          + int(marked.sum()) * (factor - 1), longitudinal_exponents(sim)))
+            if marked.any() and not sim.refined_flown:
+                raise RuntimeError("no refined step was flown: the period runs no longer "
+                                   "step through Simulator.step")
             sim.close()
             if sim.fine is not None:
                 sim.fine.close()

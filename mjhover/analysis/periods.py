@@ -59,11 +59,10 @@ def run_period(sim: Simulator, start: dict[str, float],
     names = REDUCED[sim.body] + POSITIONS[sim.body]
     rows = []
     theta_sum = 0.0
-    m = sim.model
-    with REGISTRY.installed():   # once for the period (Simulator.step installs per call)
+    with REGISTRY.installed():   # once for the period: each step's own install only nests
         for k in range(n + 1):
             if k:
-                mujoco.mj_step(m, d)
+                sim.step(data=d)   # Simulator.step: the one way a period run steps
             state = sim.body_state(d)
             if k == n and guard.warned() is not None:
                 state = dict.fromkeys(state, np.nan)
