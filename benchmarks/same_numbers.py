@@ -8,8 +8,9 @@ built-in insect, and trajectories through public entry points only: the four Gym
 (seeds 0 to 2, 15 sampled actions: observations, rewards, final qpos), the same ids as
 native vector envs (``gymnasium.make_vec``, 3 sub-envs, seed 0) and two dm_control
 environments (seeds 0 to 2: observations, rewards, the physics state at every step).
-``compare`` prints, per JSON file, the count of numbers and the largest relative difference,
-and which trajectory arrays are not bitwise equal.
+``compare`` prints, per JSON file, the count of numbers and the largest relative difference
+(and the keys that only the second capture has, which a change may add), and which
+trajectory arrays are not bitwise equal.
 """
 
 from __future__ import annotations
@@ -98,17 +99,22 @@ def capture(out: Path) -> None:
     print(f"captured {len(arrays)} arrays and {2 * len(INSECTS)} JSON files in {out}")
 
 
-def _numbers(a: object, b: object, path: str, out: list[tuple[float, str]]) -> None:
+def _numbers(a: object, b: object, path: str, out: list[tuple[float, str]],
+             added: list[str]) -> None:
+    """The relative difference of every number of ``a`` against ``b`` into ``out``; the keys
+    only ``b`` has (what the newer capture adds) into ``added``, unread."""
     if isinstance(a, dict):
-        if not isinstance(b, dict) or set(a) != set(b):
-            raise SystemExit(f"{path}: keys differ")
+        if not isinstance(b, dict) or set(a) - set(b):
+            raise SystemExit(f"{path}: keys differ (missing from the second: "
+                             f"{sorted(set(a) - set(b)) if isinstance(b, dict) else b!r})")
+        added.extend(f"{path}.{key}" for key in b if key not in a)
         for key in a:
-            _numbers(a[key], b[key], f"{path}.{key}", out)
+            _numbers(a[key], b[key], f"{path}.{key}", out, added)
     elif isinstance(a, list):
         if not isinstance(b, list) or len(a) != len(b):
             raise SystemExit(f"{path}: lengths differ")
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            _numbers(x, y, f"{path}[{i}]", out)
+            _numbers(x, y, f"{path}[{i}]", out, added)
     elif isinstance(a, int | float) and not isinstance(a, bool):
         scale = max(abs(a), abs(b), 1e-300)
         out.append((0.0 if a == b else abs(a - b) / scale, path))
@@ -121,12 +127,14 @@ def compare(a: Path, b: Path) -> None:
         for command in ("stability", "trim"):
             name = f"{command}_{insect}.json"
             found: list[tuple[float, str]] = []
+            added: list[str] = []
             _numbers(json.loads((a / name).read_text()), json.loads((b / name).read_text()),
-                     name, found)
+                     name, found, added)
             same_bytes = (a / name).read_bytes() == (b / name).read_bytes()
             worst = max(found)
             print(f"{name}: {len(found)} numbers, max relative difference {worst[0]:.3g} "
-                  f"({worst[1]}); byte-identical: {same_bytes}")
+                  f"({worst[1]}); byte-identical: {same_bytes}"
+                  + (f"; keys added: {', '.join(added)}" if added else ""))
     ta, tb = np.load(a / "trajectories.npz"), np.load(b / "trajectories.npz")
     differ = [k for k in ta.files if k not in tb.files or ta[k].shape != tb[k].shape
               or not np.array_equal(ta[k], tb[k])]
