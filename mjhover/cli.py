@@ -803,11 +803,13 @@ def _terminate(signum: int, frame: object) -> None:
 @contextmanager
 def _termination_unwinds() -> Iterator[None]:
     """SIGTERM and SIGHUP raise :class:`Terminated` for the block (main thread only); the
-    previous handlers come back afterwards."""
+    previous handlers come back afterwards. A signal the process was started ignoring stays
+    ignored: ``nohup mjhover ...`` keeps running when its terminal closes."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = {sig: signal.signal(sig, _terminate) for sig in TERMINATING_SIGNALS}
+    previous = {sig: signal.signal(sig, _terminate) for sig in TERMINATING_SIGNALS
+                if signal.getsignal(sig) is not signal.SIG_IGN}
     try:
         yield
     finally:

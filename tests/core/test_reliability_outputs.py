@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import mjhover.cli as cli
@@ -195,22 +196,34 @@ def test_a_bogus_mujoco_gl_is_one_line_and_exit_2(value):
 
 
 SLOW_WRITE = """
-import sys, time, numpy as np
+import signal, sys, time, numpy as np
 import mjhover.cli as cli
+# the signals as a foreground job of a terminal has them, however pytest was started (a
+# background job inherits SIGINT ignored, nohup SIGHUP, and mjhover keeps such choices)
+signal.signal(signal.SIGINT, signal.default_int_handler)
+signal.signal(signal.SIGHUP, signal.SIG_DFL)
+signal.signal(signal.SIGTERM, signal.SIG_DFL)
+for name in sys.argv[3:]:
+    signal.signal(getattr(signal, name), signal.SIG_IGN)
+real_savez = np.savez
 def slow_savez(fh, **arrays):
     fh.write(b"partial")
     fh.flush()
     print("writing", flush=True)
-    time.sleep(60)
+    time.sleep(float(sys.argv[2]))
+    fh.seek(0)
+    fh.truncate()
+    real_savez(fh, **arrays)
 np.savez = slow_savez
 sys.exit(cli.main(["simulate", "dronefly", "--cycles", "1", "--out", sys.argv[1]]))
 """
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
-def test_a_signal_mid_write_leaves_no_temporary_file(sig, tmp_path):
-    out = tmp_path / "flight.npz"
-    proc = subprocess.Popen([sys.executable, "-c", SLOW_WRITE, str(out)],
+def start_slow_write(out, seconds: float, ignored: tuple[str, ...] = ()):
+    """A ``mjhover simulate`` whose output write stalls ``seconds`` after its first bytes;
+    returns the process once it is mid-write, with the ``ignored`` signals ignored."""
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_WRITE, str(out), str(seconds),
+                             *ignored],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 240
     line = ""
@@ -219,9 +232,28 @@ def test_a_signal_mid_write_leaves_no_temporary_file(sig, tmp_path):
         if not line and proc.poll() is not None:
             break
     assert "writing" in line, proc.stderr.read()
+    return proc
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_a_signal_mid_write_leaves_no_temporary_file(sig, tmp_path):
+    out = tmp_path / "flight.npz"
+    proc = start_slow_write(out, 60)
     assert any(p.name.startswith(".flight.npz.") for p in tmp_path.iterdir())  # mid-write
     proc.send_signal(sig)
     code = proc.wait(timeout=60)
     assert code == (130 if sig == signal.SIGINT else 128 + sig)
     assert list(tmp_path.iterdir()) == []       # neither the output nor a temporary file
     assert proc.stderr.read().strip().splitlines()[-1].startswith("mjhover: ")
+
+
+def test_nohup_keeps_a_run_alive_when_its_terminal_hangs_up(tmp_path):
+    """A SIGHUP the process was started ignoring (``nohup mjhover ...``) stays ignored: the
+    run finishes and writes its output (mjhover's own handler, which unwinds on SIGHUP,
+    once overrode nohup's choice and killed such a run at logout)."""
+    out = tmp_path / "flight.npz"
+    proc = start_slow_write(out, 3, ignored=("SIGHUP",))
+    proc.send_signal(signal.SIGHUP)
+    assert proc.wait(timeout=120) == 0, proc.stderr.read()
+    assert [p.name for p in tmp_path.iterdir()] == ["flight.npz"]
+    assert set(np.load(out).files)   # the whole output, written after the hang-up
