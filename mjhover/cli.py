@@ -16,7 +16,6 @@ no partial file and no temporary one.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import os
 import re
@@ -55,9 +54,9 @@ from mjhover.spec import (
     BUILTIN_INSECTS,
     CORRECTION_SETS,
     InsectSpec,
-    SimulationSpec,
     builtin_spec,
     correction_path,
+    field_metadata,
     load_spec,
 )
 
@@ -149,8 +148,7 @@ SECONDS = bounded(float, 0, MAX_SECONDS, low_open=True)
 POSITIVE = bounded(float, 0, None, low_open=True)   # any positive finite number
 BRANCH_POINTS = bounded(int, 1, MAX_BRANCH_POINTS)
 #: ``simulation.steps_per_wingbeat``, in the spec field's own range
-_STEPS_FIELD = next(f for f in dataclasses.fields(SimulationSpec)
-                    if f.name == "steps_per_wingbeat").metadata
+_STEPS_FIELD = field_metadata("simulation.steps_per_wingbeat")
 STEPS_PER_WINGBEAT = bounded(int, _STEPS_FIELD["lo"], _STEPS_FIELD["hi"])
 
 

@@ -18,7 +18,7 @@ W times the mean chord.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -35,7 +35,7 @@ from mjhover.core.errors import (
 from mjhover.insect.kinematics import SIDES, WingKinematics, spec_kinematics
 from mjhover.physics import native
 from mjhover.physics.simulator import Simulator
-from mjhover.spec import InsectSpec, SimulationSpec
+from mjhover.spec import InsectSpec, field_metadata
 from mjhover.spec.fields import range_text
 
 TRIM_TOLERANCE = 1e-10
@@ -179,7 +179,7 @@ def body_fixed_trim(spec_or_sim: InsectSpec | Simulator, initial: WingKinematics
     tolerance = require_positive("tolerance", tolerance)
     spec = spec_or_sim.spec if isinstance(spec_or_sim, Simulator) else spec_or_sim
     if not spec.simulation.gravity_m_s2 > 0:
-        meta = {f.name: f for f in fields(SimulationSpec)}["gravity_m_s2"].metadata
+        meta = field_metadata("simulation.gravity_m_s2")
         raise SpecError(f"simulation.gravity_m_s2: {spec.simulation.gravity_m_s2:g} m/s^2 "
                         "leaves no weight to balance; a hover trim needs gravity: allowed "
                         f"{range_text({**meta, 'lo_open': True})} m/s^2")

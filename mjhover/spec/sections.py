@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -316,8 +317,7 @@ def spec_from_dict(
     if len(missing) == 1 and missing[0].startswith("["):
         raise SpecError(f"{missing[0]}: missing section in {origin}")
     if len(missing) == 1:
-        section, name = missing[0].split(".")
-        doc = {f.name: f for f in fields(SECTIONS[section])}[name].metadata["doc"]
+        doc = field_metadata(missing[0])["doc"]
         raise SpecError(f"{missing[0]}: missing key ({doc}) in {origin}")
     if missing:
         raise SpecError(f"{len(missing)} missing sections and keys in {origin}: "
@@ -404,6 +404,13 @@ def _check_consistency(spec: InsectSpec) -> None:
         if not (math.isfinite(value) and value > 0):
             raise SpecError(f"kinematics.frequency_hz: the derived {name} is {value!r}; "
                             "the spec's ranges must give a positive finite value")
+
+
+def field_metadata(key: str) -> Mapping[str, Any]:
+    """The metadata of the spec field ``key`` (``section.field``: its range ``lo``/``hi``,
+    ``kind``, ``unit``, ``doc``, ...; :func:`~mjhover.spec.fields.spec_field`)."""
+    section, _, name = key.partition(".")
+    return {f.name: f for f in fields(SECTIONS[section])}[name].metadata
 
 
 def numeric_keys(section: str | None = None,
