@@ -93,11 +93,8 @@ def _pitch_inertia_on(sim: Simulator, d: mujoco.MjData,
 
     n = sim.steps_per_wingbeat
     total = 0.0
-    ix = sim.handler.indices
     for phase in sim.phase_joint_states(n, d):   # Simulator.place_wings at t = k T / n
-        for side in SIDES:
-            d.qpos[ix.wing_qpos[side]] = phase[side][0]
-            d.qvel[ix.wing_dof[side]] = phase[side][1]
+        sim.set_wing_states(phase, d)
         mujoco.mj_kinematics(m, d)
         total += sum(inertia_about_centre(b) for b in wings)
     mujoco.mj_kinematics(m, d)
@@ -159,11 +156,9 @@ def _inertial_loads_on(sim: Simulator, d: mujoco.MjData, kinematics: WingKinemat
     for k, phase in enumerate(sim.phase_joint_states(n, d)):
         t = k * sim.period / n
         d.qacc[:] = 0.0
-        for side in SIDES:   # the wings on their kinematics (Simulator.place_wings), exactly
-            q, qd, qdd = phase[side]
-            d.qpos[ix.wing_qpos[side]] = q
-            d.qvel[ix.wing_dof[side]] = qd
-            d.qacc[ix.wing_dof[side]] = qdd
+        sim.set_wing_states(phase, d)   # the wings on their kinematics (place_wings), exactly
+        for side in SIDES:
+            d.qacc[ix.wing_dof[side]] = phase[side][2]
         d.time = t
         for i, qvel in enumerate(body_qvel):
             d.qvel[:3] = qvel           # the body's joints only: the wings stay put

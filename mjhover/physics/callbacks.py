@@ -21,8 +21,8 @@ before.
 from __future__ import annotations
 
 import copy
+import functools
 import threading
-from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Protocol
@@ -212,8 +212,11 @@ REGISTRY = CallbackRegistry()
 
 #: compiled models kept, by their MJCF text (never attached: each caller gets a copy)
 COMPILED_CACHE_SIZE = 8
-_COMPILED: OrderedDict[str, mujoco.MjModel] = OrderedDict()
-_COMPILED_LOCK = threading.Lock()
+
+
+@functools.lru_cache(maxsize=COMPILED_CACHE_SIZE)
+def _compiled(xml: str) -> mujoco.MjModel:
+    return REGISTRY.compile(xml)
 
 
 def compile_xml(xml: str) -> mujoco.MjModel:
@@ -223,14 +226,4 @@ def compile_xml(xml: str) -> mujoco.MjModel:
     (``mj_copyModel``: the compiler's model, every array equal), so the simulators of one
     insect (the derivative budget's variants, a branch's corrector, repeated analyses) compile
     it once."""
-    with _COMPILED_LOCK:
-        model = _COMPILED.get(xml)
-        if model is not None:
-            _COMPILED.move_to_end(xml)
-            return copy.copy(model)
-    model = REGISTRY.compile(xml)
-    with _COMPILED_LOCK:
-        _COMPILED[xml] = model
-        while len(_COMPILED) > COMPILED_CACHE_SIZE:
-            _COMPILED.popitem(last=False)
-        return copy.copy(model)
+    return copy.copy(_compiled(xml))

@@ -140,15 +140,23 @@ class Simulator:
     def place_wings(self, t: float, data: mujoco.MjData | None = None) -> None:
         """Put the wing joints exactly on the analytic kinematics (angles and rates) at t (ms)."""
         d = self.data if data is None else data
+        self.set_wing_states({side: joint_state(d.userdata, side, t, self.period)
+                              for side in SIDES}, d)
+
+    def set_wing_states(self, states: dict[str, tuple[np.ndarray, ...]],
+                        data: mujoco.MjData | None = None) -> None:
+        """Put each wing's joints at its (angles, rates, ...) of ``states`` (by side, rad and
+        rad/ms, as :func:`~mjhover.insect.kinematics.joint_state` and
+        :meth:`phase_joint_states` give them; what follows the rates is not read)."""
+        d = self.data if data is None else data
         for side in SIDES:
-            q, qd, _ = joint_state(d.userdata, side, t, self.period)
-            d.qpos[self.handler.indices.wing_qpos[side]] = q
-            d.qvel[self.handler.indices.wing_dof[side]] = qd
+            d.qpos[self.handler.indices.wing_qpos[side]] = states[side][0]
+            d.qvel[self.handler.indices.wing_dof[side]] = states[side][1]
 
     def phase_joint_states(self, n: int, data: mujoco.MjData | None = None
                            ) -> list[dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
         """The analytic (angles, rates, accelerations) of each wing at the ``n`` phases
-        t = k T / n (k = 0 .. n-1) of the kinematics in ``data``, as :meth:`place_wings`
+        t = k T / n (k = 0 .. n-1) of the kinematics in ``data``, as :meth:`set_wing_states`
         takes them (kept for the last few kinematics: the cycle means of one trim share
         them). Read-only arrays."""
         d = self.data if data is None else data
