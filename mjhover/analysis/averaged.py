@@ -26,7 +26,7 @@ from mjhover.analysis.orbit import OrbitResult
 from mjhover.analysis.trim import cycle_mean
 from mjhover.core.errors import ParameterError, require_positive
 from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
-from mjhover.insect.bodystate import LONGITUDINAL, state_scales
+from mjhover.insect.bodystate import LONGITUDINAL, planar_frame_change, state_scales
 from mjhover.insect.kinematics import SIDES, WingKinematics
 from mjhover.numerics.differences import central_quotient
 from mjhover.physics.callbacks import REGISTRY
@@ -271,8 +271,9 @@ def vector_field(sim: Simulator, d: mujoco.MjData, state: dict[str, float],
     vx, vz = d.qvel[0], d.qvel[1]
     ax, az = d.qacc[0], d.qacc[1]
     c, s = np.cos(th), np.sin(th)
-    u, w = vx * c + vz * s, vx * s - vz * c   # bodystate.body_state's u and w
-    rates = np.array([ax * c + az * s - q * w, ax * s - az * c + q * u, d.qacc[2], q])
+    u, w = planar_frame_change(vx, vz, c, s)   # bodystate.body_state's u and w
+    a_forward, a_down = planar_frame_change(ax, az, c, s)
+    rates = np.array([a_forward - q * w, a_down + q * u, d.qacc[2], q])
     return rates * sim.period / scales
 
 
@@ -320,7 +321,7 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
         cos[k], sin[k] = np.cos(orbit_theta), np.sin(orbit_theta)
         for p in (turned, turned + 1):
             cos[k, p], sin[k, p] = np.cos(float(th[k, p])), np.sin(float(th[k, p]))
-    vx, vz = u * cos + w * sin, u * sin - w * cos   # the planar joints' velocities
+    vx, vz = planar_frame_change(u, w, cos, sin)   # the planar joints' velocities
     xz = rows[:, [names.index("x"), names.index("z")]]
     qpos = np.concatenate([np.repeat(xz[:, None, :], 2 * nvar, axis=1), th[..., None]], axis=2)
     qvel = np.stack([vx, vz, q], axis=2)
@@ -336,9 +337,9 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
                 mujoco.mj_forward(m, d)
                 qacc[k, p] = d.qacc[:3]
     ax, az, aq = qacc[..., 0], qacc[..., 1], qacc[..., 2]
-    ub, wb = vx * cos + vz * sin, vx * sin - vz * cos   # bodystate.body_state's u and w
-    rates = np.stack([ax * cos + az * sin - q * wb, ax * sin - az * cos + q * ub, aq, q],
-                     axis=2)
+    ub, wb = planar_frame_change(vx, vz, cos, sin)   # bodystate.body_state's u and w
+    a_forward, a_down = planar_frame_change(ax, az, cos, sin)
+    rates = np.stack([a_forward - q * wb, a_down + q * ub, aq, q], axis=2)
     vectors = rates * sim.period / scales   # (phase, probe, d(u+ w+ q+ theta)/dt+)
     two_h = 2 * np.broadcast_to(np.asarray(eps, dtype=float), (nvar,))[:, None]
     total = np.zeros((4, 4))

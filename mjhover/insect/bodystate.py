@@ -75,14 +75,23 @@ def perturbation(spec: InsectSpec, body: BodyJoints,
     return out
 
 
+def planar_frame_change(a: float | np.ndarray, b: float | np.ndarray,
+                        cos_theta: float | np.ndarray, sin_theta: float | np.ndarray
+                        ) -> tuple[float | np.ndarray, float | np.ndarray]:
+    """(a cos + b sin, a sin - b cos): a vector of the planar body from Sun's body axes
+    (forward, down) to the joints' world axes (x forward, z up) at pitch theta, or back (the
+    map is its own inverse). Scalars or arrays alike; the one place these products are written,
+    so that every caller rounds them the same way."""
+    return a * cos_theta + b * sin_theta, a * sin_theta - b * cos_theta
+
+
 def set_body_state(d: mujoco.MjData, body: BodyJoints, state: dict[str, float]) -> None:
     """Write the body's qpos and qvel from Sun-convention values (missing keys are zero)."""
     g = {k: float(state.get(k, 0.0)) for k in ALL_STATES}
     if body == "planar":
         th = g["theta"]
         d.qpos[:3] = [g["x"], g["z"], th]
-        d.qvel[:3] = [g["u"] * np.cos(th) + g["w"] * np.sin(th),
-                      g["u"] * np.sin(th) - g["w"] * np.cos(th), g["q"]]
+        d.qvel[:3] = [*planar_frame_change(g["u"], g["w"], np.cos(th), np.sin(th)), g["q"]]
         return
     rot_sun = euler_to_matrix(g["phi"], g["theta"], g["psi"])
     rot = FLIP @ rot_sun @ FLIP
@@ -98,8 +107,8 @@ def body_state(d: mujoco.MjData, body: BodyJoints) -> dict[str, float]:
     if body == "planar":
         x, z, th = d.qpos[:3]
         vx, vz, qd = d.qvel[:3]
-        return {"u": vx * np.cos(th) + vz * np.sin(th), "w": vx * np.sin(th) - vz * np.cos(th),
-                "q": qd, "theta": th, "x": x, "z": z}
+        u, w = planar_frame_change(vx, vz, np.cos(th), np.sin(th))
+        return {"u": u, "w": w, "q": qd, "theta": th, "x": x, "z": z}
     rot = np.zeros(9)
     mujoco.mju_quat2Mat(rot, d.qpos[3:7])
     rot = rot.reshape(3, 3)
