@@ -293,8 +293,9 @@ def _analyse_on(sim: Simulator, spec: InsectSpec, options: Options, bar: tqdm,
         finally:
             fine.close()   # its slot in the compiled backend's table
         diagnostics["timestep_halved_exponents"] = fine_rho
-        diagnostics["timestep_halving_max_rel_change"] = _rel_change(fl.exponents, fine_rho)
         changes = halving_changes(fl.exponents, fine_rho)
+        diagnostics["timestep_halving_max_rel_change"] = max(
+            c["rel_change"] for c in changes.values())   # _rel_change, from the same match
         diagnostics["timestep_halving_max_abs_change"] = max(
             c["abs_change"] for c in changes.values())
         diagnostics["timestep_halving"] = changes
