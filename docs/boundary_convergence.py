@@ -1,9 +1,10 @@
 """Issue 21's acceptance figures: the hawkmoth's Neimark-Sacker boundary at default settings
 against the same model on a 3200-step grid.
 
-    python docs/boundary_convergence.py [--steps N]
+    python docs/boundary_convergence.py [--steps N] [--substeps K] [--window W]
 
-Computes, at the spec's steps per wingbeat (or ``N``) and at 3200:
+Computes, on the spec's step grid (or ``N`` steps per wingbeat, ``K`` flip substeps within
+``W`` wingbeats of each flip: :mod:`mjhover.physics.grid`) and on a uniform grid of 3200:
 
 * the Floquet Neimark-Sacker crossing in the wing-root offset l1
   (``body.wing_root_offset_body_lengths``): at the default grid as ``mjhover continue hawkmoth
@@ -22,6 +23,7 @@ import sys
 
 from scipy import optimize
 
+from mjhover.physics.grid import StepGrid
 from mjhover.spec import builtin_spec
 from mjhover.studies.continuation import continue_orbit
 from mjhover.studies.point import analyse_point
@@ -45,12 +47,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=None,
                         help="steps per wingbeat of the grid under test (default: the spec's)")
+    parser.add_argument("--substeps", type=int, default=None,
+                        help="simulation.flip_substeps of the grid under test")
+    parser.add_argument("--window", type=float, default=None,
+                        help="simulation.flip_window_wingbeats of the grid under test")
     args = parser.parse_args(argv)
     spec = builtin_spec("hawkmoth")
-    if args.steps is not None:
-        spec = spec.with_values({"simulation.steps_per_wingbeat": args.steps})
-    steps = spec.simulation.steps_per_wingbeat
-    reference = spec.with_values({"simulation.steps_per_wingbeat": REFERENCE_STEPS})
+    given = {"simulation.steps_per_wingbeat": args.steps,
+             "simulation.flip_substeps": args.substeps,
+             "simulation.flip_window_wingbeats": args.window}
+    spec = spec.with_values({key: value for key, value in given.items() if value is not None})
+    grid = StepGrid.of(spec)
+    steps = grid.mujoco_steps_per_wingbeat
+    reference = spec.with_values({"simulation.steps_per_wingbeat": REFERENCE_STEPS,
+                                  "simulation.flip_substeps": 1})
 
     branch = continue_orbit(spec, KEY, 0.2, -0.1)
     crossings = [e["params"][KEY] for e in branch.events
@@ -66,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     for l1 in OFFSETS:
         rows.append((f"Re rho_1,2 at l1 = {l1:g}", growth_rate(spec, l1),
                      growth_rate(reference, l1), GROWTH_RATE_TOLERANCE))
-    print(f"hawkmoth: {steps} steps per wingbeat against {REFERENCE_STEPS}")
+    print(f"hawkmoth: {grid.steps} steps per wingbeat, {int(grid.refined.sum())} of them in "
+          f"{grid.substeps} substeps ({steps} MuJoCo steps), against {REFERENCE_STEPS} uniform")
     print(f"{'figure':<30} {steps:>12} {REFERENCE_STEPS:>12} {'difference':>11} "
           f"{'tolerance':>10}  within")
     missed = 0

@@ -102,7 +102,8 @@ def film_both(envs: dict[str, gym.Env], policy: PeriodicLQR | None, wingbeats: i
             base.model if key == "closed" else envs[key].unwrapped.model, base.period,
             args.frames_per_wingbeat, fps=args.fps, camera=args.camera,
             wingbeats_per_step=base.wingbeats_per_step, sink=frames[key].append,
-            insect=spec, title=titles[key])) for key in envs}
+            insect=spec, title=titles[key],
+            simulator=base.sim if key == "closed" else envs[key].unwrapped.sim)) for key in envs}
         flights = {}
         for key, env in envs.items():
             env.reset(seed=seed)

@@ -57,7 +57,8 @@ def _body_vector(m, qpos0: np.ndarray, qpos: np.ndarray, qvel: np.ndarray,
 
 
 def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:
-    """Central-difference Jacobian of one ``mj_step`` w.r.t. the body state at ``d``."""
+    """Central-difference Jacobian of one timestep (:meth:`Simulator.step`: the substeps of a
+    refined one included) w.r.t. the body state at ``d``."""
     h = require_positive("h", h)
     m = sim.model
     body = sim.handler.indices.body_dofs
@@ -73,7 +74,7 @@ def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:
             for sign in (1.0, -1.0):
                 qp, qv = _perturbed(m, qpos, qvel, j, sign * h, nb, body)
                 scratch.qpos[:], scratch.qvel[:], scratch.time = qp, qv, time
-                mujoco.mj_step(m, scratch)
+                sim.step(data=scratch)
                 if ref is None:
                     ref = scratch.qpos.copy()
                 pair.append(_body_vector(m, ref, scratch.qpos, scratch.qvel, body))
@@ -118,7 +119,7 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
     mujoco.mj_getState(m, d, x0, spec)
     control = d.userdata.copy()[None, None, :]
     workers = sim.rollout_workers(threads())
-    nominal, _ = fly_rollouts(m, workers, x0[None], control, n)
+    nominal, _ = fly_rollouts(sim, workers, x0[None], control, n)
     path = np.vstack([x0[None], nominal[0, :-1]])        # state at the start of each step
     scratch = mujoco.MjData(m)
     probes = np.zeros((n, 2 * nb, 2, path.shape[1]))
@@ -130,7 +131,7 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
                 scratch.qpos[:], scratch.qvel[:] = _perturbed(m, qpos, qvel, j, sign * h, nb,
                                                               body)
                 mujoco.mj_getState(m, scratch, probes[k, j, i], spec)
-    after, _ = fly_rollouts(m, workers, probes.reshape(-1, path.shape[1]), control, 1)
+    after, _ = fly_rollouts(sim, workers, probes.reshape(-1, path.shape[1]), control, 1)
     after = after.reshape(n, 2 * nb, 2, -1)
     out = []
     for k in range(n):

@@ -88,17 +88,49 @@ def rollouts_completed(x0: np.ndarray, ends: np.ndarray, nstep: int,
     return (np.abs(ends[:, 0] - expected) < 0.5 * timestep) & np.all(np.isfinite(ends), axis=1)
 
 
-def fly_rollouts(models: mujoco.MjModel | list[mujoco.MjModel], workers: list[mujoco.MjData],
+def fly_rollouts(sims: Simulator | list[Simulator], workers: list[mujoco.MjData],
                  x0: np.ndarray, controls: np.ndarray, nstep: int,
                  persistent_pool: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """The batch of period runs and of the vector env's wingbeats: one threaded
-    ``mujoco.rollout`` of ``nstep`` steps from the full-physics states ``x0`` (rows), each
-    with its userdata row ``controls[i, 0]`` as the rollout's control, with mjhover's callbacks
-    installed (natively dispatched: the caller checks ``REGISTRY.dispatches_natively()``).
+    """The batch of period runs and of the vector env's wingbeats: threaded
+    ``mujoco.rollout`` calls of ``nstep`` timesteps (outer steps of the step grid) from the
+    full-physics states ``x0`` (rows), each with its userdata row ``controls[i, 0]`` as the
+    rollout's control, with mjhover's callbacks installed (natively dispatched: the caller
+    checks ``REGISTRY.dispatches_natively()``).
 
-    Returns the states (rollout, step, full-physics state) and which rollouts completed
-    (:func:`rollouts_completed`). ``models``: one model, or one per rollout; ``workers``: one
-    data per thread; ``persistent_pool``: keep MuJoCo's thread pool for the next call."""
+    ``sims``: the simulator of every rollout, or one per rollout (all of one insect's step
+    grid). On a uniform grid this is one rollout call; on a refined grid the rollouts that
+    start at the same outer step fly each run of :meth:`Simulator.plan` as one call, chained.
+    Returns the states after each timestep (rollout, timestep, full-physics state) and which
+    rollouts completed (:func:`rollouts_completed`, every run of them). ``workers``: one data
+    per thread; ``persistent_pool``: keep MuJoCo's thread pool for the next call."""
+    one = isinstance(sims, Simulator)
+    first = sims if one else sims[0]
+    if first.fine_model is None:
+        models = first.model if one else [sim.model for sim in sims]
+        return _rollout(models, workers, x0, controls, nstep, persistent_pool)
+    sims = [sims] * len(x0) if one else list(sims)
+    controls = np.broadcast_to(controls, (len(x0), *controls.shape[1:]))
+    states = np.empty((len(x0), nstep, x0.shape[1]))
+    completed = np.ones(len(x0), dtype=bool)
+    starts = np.array([first.grid.index(t, first.timestep) for t in x0[:, 0]])
+    for start in np.unique(starts):
+        rows = np.flatnonzero(starts == start)
+        x, done = x0[rows], 0
+        for model, steps, outer in first.plan(x0[rows[0], 0], nstep):
+            fine = model is first.fine_model
+            models = [sims[i].fine_model if fine else sims[i].model for i in rows]
+            flown, ok = _rollout(models, workers, x, np.ascontiguousarray(controls[rows]),
+                                 steps, persistent_pool)
+            states[rows, done:done + outer] = flown[:, steps // outer - 1::steps // outer]
+            completed[rows] &= ok
+            x, done = flown[:, -1], done + outer
+    return states, completed
+
+
+def _rollout(models: mujoco.MjModel | list[mujoco.MjModel], workers: list[mujoco.MjData],
+             x0: np.ndarray, controls: np.ndarray, nstep: int,
+             persistent_pool: bool) -> tuple[np.ndarray, np.ndarray]:
+    """One threaded ``mujoco.rollout`` of ``nstep`` MuJoCo steps: states, completed."""
     with REGISTRY.installed():
         states, _ = rollout.rollout(models, workers, x0, controls, nstep=nstep,
                                     control_spec=mujoco.mjtState.mjSTATE_USERDATA,
@@ -137,7 +169,7 @@ def _run_periods_on(sim: Simulator, scratch: mujoco.MjData, starts: list[dict[st
         controls[i, 0] = scratch.userdata
     workers = sim.rollout_workers(min(threads(), len(starts)))
     n = sim.steps_per_wingbeat
-    states, completed = fly_rollouts(m, workers, x0, controls, n)
+    states, completed = fly_rollouts(sim, workers, x0, controls, n)
     runs = []
     for i in range(len(starts)):
         if not completed[i]:   # MuJoCo flagged it: fly it alone, where its guard sees why

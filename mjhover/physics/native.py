@@ -400,16 +400,18 @@ def free_slots() -> int | None:
     return capacity - used
 
 
-def require_table_room(name: str, count: int, reserved: int = 0) -> int:
+def require_table_room(name: str, count: int, reserved: int = 0, per_item: int = 1) -> int:
     """``count`` (a whole number >= 1) as an int; :class:`ParameterError` naming ``name``
-    unless the compiled backend's table has room for it beside ``reserved`` more models. With
-    the numpy backend (:func:`free_slots` None) any count fits."""
+    unless the compiled backend's table has room for ``count`` items of ``per_item`` models
+    each beside ``reserved`` more models. With the numpy backend (:func:`free_slots` None)
+    any count fits."""
     count = require_int(name, count, 1)
     free = free_slots()
-    if free is not None and count > max(1, free - reserved):
-        most = max(1, free - reserved)
+    if free is not None and count * per_item > max(per_item, free - reserved):
+        most = max(1, (free - reserved) // per_item)
         held = f", {reserved} of them held back for other models" if reserved else ""
-        raise ParameterError(f"{name}: {count} is more than the compiled backend's model "
+        each = f" (of {per_item} models each)" if per_item > 1 else ""
+        raise ParameterError(f"{name}: {count}{each} is more than the compiled backend's model "
                              f"table has free ({free} of {TABLE_CAPACITY}{held}; close "
                              f"environments no longer used); allowed [1, {most}], integer")
     return count

@@ -17,6 +17,13 @@ momentum exchanged during each flip at 500 steps per wingbeat (measured with air
 off), while RK4 at 200 steps keeps it to about 0.06 % (``tests/physics/test_simulator.py`` bounds
 it). RK4 evaluates the callbacks four times per step at the stage times.
 
+**Step grid.** :meth:`Simulator.step` advances whole timesteps of ``T / steps_per_wingbeat``
+(outer steps); those of the spec's refined windows around the wing flips
+(:mod:`mjhover.physics.grid`) it flies as ``flip_substeps`` MuJoCo steps of a second model,
+:attr:`Simulator.fine_model`, the same insect at the fine timestep with its own handler.
+Whatever steps an insect (the threaded rollouts, the environments, the renderer) goes through
+:meth:`Simulator.step` or :meth:`Simulator.plan`, so every site flies the same grid.
+
 **Kinematic parameters** of both wings live in ``d.userdata`` (layout in
 :mod:`mjhover.insect.kinematics`: old and new parameters and a switch time, for phase-continuous
 changes), so the callbacks are pure functions of ``(m, d)`` and each MjData can fly its own
@@ -25,6 +32,7 @@ kinematics.
 
 from __future__ import annotations
 
+import copy
 import threading
 from collections import OrderedDict
 from collections.abc import Iterator
@@ -48,6 +56,7 @@ from mjhover.insect.model import BodyJoints, check_body, model_xml
 from mjhover.insect.resolved import ResolvedInsect, resolve
 from mjhover.physics.callbacks import REGISTRY, compile_xml
 from mjhover.physics.drive import DRIVE_BANDWIDTH_STEPS, SETTLE_BANDWIDTHS
+from mjhover.physics.grid import StepGrid
 from mjhover.physics.handler import WingWrench, attach
 from mjhover.spec import InsectSpec
 
@@ -88,6 +97,17 @@ class Simulator:
         self.period = self.handler.period
         self.timestep = float(self.model.opt.timestep)
         self.steps_per_wingbeat = spec.simulation.steps_per_wingbeat
+        self.grid = StepGrid.of(spec)
+        self.fine_model: mujoco.MjModel | None = None   # the refined steps' model
+        self.fine_handler = None
+        if not self.grid.uniform:
+            self.fine_model = copy.copy(self.model)
+            self.fine_model.opt.timestep = self.timestep / self.grid.substeps
+            try:
+                self.fine_handler = attach(self.fine_model, spec, aerodynamics, backend)
+            except BaseException:
+                self.handler.detach()
+                raise
         self.backend = self.handler.backend
         self.weight = self.model.body_subtreemass[self.handler.indices.body_id] * (
             spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2)
@@ -104,6 +124,14 @@ class Simulator:
         """Detach the model now (its table slot and callback entry go; idempotent). The
         model and data stay readable; stepping or resetting is refused afterwards."""
         self.handler.detach()
+        if self.fine_handler is not None:
+            self.fine_handler.detach()
+
+    @property
+    def table_slots(self) -> int:
+        """Slots of the compiled backend's model table this simulator holds (2 with a
+        refined grid: its fine model is attached too)."""
+        return 1 if self.fine_model is None else 2
 
     @property
     def closed(self) -> bool:
@@ -249,14 +277,29 @@ class Simulator:
             mujoco.mj_forward(self.model, d)
 
     def step(self, n: int = 1, data: mujoco.MjData | None = None) -> None:
-        """Advance ``n`` timesteps with the aerodynamics and the wing drive."""
+        """Advance ``n`` timesteps (outer steps of the step grid) with the aerodynamics and
+        the wing drive."""
         if type(n) is not int or n < 0:   # the common call, step(), checks nothing more
             n = require_int("n", n, 0)
         self._check_open()
         d = self.data if data is None else data
         with REGISTRY.installed():
-            for _ in range(n):
-                mujoco.mj_step(self.model, d)
+            if self.fine_model is None:
+                if n:
+                    mujoco.mj_step(self.model, d, nstep=n)
+                return
+            for model, nstep, _ in self.plan(d.time, n):
+                mujoco.mj_step(model, d, nstep=nstep)
+
+    def plan(self, time: float, n: int) -> list[tuple[mujoco.MjModel, int, int]]:
+        """How ``n`` outer steps from ``time`` (ms) are flown: runs of ``(model, MuJoCo
+        steps, outer steps)``, the refined ones on :attr:`fine_model`."""
+        grid = self.grid
+        if self.fine_model is None:
+            return [(self.model, n, n)] if n else []
+        return [(self.fine_model, count * grid.substeps, count) if refined
+                else (self.model, count, count)
+                for refined, count in grid.segments(grid.index(time, self.timestep), n)]
 
     @contextmanager
     def scratch(self) -> Iterator[mujoco.MjData]:

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from dm_env import specs
+from mujoco import mj_step1
 
 from mjhover.analysis.orbit import hover_cycle
 from mjhover.core.errors import NotAttachedError, ParameterError, require_int
@@ -153,10 +154,19 @@ class Physics(mujoco.Physics):
             raise NotAttachedError("this physics was closed: its model is no longer attached")
 
     def step(self, nstep: int = 1) -> None:
+        """dm_control's step, of ``nstep`` timesteps of the insect's step grid (a refined
+        grid's steps as :meth:`Simulator.step` flies them, then dm_control's ``mj_step1``)."""
         self._check_open()
         # the task's divergence guard ends a flagged episode, as the Gymnasium env does
         with REGISTRY.installed(), self.suppress_physics_errors():
-            super().step(nstep)
+            sim = getattr(self, "sim", None)
+            if sim is None or sim.fine_model is None:
+                super().step(nstep)
+                return
+            with self.check_invalid_state():
+                sim.step(nstep, self.data.ptr)
+                if self.legacy_step:
+                    mj_step1(self.model.ptr, self.data.ptr)
 
     def forward(self) -> None:
         self._check_open()

@@ -15,7 +15,6 @@ from mjhover.core.errors import NotAttachedError, ParameterError, require_int
 from mjhover.core.gl import default_backend_chosen, display_available
 from mjhover.core.privates import MujocoEnvHooks
 from mjhover.insect.model import asset_path, check_body
-from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.simulator import Simulator
 from mjhover.rl.task import (
     MAX_WINGBEATS_PER_STEP,
@@ -26,6 +25,7 @@ from mjhover.spec import BUILTIN_INSECTS, load_spec, resolve_insect
 
 #: the largest frame width or height, pixels (a common OpenGL limit of an offscreen buffer)
 MAX_FRAME_PIXELS = 16384
+HOVER_ENV_INSECT = "hawkmoth"   # the insect an environment flies by default
 
 
 class HoverEnv(MujocoEnvHooks, MujocoEnv, utils.EzPickle):
@@ -156,8 +156,9 @@ class HoverEnv(MujocoEnvHooks, MujocoEnv, utils.EzPickle):
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "depth_array"]
                                 + (["human"] if display_available() else [])}
 
-    def __init__(self, insect: str = "hawkmoth", body: str = "free", wingbeats_per_step: int = 1,
-                 action_scale_deg: float = 5.0, reset_noise_scale: float = 0.005,
+    def __init__(self, insect: str = HOVER_ENV_INSECT, body: str = "free",
+                 wingbeats_per_step: int = 1, action_scale_deg: float = 5.0,
+                 reset_noise_scale: float = 0.005,
                  alive_reward: float = 1.0, position_weight: float = 1.0,
                  attitude_weight: float = 1.0, ctrl_weight: float = 0.01,
                  max_attitude_deg: float = 90.0, max_position_error_body_lengths: float = 3.0,
@@ -256,8 +257,7 @@ class HoverEnv(MujocoEnvHooks, MujocoEnv, utils.EzPickle):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         action = self.checked_action(action)
         self.schedule_action(action)
-        with REGISTRY.installed():
-            mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        self.sim.step(self.frame_skip, self.data)
         return self.finish_step(action)
 
     # -- the parts of a step (the vector env checks all actions, schedules them all, flies the

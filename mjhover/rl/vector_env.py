@@ -64,8 +64,10 @@ from mjhover.analysis.periods import STATE, fly_rollouts
 from mjhover.core.cpus import threads
 from mjhover.core.errors import ParameterError, require_int
 from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.grid import StepGrid
 from mjhover.physics.native import require_table_room
-from mjhover.rl.hover_env import HoverEnv
+from mjhover.rl.hover_env import HOVER_ENV_INSECT, HoverEnv
+from mjhover.spec import load_spec
 
 
 def fly_wingbeats(envs: list[HoverEnv], workers: list[mujoco.MjData]) -> None:
@@ -78,7 +80,7 @@ def fly_wingbeats(envs: list[HoverEnv], workers: list[mujoco.MjData]) -> None:
         return
     x0 = np.stack([_full_state(env) for env in envs])
     controls = np.stack([env.data.userdata for env in envs])[:, None, :]
-    states, completed = fly_rollouts([env.model for env in envs], workers, x0, controls,
+    states, completed = fly_rollouts([env.sim for env in envs], workers, x0, controls,
                                      envs[0].frame_skip, persistent_pool=True)
     # a rollout MuJoCo flagged: its sub-environment's data are untouched, so fly it alone,
     # where the warning lands in its own data and its guard ends the episode
@@ -99,9 +101,8 @@ def _full_state(env: HoverEnv) -> np.ndarray:
 
 
 def _fly_serially(envs: list[HoverEnv]) -> None:
-    with REGISTRY.installed():
-        for env in envs:
-            mujoco.mj_step(env.model, env.data, nstep=env.frame_skip)
+    for env in envs:
+        env.sim.step(env.frame_skip, env.data)
 
 
 def add_info(infos: dict[str, Any], env_info: dict[str, Any], i: int,
@@ -155,7 +156,11 @@ class HoverVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
                  copy: bool = True, **env_kwargs: Any) -> None:
-        num_envs = require_table_room("num_envs", num_envs)
+        spec = load_spec(env_kwargs.get("insect", HOVER_ENV_INSECT))
+        if env_kwargs.get("spec_overrides"):
+            spec = spec.with_values(dict(env_kwargs["spec_overrides"]))
+        num_envs = require_table_room("num_envs", num_envs,
+                                      per_item=StepGrid.of(spec).models)
         if max_episode_steps is not None:
             max_episode_steps = require_int("max_episode_steps", max_episode_steps, 1)
         self.copy = copy

@@ -189,8 +189,20 @@ class AeroSpec:
 @dataclass(frozen=True, kw_only=True)
 class SimulationSpec:
     steps_per_wingbeat: int = spec_field(
-        20, 100000, kind=int, doc="MuJoCo timesteps per wingbeat",
+        20, 100000, kind=int, doc="timesteps per wingbeat (outer steps of the step grid)",
         why="RK4 needs about 20 steps to follow a flip; beyond 1e5 one wingbeat takes seconds")
+    flip_substeps: int = spec_field(
+        1, 64, kind=int, default=1,
+        doc="MuJoCo steps each timestep within simulation.flip_window_wingbeats of a wing "
+            "flip is flown as (1: a uniform grid)",
+        why="1 is the uniform grid; beyond 64 a refined step costs more than a finer uniform "
+            "grid would")
+    flip_window_wingbeats: float = spec_field(
+        0, 0.25, default=0.0, unit="T",
+        doc="half-width of the refined window around each wing flip (the stroke reversals "
+            "plus kinematics.rotation_timing), in wingbeats",
+        why="0: no refined steps; beyond a quarter wingbeat the windows cover the whole "
+            "wingbeat")
     gravity_m_s2: float = spec_field(0, 50, unit="m/s^2", doc="gravitational acceleration",
                                  why="weightless (0: no hover trim, which needs weight) to "
                                      "about 5 g")

@@ -358,8 +358,7 @@ def render_flight(spec: InsectSpec, wingbeats: float, out: str | Path,
         model = sim.model
         with OffscreenRenderer(model, height, width) as renderer:
             for _ in range(n_frames):
-                with REGISTRY.installed():
-                    mujoco.mj_step(model, sim.data, nstep=steps)
+                sim.step(steps)
                 guard.check()
                 renderer.update_scene(sim.data, camera="track")
                 append(renderer.render(overlay_text(sim.data.time, sim.period, factor,
@@ -372,9 +371,7 @@ def _still(spec: InsectSpec, phase: float) -> tuple[Simulator, int]:
     """The free-flight simulator on the hover cycle, stepped to ``phase``; the steps taken."""
     sim = _hover_simulator(spec, None)
     steps = round(phase * sim.steps_per_wingbeat)
-    if steps:
-        with REGISTRY.installed():
-            mujoco.mj_step(sim.model, sim.data, nstep=steps)
+    sim.step(steps)
     return sim, steps
 
 
@@ -429,17 +426,21 @@ class StepFilm:
     (e.g. the append function of :func:`video_writer`) or, without one, to ``frames``;
     ``n_frames`` counts them. The overlay shows the time, the wingbeat, the slow motion, the
     insect's size where ``insect`` (its spec) is given, and ``title`` (label, value) as a first
-    line; a scale bar sits bottom left. Use as a context manager.
+    line; a scale bar sits bottom left. Use as a context manager. With ``simulator`` (whose
+    ``model`` is ``model``) the replay steps as :meth:`Simulator.step` does, on its step grid;
+    without, as uniform ``mj_step`` timesteps of ``model``.
     """
 
     def __init__(self, model: mujoco.MjModel, period: float, frames_per_step: int,
                  fps: int = 25, width: int = 480, height: int = 480, camera: str = "track",
                  wingbeats_per_step: int = 1,
                  sink: Callable[[np.ndarray], None] | None = None,
-                 insect: InsectSpec | None = None, title: tuple[str, str] | None = None):
+                 insect: InsectSpec | None = None, title: tuple[str, str] | None = None,
+                 simulator: Simulator | None = None):
         if frames_per_step < 1:
             raise ParameterError(f"frames_per_step: must be >= 1, got {frames_per_step}")
         self.model = model
+        self.simulator = simulator
         self.period = period
         self.frames_per_step = frames_per_step
         self.fps = fps
@@ -464,7 +465,9 @@ class StepFilm:
         scratch.userdata[:] = data.userdata
         bounds = np.round(np.linspace(0, nstep, self.frames_per_step + 1)).astype(int)
         for n in np.diff(bounds):
-            if n:
+            if n and self.simulator is not None:
+                self.simulator.step(int(n), scratch)
+            elif n:
                 with REGISTRY.installed():
                     mujoco.mj_step(self.model, scratch, nstep=int(n))
             self._sink(self.frame(scratch))
@@ -472,7 +475,8 @@ class StepFilm:
         if not (scratch.time == data.time and np.array_equal(scratch.qpos, data.qpos)
                 and np.array_equal(scratch.qvel, data.qvel)):
             raise RuntimeError("the replayed step did not end on the simulation's state "
-                               "(was it stepped other than by nstep timesteps of mj_step?)")
+                               "(was it stepped other than by nstep timesteps of mj_step, or of "
+                               "the simulator given?)")
 
     def frame(self, data: mujoco.MjData) -> np.ndarray:
         """One frame of ``data`` as it is now, with the film's overlay (not counted, not sent

@@ -165,8 +165,7 @@ class HoverSession:
         """``n`` timesteps with the callbacks installed; a flight that left hover pauses."""
         chunk = max(1, self.sim.steps_per_wingbeat // 20)   # the guard looks this often
         while n > 0 and self.diverged is None:
-            with REGISTRY.installed():
-                mujoco.mj_step(self.sim.model, self.sim.data, nstep=min(n, chunk))
+            self.sim.step(min(n, chunk))
             n -= chunk
             why = self.guard.reason()
             if why is not None:

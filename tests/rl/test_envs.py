@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -14,6 +16,7 @@ from gymnasium.utils.env_checker import check_env
 
 import mjhover
 from mjhover.cli import main
+from mjhover.core.io import assets_folder
 from mjhover.rl.control import PeriodicLQR
 
 IDS = list(mjhover.rl.registration.IDS)
@@ -432,3 +435,39 @@ def test_the_task_arguments_are_checked_once_into_floats():
         arguments.ctrl_weight = -1.0
     with pytest.raises(ParameterError, match="alive_reward"):
         TaskArguments(alive_reward=True)
+
+
+def refined_hawkmoth(folder: Path) -> Path:
+    """The hawkmoth's spec file with a refined step grid (200 steps, 8 substeps within
+    0.04 T of each flip)."""
+    text = (assets_folder() / "hawkmoth.toml").read_text()
+    text = re.sub(r"steps_per_wingbeat = \{ value = \d+", "steps_per_wingbeat = { value = 200",
+                  text)
+    text = text.replace("[simulation]\n", "[simulation]\n"
+                        'flip_substeps = { value = 8, tag = "A", source = "a test grid" }\n'
+                        'flip_window_wingbeats = { value = 0.04, tag = "A", source = "a test" }\n')
+    path = folder / "hawkmoth_refined.toml"
+    path.write_text(text)
+    return path
+
+
+def test_the_environments_fly_a_refined_grid_alike(tmp_path):
+    """dm_control's physics, the Gymnasium env and the Simulator step a refined grid the same
+    way: the same state, bitwise, after each wingbeat."""
+    import mjhover.rl.dmc as dmc
+
+    path = refined_hawkmoth(tmp_path)
+    env = dmc.load(str(path), "hover", body="planar", task_kwargs={"reset_noise_scale": 0.0})
+    env.reset()
+    g = gym.make("mjhover/HawkmothHoverPlanar-v0", insect=str(path), reset_noise_scale=0.0)
+    g.reset(seed=0)
+    sim = g.unwrapped.sim
+    assert env.physics.sim.fine_model is not None and sim.fine_model is not None
+    action = np.zeros(g.action_space.shape[0])
+    for _ in range(2):
+        env.step(action)
+        g.step(action)
+        assert np.array_equal(env.physics.data.qpos, g.unwrapped.data.qpos)
+        assert g.unwrapped.data.time == pytest.approx(sim.period * (_ + 1), abs=1e-9)
+    env.close()
+    g.close()

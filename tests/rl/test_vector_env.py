@@ -344,3 +344,22 @@ def test_the_model_table_limit_applies_only_to_the_compiled_backend(monkeypatch)
             HoverVectorEnv(num_envs=free + 1)
         with pytest.raises(ParameterError, match=r"envs: .*held back"):
             native.require_table_room("envs", free, reserved=8)
+
+
+def test_a_refined_grid_flies_bitwise_as_sync_vector_env():
+    """The threaded rollouts chain a refined grid's runs as the single env steps them."""
+    overrides = {"simulation.steps_per_wingbeat": 200, "simulation.flip_substeps": 8,
+                 "simulation.flip_window_wingbeats": 0.04}
+    kwargs = {**KWARGS, "spec_overrides": overrides}
+    native = gym.make_vec("mjhover/HawkmothHoverPlanar-v0", num_envs=3,
+                          vectorization_mode="vector_entry_point", **kwargs)
+    sync = gym.make_vec("mjhover/HawkmothHoverPlanar-v0", num_envs=3,
+                        vectorization_mode="sync", **kwargs)
+    assert native.unwrapped.envs[0].sim.fine_model is not None
+    assert data_equivalence(native.reset(seed=3), sync.reset(seed=3), exact=True)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        actions = rng.uniform(-1, 1, native.action_space.shape).astype(np.float32)
+        assert data_equivalence(native.step(actions), sync.step(actions), exact=True)
+    native.close()
+    sync.close()

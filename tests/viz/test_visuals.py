@@ -215,19 +215,24 @@ def test_the_lqr_video_shows_the_flapping(tmp_path, capsys):
     assert titles.any()
 
 
-def test_filming_leaves_the_environment_alone():
+REFINED_DRONEFLY = {"simulation.flip_substeps": 4, "simulation.flip_window_wingbeats": 0.04}
+
+
+@pytest.mark.parametrize("overrides", [None, REFINED_DRONEFLY])
+def test_filming_leaves_the_environment_alone(overrides):
     """The film replays each step on a scratch copy: the environment's flight is bitwise the
-    one it flies unfilmed."""
+    one it flies unfilmed (on a refined step grid too, replayed by its simulator)."""
     import gymnasium as gym
 
     import mjhover  # noqa: F401
 
     states = []
     for filmed in (False, True):
-        env = gym.make("mjhover/DroneflyHoverPlanar-v0")
+        env = gym.make("mjhover/DroneflyHoverPlanar-v0", spec_overrides=overrides)
         env.reset(seed=3)
         base = env.unwrapped
-        film = StepFilm(base.model, base.period, 5, width=64, height=64) if filmed else None
+        film = StepFilm(base.model, base.period, 5, width=64, height=64,
+                        simulator=base.sim if overrides else None) if filmed else None
         for k in range(3):
             if film:
                 film.before(base.data)
@@ -240,6 +245,24 @@ def test_filming_leaves_the_environment_alone():
             film.close()
         env.close()
     assert np.array_equal(*states)
+
+
+def test_a_refined_step_replayed_as_uniform_steps_is_refused():
+    """A film told nothing of a refined grid replays uniform steps, which do not end on the
+    flight's state: it says so instead of filming another flight."""
+    import gymnasium as gym
+
+    import mjhover  # noqa: F401
+
+    env = gym.make("mjhover/DroneflyHoverPlanar-v0", spec_overrides=REFINED_DRONEFLY)
+    env.reset(seed=3)
+    base = env.unwrapped
+    with StepFilm(base.model, base.period, 2, width=32, height=32) as film:
+        film.before(base.data)
+        env.step(np.zeros(env.action_space.shape))
+        with pytest.raises(RuntimeError, match="did not end on the simulation's state"):
+            film.after(base.data, base.frame_skip)
+    env.close()
 
 
 SHIPPED_GALLERY = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "gallery")
