@@ -123,7 +123,6 @@ def growth_rate(spec, offset: float) -> float:
     return float(record["floquet"]["modes"]["rho_1"]["exponent"].real)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("offset", [0.2, 0.0, -0.03])
 def test_a_refined_grid_converges_near_the_boundary_in_absolute_terms(refined_spec, offset):
     """Near the Neimark-Sacker boundary (l1 = -0.0268), where Re rho_1,2 is near 0: 200 steps
@@ -134,16 +133,3 @@ def test_a_refined_grid_converges_near_the_boundary_in_absolute_terms(refined_sp
                                         "simulation.flip_substeps": 1})
     assert abs(growth_rate(refined_spec, offset) - growth_rate(uniform, offset)) < 1e-4
 
-
-def test_the_wings_follow_their_kinematics_across_the_windows(refined_spec):
-    """The drive's feedback bandwidth is set per timestep (1 / (10 dt)), so it jumps eightfold
-    at a window's edge; the joints still stay within the drive's 1.5e-6 rad of the analytic
-    kinematics (:mod:`mjhover.physics.drive`), through two wingbeats of a perturbed body."""
-    sim = Simulator(refined_spec, "planar")
-    sim.reset({"u": 0.05, "q": 1e-3})
-    worst = 0.0
-    for _ in range(2 * sim.steps_per_wingbeat):
-        sim.step()
-        worst = max(worst, np.max(np.abs(sim.wing_angles() - sim.wing_reference(sim.data.time))))
-    assert worst < 1.5e-6
-    sim.close()

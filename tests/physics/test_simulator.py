@@ -12,17 +12,23 @@ from mjhover.insect.model import attachment_stamp, model_xml
 from mjhover.physics.callbacks import REGISTRY, compile_xml
 from mjhover.physics.simulator import Simulator
 
+REFINED_GRID = {"simulation.steps_per_wingbeat": 200, "simulation.flip_substeps": 8,
+                "simulation.flip_window_wingbeats": 0.04}
 
-@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
-def test_wings_track_the_kinematics_with_a_free_body(specs, trims, name):
-    sim = Simulator(specs[name], "free")
+
+@pytest.mark.parametrize("name, grid", [("dronefly", {}), ("hawkmoth", {}),
+                                        ("hawkmoth", REFINED_GRID)])
+def test_wings_track_the_kinematics_with_a_free_body(specs, trims, name, grid):
+    """Within the drive's 1.5e-6 rad (mjhover.physics.drive), on a refined step grid too,
+    whose drive bandwidth (1 / (10 dt)) jumps eightfold at each window's edge."""
+    sim = Simulator(specs[name].with_values(grid), "free")
     sim.set_kinematics(trims[name].kinematics)
     sim.reset({"u": 0.05, "q": 1e-3})
     worst = 0.0
     for _ in range(50 * sim.steps_per_wingbeat):
         sim.step()
         worst = max(worst, np.max(np.abs(sim.wing_angles() - sim.wing_reference(sim.data.time))))
-    assert worst < 1e-4
+    assert worst < 1.5e-6
     state = sim.body_state()
     assert abs(state["x"]) + abs(state["z"]) > 1e-3   # the body did move meanwhile
 
