@@ -73,7 +73,8 @@ MODEL_KEYS = frozenset({
     "aero.coefficients", "aero.centre_of_pressure_chord", "aero.rotational_force",
     "aero.lift_scale", "aero.drag_scale", "aero.rotational_scale", "aero.added_mass",
     "aero.lift_sign_eps", "aero.rotation_sign_eps_over_U",
-    "simulation.steps_per_wingbeat",
+    "simulation.steps_per_wingbeat", "simulation.flip_substeps",
+    "simulation.flip_window_wingbeats",
 })
 
 

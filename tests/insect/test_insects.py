@@ -164,6 +164,11 @@ def test_the_same_insect_keeps_its_reference(tmp_path, specs):
     assert identity.model_changes == ("aero.rotational_force", "simulation.steps_per_wingbeat")
     assert reference_for(other_model) is not None
     assert other_model.sources["aero.rotational_force"].tag == "U"   # set by the user
+    other_grid = specs["dronefly"].with_values({"simulation.flip_substeps": 4,
+                                               "simulation.flip_window_wingbeats": 0.05})
+    assert identify(other_grid).model_changes == ("simulation.flip_substeps",
+                                                  "simulation.flip_window_wingbeats")
+    assert reference_for(other_grid)["kind"] == "wu_sun_2012"   # a step grid is no new insect
 
 
 def test_with_values_marks_edited_values_as_the_users(specs):
