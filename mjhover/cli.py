@@ -153,8 +153,8 @@ STEPS_PER_WINGBEAT = bounded(int, _STEPS_FIELD["lo"], _STEPS_FIELD["hi"])
 
 
 def _steps_help() -> str:
-    """The built-ins' timesteps per wingbeat, from their specs: "400 for the hawkmoth, 200
-    for the others"."""
+    """The built-ins' timesteps per wingbeat, from their specs: "200 for the built-ins", or
+    "400 for the hawkmoth, 200 for the others"."""
     steps = {name: builtin_spec(name).simulation.steps_per_wingbeat for name in BUILTIN_INSECTS}
     by_count: dict[int, list[str]] = {}
     for name, n in steps.items():
@@ -664,9 +664,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-lateral", action="store_true",
                    help="skip the 6-DoF orbit and the lateral exponents")
     p.add_argument("--steps-per-wingbeat", type=STEPS_PER_WINGBEAT, default=None,
-                   help=f"MuJoCo timesteps per wingbeat, {STEPS_PER_WINGBEAT.allowed} "
-                        f"(default: the spec's simulation.steps_per_wingbeat, {_steps_help()}); "
-                        "raise it where the report says a growth rate's sign is not resolved")
+                   help=f"timesteps per wingbeat, {STEPS_PER_WINGBEAT.allowed} "
+                        f"(default: the spec's simulation.steps_per_wingbeat, {_steps_help()}; "
+                        "a spec's refined flip steps stay refined, in its "
+                        "simulation.flip_substeps); raise it where the report says a growth "
+                        "rate's sign is not resolved")
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")

@@ -4,7 +4,9 @@ See docs/equations.md#41-body-fixed-trim.
 
 The body is held at the reference attitude, optionally with a constant velocity (u, w, q) as
 in Sun's derivative procedure, while the wings follow the prescribed kinematics. At
-``steps_per_wingbeat`` uniform phases the wing joints are set to the analytic kinematics
+``steps_per_wingbeat`` uniform phases (on a refined step grid, ``steps_per_wingbeat`` times
+``flip_substeps``: the grid's finest spacing, :attr:`~mjhover.physics.grid.StepGrid.finest_steps`,
+everywhere) the wing joints are set to the analytic kinematics
 (exact rates), MuJoCo computes positions and velocities, and the aerodynamic wrench is taken
 from the same maths the passive callback applies. The cycle mean is the average over those
 phases (a trapezoidal rule, spectrally accurate for periodic integrands).
@@ -70,7 +72,7 @@ def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinema
         else:
             sim.set_kinematics(kinematics["left"], kinematics["right"], data=d)
         sim.set_body_state(body_velocity or {}, d)
-        n = sim.steps_per_wingbeat
+        n = sim.grid.finest_steps
         if sim.handler.native:
             out = native.cycle_mean(sim.model, d, n)
             return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],

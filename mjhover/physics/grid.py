@@ -62,6 +62,13 @@ class StepGrid:
         return self.substeps == 1 or not self.refined.any()
 
     @property
+    def finest_steps(self) -> int:
+        """Uniform phases per wingbeat at the grid's finest spacing, ``steps * substeps`` on a
+        refined grid (the cycle means' quadrature: a uniform rule stays spectrally accurate
+        where the integrand is smooth, and resolves the switch where it is not)."""
+        return self.steps if self.uniform else self.steps * self.substeps
+
+    @property
     def models(self) -> int:
         """Models a simulator on this grid attaches: the outer one, and the fine one of a
         refined grid."""

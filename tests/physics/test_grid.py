@@ -11,7 +11,7 @@ import pytest
 from mjhover.analysis.monodromy import finite_difference_monodromy, product_monodromy
 from mjhover.analysis.orbit import find_orbit
 from mjhover.analysis.periods import run_period, run_periods
-from mjhover.analysis.stability import EPS
+from mjhover.analysis.stability import EPS, Options, analyse
 from mjhover.analysis.trim import body_fixed_trim
 from mjhover.core.errors import SpecError
 from mjhover.insect.bodystate import REDUCED
@@ -133,3 +133,18 @@ def test_a_refined_grid_converges_near_the_boundary_in_absolute_terms(refined_sp
                                         "simulation.flip_substeps": 1})
     assert abs(growth_rate(refined_spec, offset) - growth_rate(uniform, offset)) < 1e-4
 
+
+
+def test_the_averaged_model_on_a_refined_grid_is_converged(refined_spec):
+    """Sun's averaged model takes cycle means of the held body's loads, a quadrature whose
+    integrand has the rotational switch in it: on a refined grid they sample the wingbeat at
+    its finest spacing, T / 1600, and the eigenvalues agree with a uniform 3200-phase rule
+    within 1e-4 (at 200 uniform phases they are 1.7e-3 off, at 400 5e-4)."""
+    uniform = refined_spec.with_values({"simulation.steps_per_wingbeat": 3200,
+                                        "simulation.flip_substeps": 1})
+    eigenvalues = []
+    for spec in (refined_spec, uniform):
+        report = analyse(spec, Options(checks=False, lateral=False))
+        report.orbit.sim.close()
+        eigenvalues.append(np.sort_complex(np.asarray(report.averaged["eigenvalues"])))
+    assert np.max(np.abs(eigenvalues[0] - eigenvalues[1])) < 1e-4
