@@ -282,7 +282,10 @@ def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     central differences of step ``eps`` in the non-dimensional state).
 
     At each of the N phases the wings are placed once and the body is set to the orbit's
-    state with one of u, w, q, theta moved by +-eps (one ``mj_forward`` each); the
+    state with one of u, w, q, theta moved by +-eps (one ``mj_forward`` each); on a refined
+    step grid the nodes are the starts of every MuJoCo step of one period (the substeps
+    around the flips included, where A(t) holds the rotational switch), weighted by the
+    periodic trapezoidal rule. The
     arithmetic is :func:`vector_field`'s and
     :func:`~mjhover.numerics.differences.central_quotient`'s, written out for the planar
     body's three joints (x, z, pitch: ``bodystate.set_body_state``), with the quotients
@@ -297,13 +300,57 @@ def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
         return _along_orbit_on(orbit, d, eps)
 
 
+def sectioned_trapezoid_weights(times: np.ndarray, period: float) -> np.ndarray:
+    """Weights of the cycle mean over periodic nodes ``times`` (ms, increasing, from 0) that
+    are uniform in sections of different spacing (a refined step grid's): the trapezoidal
+    rule, plus at each node where the spacing changes from h1 to h2 the Euler-Maclaurin term
+    -(h1^2 - h2^2) f' / 12 that the sections' rules no longer cancel, with f' from the node and
+    its two neighbours (second order). Without it the rule is second order at each edge;
+    with it the edges err at fourth order."""
+    spans = np.diff(np.append(times, period))          # h after each node
+    before = np.roll(spans, 1)                         # h before it
+    weights = 0.5 * (spans + before)
+    n = len(times)
+    for j in np.flatnonzero(~np.isclose(before, spans, rtol=1e-9, atol=0.0)):
+        h1, h2 = before[j], spans[j]
+        term = (h1 * h1 - h2 * h2) / 12.0 / (h1 * h2 * (h1 + h2))   # times the f' stencil
+        weights[(j + 1) % n] -= term * h1 * h1
+        weights[(j - 1) % n] += term * h2 * h2
+        weights[j] += term * (h1 * h1 - h2 * h2)
+    return weights / period
+
+
+def _refined_nodes(orbit: OrbitResult, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    """The orbit's time and recorded state (``period_run.names``) at the start of every
+    MuJoCo step of one period flown on its refined step grid."""
+    sim = orbit.sim
+    sim.reset(orbit.state, time=0.0, data=d)
+    names = orbit.period_run.names
+    times, rows = [], []
+    with REGISTRY.installed():
+        for model, nstep, _ in sim.plan(0.0, sim.steps_per_wingbeat):
+            for _ in range(nstep):
+                state = sim.body_state(d)
+                times.append(d.time)
+                rows.append([state[name] for name in names])
+                mujoco.mj_step(model, d)
+    return np.array(times), np.array(rows)
+
+
 def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndarray:
     sim = orbit.sim
     m = sim.model
     sim.set_kinematics(orbit.kinematics, data=d)
     names = orbit.period_run.names
-    n = sim.steps_per_wingbeat
-    rows = orbit.period_run.samples[:n]
+    weights = None
+    if sim.fine_model is None:
+        n = sim.steps_per_wingbeat
+        rows = orbit.period_run.samples[:n]
+        times = [k * sim.period / n for k in range(n)]
+    else:
+        times, rows = _refined_nodes(orbit, d)
+        n = len(times)
+        weights = sectioned_trapezoid_weights(np.asarray(times), sim.period)
     scales = state_scales(sim.spec, LONGITUDINAL)
     nvar = len(LONGITUDINAL)
     # the probes of phase k, in the order they are flown: u+, u-, w+, w-, q+, q-, th+, th-
@@ -328,7 +375,7 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
     qacc = np.empty_like(qvel)
     with REGISTRY.installed():
         for k in range(n):
-            t = k * sim.period / n
+            t = times[k]
             sim.place_wings(t, data=d)   # once per phase: the body's state moves the body only
             d.time = t
             for p in range(2 * nvar):
@@ -344,5 +391,6 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
     two_h = 2 * np.broadcast_to(np.asarray(eps, dtype=float), (nvar,))[:, None]
     total = np.zeros((4, 4))
     for k in range(n):   # central_quotient, summed phase by phase in order
-        total += ((vectors[k, 0::2] - vectors[k, 1::2]) / two_h).T
-    return total / n
+        quotient = ((vectors[k, 0::2] - vectors[k, 1::2]) / two_h).T
+        total += quotient if weights is None else weights[k] * quotient
+    return total / n if weights is None else total

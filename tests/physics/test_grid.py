@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from mjhover.analysis.averaged import sectioned_trapezoid_weights
 from mjhover.analysis.monodromy import finite_difference_monodromy, product_monodromy
 from mjhover.analysis.orbit import find_orbit
 from mjhover.analysis.periods import run_period, run_periods
@@ -142,9 +143,35 @@ def test_the_averaged_model_on_a_refined_grid_is_converged(refined_spec):
     within 1e-4 (at 200 uniform phases they are 1.7e-3 off, at 400 5e-4)."""
     uniform = refined_spec.with_values({"simulation.steps_per_wingbeat": 3200,
                                         "simulation.flip_substeps": 1})
-    eigenvalues = []
+    eigenvalues = {"averaged": [], "averaged_along_orbit": []}
     for spec in (refined_spec, uniform):
         report = analyse(spec, Options(checks=False, lateral=False))
         report.orbit.sim.close()
-        eigenvalues.append(np.sort_complex(np.asarray(report.averaged["eigenvalues"])))
-    assert np.max(np.abs(eigenvalues[0] - eigenvalues[1])) < 1e-4
+        for key, found in eigenvalues.items():
+            found.append(np.sort_complex(np.asarray(getattr(report, key)["eigenvalues"])))
+    for key, (refined, reference) in eigenvalues.items():
+        assert np.max(np.abs(refined - reference)) < 1e-4, key
+
+
+def test_the_mean_of_a_sectioned_grid_is_exact_for_smooth_periodic_functions():
+    """The refined grid's nodes (uniform sections of T/200 and T/1600) weighted by
+    sectioned_trapezoid_weights integrate a smooth periodic function as a uniform rule
+    does; the plain trapezoidal rule on the same nodes errs at each section's edge."""
+    grid = StepGrid.around(200, 8, 0.04, [0.0, 0.5])
+    times = [0.0]
+    for refined, count in grid.segments(0, 200):
+        step = 1.0 / (200 * (8 if refined else 1))
+        times += [times[-1] + step * (i + 1) for i in range(count * (8 if refined else 1))]
+    times = np.array(times[:-1])
+    f = np.exp(np.sin(2 * np.pi * times)) * np.cos(6 * np.pi * times + 0.3)
+    exact = np.mean(np.exp(np.sin(2 * np.pi * (t := np.arange(4096) / 4096)))
+                    * np.cos(6 * np.pi * t + 0.3))
+    weights = sectioned_trapezoid_weights(times, 1.0)
+    assert weights.sum() == pytest.approx(1.0, abs=1e-15)
+    spans = np.diff(np.append(times, 1.0))
+    plain = 0.5 * (spans + np.roll(spans, 1))
+    # measured: 1.4e-8 against 1.9e-5 for the plain rule
+    assert 1e3 * abs(weights @ f - exact) < abs(plain @ f - exact)
+    assert abs(weights @ f - exact) < 1e-7
+    uniform = np.arange(200) / 200
+    assert np.allclose(sectioned_trapezoid_weights(uniform, 1.0), 1 / 200, rtol=0, atol=1e-15)
