@@ -12,7 +12,9 @@ crossings are read from that reference orbit, flown once at 3200 steps, or given
 With ``--hold-drive`` the refined steps fly a second model whose wing drive keeps the outer
 step's feedback bandwidth (the drive's is set per timestep, 1 / (10 dt)).
 
-A prototype, not the library's method: the refined grid runs here through
+The prototype that preceded :mod:`mjhover.physics.grid`, kept for its experiment (windows at
+the orbit's own crossings, which the library's fixed windows replace): the refined grid runs
+here through
 :class:`RefinedSimulator`, whose ``step`` changes ``model.opt.timestep`` around each crossing,
 and the period runs go serially (the threaded rollouts fly one timestep), which is why the
 script switches the registry's native dispatch off while it runs. What it measures is the
