@@ -22,7 +22,9 @@ it). RK4 evaluates the callbacks four times per step at the stage times.
 (:mod:`mjhover.physics.grid`) it flies as ``flip_substeps`` MuJoCo steps of a second model,
 :attr:`Simulator.fine_model`, the same insect at the fine timestep with its own handler.
 Whatever steps an insect (the threaded rollouts, the environments, the renderer) goes through
-:meth:`Simulator.step` or :meth:`Simulator.plan`, so every site flies the same grid.
+:meth:`Simulator.step` or :meth:`Simulator.plan`, so every site flies the same grid; a bare
+``mj_step`` of :attr:`Simulator.model` flies the uniform outer grid instead. The fine model is
+a copy made at construction: options changed on ``model`` afterwards do not reach it.
 
 **Kinematic parameters** of both wings live in ``d.userdata`` (layout in
 :mod:`mjhover.insect.kinematics`: old and new parameters and a switch time, for phase-continuous
