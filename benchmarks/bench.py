@@ -45,6 +45,7 @@ from mjhover.cli import bounded
 from mjhover.core.cpus import threads
 from mjhover.physics import native
 from mjhover.physics.callbacks import REGISTRY
+from mjhover.physics.grid import StepGrid
 from mjhover.physics.simulator import Simulator
 from mjhover.rl.registration import IDS, env_id
 from mjhover.spec import BUILTIN_INSECTS, load_spec
@@ -188,11 +189,12 @@ def continuation_cli_seconds() -> dict[str, float | int]:
 
 def env_limits(result: dict) -> tuple[dict[str, float], dict[str, float]]:
     """The wingbeats per second a bare loop of this run's measured steps would fly, per env
-    insect: compiled-aero step and bare step, times the spec's steps per wingbeat."""
+    insect: compiled-aero step and bare step, times the MuJoCo steps of the spec's step grid
+    per wingbeat (a refined grid's substeps counted)."""
     costs = {"hawkmoth": result, "dronefly": result["dronefly_step"]}
     aero, bare = {}, {}
     for name in ENV_INSECTS:
-        steps = load_spec(name).simulation.steps_per_wingbeat
+        steps = StepGrid.of(load_spec(name)).mujoco_steps_per_wingbeat
         if costs[name].get("c_aero_step_us"):
             aero[name] = 1e6 / (costs[name]["c_aero_step_us"] * steps)
         bare[name] = 1e6 / (costs[name]["bare_step_us"] * steps)

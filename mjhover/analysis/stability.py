@@ -107,7 +107,7 @@ def halving_changes(coarse: np.ndarray, fine: np.ndarray,
     d = |e(N) - e(2N)| >= |e(N)| / 2, so the error left at N is at most 2 d. A growth rate
     farther than 2 d from zero therefore has the converged value's sign; one within 2 d may
     have either. The premise needs the asymptotic range: where a step does not resolve a sign
-    switch (the hawkmoth's rotational force at 200 to 400 steps, docs/checks.md 2.7) the
+    switch (the hawkmoth's rotational force at 200 to 400 uniform steps, docs/checks.md 2.7) the
     error need not fall at every halving (there Re rho_1,2 moved away from its converged
     value from 200 to 400 steps), a halving can understate it, and only a much finer grid
     shows it. A relative change cannot say this: near a stability boundary Re rho is near 0,

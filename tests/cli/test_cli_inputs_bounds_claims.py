@@ -132,9 +132,11 @@ def test_simulate_help_gives_each_built_in_its_own_timesteps(capsys):
         main(["simulate", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     steps = {name: builtin_spec(name).simulation.steps_per_wingbeat for name in BUILTIN_INSECTS}
-    assert f"{steps['hawkmoth']} for the hawkmoth" in text
     if len(set(steps.values())) > 1:
+        assert f"{steps['hawkmoth']} for the hawkmoth" in text
         assert "for the built-ins" not in text
+    else:
+        assert f"{steps['hawkmoth']} for the built-ins" in text
 
 
 def test_render_flies_the_planar_body_too(tmp_path, capsys):

@@ -185,13 +185,14 @@ def independent_cycle_mean(spec, kin, n):
 @pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
 def test_body_fixed_cycle_means_match_an_independent_integration(specs, trims, name):
     spec = specs[name]
-    sim = Simulator(spec)
     kin = trims[name].kinematics
     n = 100
     spec_n = spec.with_values({"simulation.steps_per_wingbeat": n})
     sim = Simulator(spec_n)
     mean = cycle_mean(sim, kin)
-    force, moment, weight_moment = independent_cycle_mean(spec_n, kin, n)
+    # the phases the cycle mean samples: the grid's finest spacing (n times a refined grid's
+    # flip substeps)
+    force, moment, weight_moment = independent_cycle_mean(spec_n, kin, sim.grid.finest_steps)
     W, c = sim.weight, spec.wing.mean_chord_mm
     assert np.allclose(mean.aero_force, force, rtol=0, atol=1e-6 * W)
     assert np.allclose(mean.aero_moment, moment, rtol=0, atol=1e-6 * W * c)

@@ -128,12 +128,18 @@ def test_native_register_ties_the_entry_to_the_models_lifetime(specs):
     assert not entry.alive and used() == before
 
 
-def test_an_attached_model_takes_its_entries_with_it(specs):
+@pytest.mark.parametrize("name", ["dronefly", "hawkmoth"])
+def test_an_attached_model_takes_its_entries_with_it(specs, name):
+    """A simulator's models (two on a refined step grid: the fine one too) hold their table
+    entries while they exist, and give them back when they go."""
     gc.collect()   # models an earlier test left to the collector go now, not mid-test
     before, handlers = used(), len(REGISTRY._handlers)
-    sim = Simulator(specs["hawkmoth"], "free")
-    assert native.registered(sim.model) and used() == before + 1
-    del sim
+    sim = Simulator(specs[name], "free")
+    models = [sim.model] + ([sim.fine_model] if sim.fine_model is not None else [])
+    assert len(models) == sim.table_slots == sim.grid.models
+    assert all(native.registered(model) for model in models)
+    assert used() == before + sim.table_slots
+    del sim, models
     gc.collect()
     assert used() == before and len(REGISTRY._handlers) == handlers
 

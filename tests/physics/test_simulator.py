@@ -170,10 +170,10 @@ def test_a_model_stays_driven_while_it_exists(specs, trims, backend):
     model, data, key = kept.model, kept.data, id(kept.model)
     del kept
     gc.collect()
-    with REGISTRY.installed():
+    with REGISTRY.installed():   # both bare mj_step: the outer grid, whatever the spec's
         for _ in range(20):
             mujoco.mj_step(model, data)
-    twin.step(20)
+            mujoco.mj_step(twin.model, twin.data)
     assert np.array_equal(data.qpos, twin.data.qpos)
     assert np.array_equal(data.ctrl, twin.data.ctrl)
     del model, data

@@ -443,6 +443,7 @@ def refined_hawkmoth(folder: Path) -> Path:
     text = (assets_folder() / "hawkmoth.toml").read_text()
     text = re.sub(r"steps_per_wingbeat = \{ value = \d+", "steps_per_wingbeat = { value = 200",
                   text)
+    text = re.sub(r"(?m)^flip_(substeps|window_wingbeats) = .*\n", "", text)   # the spec's own
     text = text.replace("[simulation]\n", "[simulation]\n"
                         'flip_substeps = { value = 8, tag = "A", source = "a test grid" }\n'
                         'flip_window_wingbeats = { value = 0.04, tag = "A", source = "a test" }\n')
