@@ -1,6 +1,6 @@
 <mujoco model="hawkmoth_free">
   <compiler autolimits="true" angle="radian" inertiafromgeom="false"/>
-  <option timestep="0.0950570342205" gravity="0 0 -0.00981" integrator="RK4">
+  <option timestep="0.190114068441" gravity="0 0 -0.00981" integrator="RK4">
     <flag contact="disable" autoreset="disable"/>
   </option>
   <size nuserdata="25"/>
