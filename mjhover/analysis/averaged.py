@@ -284,8 +284,8 @@ def along_orbit_matrix(orbit: OrbitResult, eps: float = 1e-6) -> np.ndarray:
     At each of the N phases the wings are placed once and the body is set to the orbit's
     state with one of u, w, q, theta moved by +-eps (one ``mj_forward`` each); on a refined
     step grid the nodes are the starts of every MuJoCo step of one period (the substeps
-    around the flips included, where A(t) holds the rotational switch), weighted by the
-    periodic trapezoidal rule. The
+    around the flips included, where A(t) holds the rotational switch), weighted by
+    :func:`sectioned_trapezoid_weights`. The
     arithmetic is :func:`vector_field`'s and
     :func:`~mjhover.numerics.differences.central_quotient`'s, written out for the planar
     body's three joints (x, z, pitch: ``bodystate.set_body_state``), with the quotients
