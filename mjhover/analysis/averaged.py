@@ -91,7 +91,7 @@ def _pitch_inertia_on(sim: Simulator, d: mujoco.MjData,
         arm = xipos[b] - xpos[body]
         return own + m.body_mass[b] * (arm[0] ** 2 + arm[2] ** 2)
 
-    n = sim.grid.finest_steps   # the cycle means' phases (mjhover.analysis.trim)
+    n = sim.steps_per_wingbeat   # the wings' inertia is smooth in time: no finer phases
     total = 0.0
     for phase in sim.phase_joint_states(n, d):   # Simulator.place_wings at t = k T / n
         sim.set_wing_states(phase, d)
@@ -147,7 +147,7 @@ def _inertial_loads_on(sim: Simulator, d: mujoco.MjData, kinematics: WingKinemat
     m = sim.model
     sim.set_kinematics(kinematics, data=d)
     ix = sim.handler.indices
-    n = sim.grid.finest_steps   # the cycle means' phases (mjhover.analysis.trim)
+    n = sim.steps_per_wingbeat   # the wings' inertial loads are smooth: no finer phases
     body_qvel = []   # the held body's joint velocities, one row per velocity (qpos stays 0)
     for velocity in velocities:
         sim.set_body_state(velocity, d)

@@ -98,8 +98,9 @@ def fly_rollouts(sims: Simulator | list[Simulator], workers: list[mujoco.MjData]
     checks ``REGISTRY.dispatches_natively()``).
 
     ``sims``: the simulator of every rollout, or one per rollout (all of one insect's step
-    grid). On a uniform grid this is one rollout call; on a refined grid the rollouts that
-    start at the same outer step fly each run of :meth:`Simulator.plan` as one call, chained.
+    grid). On a uniform grid this is one rollout call; on a refined grid the rollouts whose
+    timesteps have the same runs of plain and refined steps fly each run of
+    :meth:`Simulator.plan` as one call, chained.
     Returns the states after each timestep (rollout, timestep, full-physics state) and which
     rollouts completed (:func:`rollouts_completed`, every run of them). ``workers``: one data
     per thread; ``persistent_pool``: keep MuJoCo's thread pool for the next call."""
@@ -112,9 +113,11 @@ def fly_rollouts(sims: Simulator | list[Simulator], workers: list[mujoco.MjData]
     controls = np.broadcast_to(controls, (len(x0), *controls.shape[1:]))
     states = np.empty((len(x0), nstep, x0.shape[1]))
     completed = np.ones(len(x0), dtype=bool)
-    starts = np.array([first.grid.index(t, first.timestep) for t in x0[:, 0]])
-    for start in np.unique(starts):
-        rows = np.flatnonzero(starts == start)
+    # rollouts that fly the same runs go together (one timestep from any phase: two kinds)
+    plans = [tuple(first.grid.segments(first.grid.index(t, first.timestep), nstep))
+             for t in x0[:, 0]]
+    for plan in dict.fromkeys(plans):
+        rows = np.array([i for i, other in enumerate(plans) if other == plan])
         x, done = x0[rows], 0
         for model, steps, outer in first.plan(x0[rows[0], 0], nstep):
             fine = model is first.fine_model
