@@ -16,13 +16,15 @@ trim's Newton step, an action) never moves it, and the period map stays smooth. 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from mjhover.spec import InsectSpec
 
 FLIP_PHASES = (0.0, 0.5)   # the stroke reversals, fractions of the wingbeat
+#: most (start, count) runs a grid keeps worked out (:meth:`StepGrid.segments`)
+RUNS_KEPT = 4096
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,10 @@ class StepGrid:
     steps: int
     substeps: int
     refined: np.ndarray
+    #: :meth:`segments` already worked out, by (start, count): a run asks for the same few
+    #: thousands of times (every step of an environment, every period of a shooting)
+    _runs: dict[tuple[int, int], tuple[tuple[bool, int], ...]] = field(
+        default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def of(cls, spec: InsectSpec) -> StepGrid:
@@ -82,15 +88,22 @@ class StepGrid:
         """The outer step that starts at ``time`` (ms), for outer steps of ``timestep``."""
         return round(time / timestep) % self.steps
 
-    def segments(self, start: int, count: int) -> list[tuple[bool, int]]:
+    def segments(self, start: int, count: int) -> tuple[tuple[bool, int], ...]:
         """``count`` outer steps from outer step ``start``, as runs of ``(refined, outer
         steps)`` (consecutive steps of one kind joined)."""
-        runs: list[tuple[bool, int]] = []
+        key = (start, count)
+        runs = self._runs.get(key)
+        if runs is None:
+            runs = self._segments(start, count)
+            if len(self._runs) >= RUNS_KEPT:
+                self._runs.clear()
+            self._runs[key] = runs
+        return runs
+
+    def _segments(self, start: int, count: int) -> tuple[tuple[bool, int], ...]:
         if self.uniform:
-            return [(False, count)] if count else runs
+            return ((False, count),) if count else ()
         marks = self.refined[(start + np.arange(count)) % self.steps]
         edges = np.flatnonzero(np.diff(marks)) + 1
-        for chunk in np.split(marks, edges):
-            if len(chunk):
-                runs.append((bool(chunk[0]), len(chunk)))
-        return runs
+        return tuple((bool(chunk[0]), len(chunk)) for chunk in np.split(marks, edges)
+                     if len(chunk))

@@ -18,7 +18,7 @@ from mjhover.core.errors import SpecError
 from mjhover.insect.bodystate import REDUCED
 from mjhover.numerics.floquet import exponents
 from mjhover.physics.callbacks import REGISTRY
-from mjhover.physics.grid import StepGrid
+from mjhover.physics.grid import RUNS_KEPT, StepGrid
 from mjhover.physics.simulator import Simulator
 from mjhover.studies.point import analyse_point
 
@@ -50,12 +50,21 @@ def test_segments_fly_the_marked_steps_in_order(start, count):
     assert flown == list(grid.refined[(start + np.arange(count)) % 200])
     runs = grid.segments(start, count)
     assert all(a[0] != b[0] for a, b in itertools.pairwise(runs))   # runs joined
+    assert grid.segments(start, count) is runs   # worked out once
+
+
+def test_segments_kept_are_bounded():
+    grid = StepGrid.around(200, 8, 0.04, [0.0, 0.5])
+    for count in range(RUNS_KEPT + 10):
+        grid.segments(count % 200, count)
+    assert 0 < len(grid._runs) <= RUNS_KEPT
+    assert grid.segments(5, 3) == ((True, 3),)
 
 
 def test_one_substep_or_no_window_is_the_uniform_grid():
     assert StepGrid.around(200, 1, 0.04, [0.0]).uniform
     assert StepGrid.around(200, 8, 0.0, [0.0]).uniform
-    assert StepGrid.around(200, 8, 0.0, [0.0]).segments(7, 50) == [(False, 50)]
+    assert StepGrid.around(200, 8, 0.0, [0.0]).segments(7, 50) == ((False, 50),)
 
 
 def test_the_windows_follow_the_rotation_timing(specs):
