@@ -121,30 +121,69 @@ def _batched_step_jacobians(sim, d: mujoco.MjData, h: float) -> list[np.ndarray]
     workers = sim.rollout_workers(threads())
     nominal, _ = fly_rollouts(sim, workers, x0[None], control, n)
     path = np.vstack([x0[None], nominal[0, :-1]])        # state at the start of each step
+    after = fly_rollouts(sim, workers, _step_probes(m, path, h, body).reshape(-1, path.shape[1]),
+                         control, 1)[0].reshape(n, 2 * nb, 2, -1)
+    return [central_quotient(plus, minus, h) for plus, minus in _step_images(m, after, body)]
+
+
+def _scalar_qpos(m: mujoco.MjModel, body_dofs: np.ndarray) -> np.ndarray | None:
+    """The qpos address of each body dof where every one is a hinge or a slide (the planar
+    body: there a tangent step is a plain sum and difference); None with a free joint."""
+    joints = m.dof_jntid[body_dofs]
+    scalar = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
+    if not all(m.jnt_type[j] in scalar for j in joints):
+        return None
+    return m.jnt_qposadr[joints]
+
+
+def _step_probes(m: mujoco.MjModel, path: np.ndarray, h: float, body: np.ndarray
+                 ) -> np.ndarray:
+    """The full-physics states (step, tangent direction, +h / -h, state) one timestep's
+    Jacobians start from: each state of ``path`` with one body coordinate moved by +-h
+    (:func:`_perturbed`, as arrays where the body's joints are scalar)."""
+    nb = len(body)
+    probes = np.repeat(path[:, None, None, :], 2 * nb, axis=1).repeat(2, axis=2)
+    qpos_at = _scalar_qpos(m, body)
+    if qpos_at is not None:   # mj_integratePos of a hinge or slide: qpos + 1.0 * dq
+        columns = np.concatenate([1 + qpos_at, 1 + m.nq + body])   # (time, qpos, qvel, ...)
+        for j, column in enumerate(columns):
+            for i, sign in enumerate((1.0, -1.0)):
+                probes[:, j, i, column] = path[:, column] + sign * h
+        return probes
     scratch = mujoco.MjData(m)
-    probes = np.zeros((n, 2 * nb, 2, path.shape[1]))
-    for k in range(n):
-        mujoco.mj_setState(m, scratch, path[k], spec)
+    for k in range(len(path)):
+        mujoco.mj_setState(m, scratch, path[k], STATE)
         qpos, qvel = scratch.qpos.copy(), scratch.qvel.copy()
         for j in range(2 * nb):
             for i, sign in enumerate((1.0, -1.0)):
                 scratch.qpos[:], scratch.qvel[:] = _perturbed(m, qpos, qvel, j, sign * h, nb,
                                                               body)
-                mujoco.mj_getState(m, scratch, probes[k, j, i], spec)
-    after, _ = fly_rollouts(sim, workers, probes.reshape(-1, path.shape[1]), control, 1)
-    after = after.reshape(n, 2 * nb, 2, -1)
+                mujoco.mj_getState(m, scratch, probes[k, j, i], STATE)
+    return probes
+
+
+def _step_images(m: mujoco.MjModel, after: np.ndarray, body: np.ndarray
+                 ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per timestep, the images (+h, -h) of its probes (``after``: step, direction, sign,
+    full-physics state) as body tangent vectors relative to the first probe's image
+    (:func:`_body_vector`; a plain difference where the body's joints are scalar)."""
+    qpos_at = _scalar_qpos(m, body)
+    if qpos_at is not None:   # mj_differentiatePos of a hinge or slide: (qpos - ref) / 1.0
+        positions = after[..., 1 + qpos_at]
+        vectors = np.concatenate([positions - positions[:, :1, :1],
+                                  after[..., 1 + m.nq + body]], axis=-1)
+        return [(v[:, 0], v[:, 1]) for v in vectors]
+    scratch = mujoco.MjData(m)
     out = []
-    for k in range(n):
-        mujoco.mj_setState(m, scratch, after[k, 0, 0], spec)
+    for images in after:
+        mujoco.mj_setState(m, scratch, images[0, 0], STATE)
         ref = scratch.qpos.copy()
-        pairs = []   # (image at +h, image at -h) per tangent direction
-        for j in range(2 * nb):
-            pair = []
+        pairs = []
+        for j in range(len(images)):
             for i in range(2):
-                mujoco.mj_setState(m, scratch, after[k, j, i], spec)
-                pair.append(_body_vector(m, ref, scratch.qpos, scratch.qvel, body))
-            pairs.append(pair)
-        out.append(central_quotient(*zip(*pairs, strict=True), h))
+                mujoco.mj_setState(m, scratch, images[j, i], STATE)
+                pairs.append(_body_vector(m, ref, scratch.qpos, scratch.qvel, body))
+        out.append((np.array(pairs[0::2]), np.array(pairs[1::2])))
     return out
 
 
