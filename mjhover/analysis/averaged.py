@@ -20,10 +20,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import mujoco
+import mujoco.batch
 import numpy as np
 
 from mjhover.analysis.orbit import OrbitResult
 from mjhover.analysis.trim import cycle_mean
+from mjhover.core.cpus import threads
 from mjhover.core.errors import ParameterError, require_positive
 from mjhover.core.units import KG_PER_M3_TO_MG_PER_MM3, M_PER_S2_TO_MM_PER_MS2
 from mjhover.insect.bodystate import LONGITUDINAL, planar_frame_change, state_scales
@@ -337,9 +339,49 @@ def _refined_nodes(orbit: OrbitResult, d: mujoco.MjData) -> tuple[np.ndarray, np
     return np.array(times), np.array(rows)
 
 
+def _body_accelerations(sim: Simulator, d: mujoco.MjData, times, qpos: np.ndarray,
+                        qvel: np.ndarray) -> np.ndarray:
+    """The planar body's (x, z, pitch) accelerations (simulation units) of ``mj_forward`` at
+    each phase ``times[k]`` (ms) and probe ``p``: the wings placed on the kinematics in ``d``
+    at that time, the body at ``qpos[k, p]``, ``qvel[k, p]`` (x, z, pitch). One threaded
+    ``mujoco.batch`` forward where the callbacks dispatch natively (each probe's state is the
+    whole of what mj_forward reads: the model has no activations or constraints, a test
+    checks it against the loop), else a loop on ``d``."""
+    m = sim.model
+    n, probes = qpos.shape[:2]
+    placed_qpos, placed_qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
+    for k, t in enumerate(times):   # once per phase: the body's state moves the body only
+        sim.place_wings(t, data=d)
+        placed_qpos[k], placed_qvel[k] = d.qpos, d.qvel
+    qacc = np.empty_like(qvel)
+    with REGISTRY.installed():
+        if not REGISTRY.dispatches_natively():
+            for k, t in enumerate(times):
+                d.time = t
+                d.qpos[:], d.qvel[:] = placed_qpos[k], placed_qvel[k]
+                for p in range(probes):
+                    d.qpos[:3] = qpos[k, p]
+                    d.qvel[:3] = qvel[k, p]
+                    mujoco.mj_forward(m, d)
+                    qacc[k, p] = d.qacc[:3]
+            return qacc
+        batch = mujoco.batch.Batch(m, nsim=n * probes, nthread=threads())
+        batch.set_models(m)   # the registered model: the compiled callbacks key on it
+        accelerations = batch.bind("qacc")   # outputs are copied only into bound fields
+        full_qpos = np.repeat(placed_qpos[:, None], probes, axis=1)
+        full_qvel = np.repeat(placed_qvel[:, None], probes, axis=1)
+        full_qpos[..., :3], full_qvel[..., :3] = qpos, qvel
+        batch.bind("qpos")[:] = full_qpos.reshape(n * probes, m.nq)
+        batch.bind("qvel")[:] = full_qvel.reshape(n * probes, m.nv)
+        batch.bind("time")[:] = np.repeat(np.asarray(times, dtype=float), probes)
+        batch.bind("userdata")[:] = d.userdata
+        batch.forward()
+        qacc[:] = np.asarray(accelerations)[:, :3].reshape(n, probes, 3)
+    return qacc
+
+
 def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndarray:
     sim = orbit.sim
-    m = sim.model
     sim.set_kinematics(orbit.kinematics, data=d)
     names = orbit.period_run.names
     weights = None
@@ -372,17 +414,7 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
     xz = rows[:, [names.index("x"), names.index("z")]]
     qpos = np.concatenate([np.repeat(xz[:, None, :], 2 * nvar, axis=1), th[..., None]], axis=2)
     qvel = np.stack([vx, vz, q], axis=2)
-    qacc = np.empty_like(qvel)
-    with REGISTRY.installed():
-        for k in range(n):
-            t = times[k]
-            sim.place_wings(t, data=d)   # once per phase: the body's state moves the body only
-            d.time = t
-            for p in range(2 * nvar):
-                d.qpos[:3] = qpos[k, p]
-                d.qvel[:3] = qvel[k, p]
-                mujoco.mj_forward(m, d)
-                qacc[k, p] = d.qacc[:3]
+    qacc = _body_accelerations(sim, d, times, qpos, qvel)
     ax, az, aq = qacc[..., 0], qacc[..., 1], qacc[..., 2]
     ub, wb = planar_frame_change(vx, vz, cos, sin)   # bodystate.body_state's u and w
     a_forward, a_down = planar_frame_change(ax, az, cos, sin)

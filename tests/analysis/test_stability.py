@@ -327,3 +327,17 @@ def test_the_cycle_average_of_a_is_the_one_probe_vector_field_bitwise(specs, tri
             total += central_quotient(plus, minus, eps)
     assert along_orbit_matrix(orbit, eps).tobytes() == (total / n).tobytes()
     sim.close()
+
+
+def test_the_batched_forward_of_a_is_the_loop_bitwise(specs, trims, monkeypatch):
+    """The one threaded mujoco.batch forward of A(t)'s probes (on the hawkmoth's refined
+    grid) gives what mj_forward gives probe by probe on one MjData; it may, because each
+    probe's state is all mj_forward reads: no activations, no constraints."""
+    sim = Simulator(specs["hawkmoth"])
+    assert sim.model.na == 0 and sim.model.neq == 0
+    assert sim.data.nefc == 0 and sim.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    orbit = find_orbit(sim, trims["hawkmoth"])
+    batched = along_orbit_matrix(orbit)
+    monkeypatch.setattr(REGISTRY, "dispatches_natively", lambda: False)   # the loop
+    assert along_orbit_matrix(orbit).tobytes() == batched.tobytes()
+    sim.close()
