@@ -20,6 +20,7 @@ W times the mean chord.
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 
 import mujoco
@@ -27,6 +28,7 @@ import numpy as np
 from scipy import optimize
 
 from mjhover.analysis.reference import identify
+from mjhover.core.cpus import threads
 from mjhover.core.errors import (
     ConvergenceError,
     ParameterError,
@@ -41,6 +43,8 @@ from mjhover.spec import InsectSpec, field_metadata
 from mjhover.spec.fields import range_text
 
 TRIM_TOLERANCE = 1e-10
+#: phases of a compiled cycle mean per thread at least (a thread costs about as much as 30)
+PHASES_PER_THREAD = 100
 
 
 @dataclass(frozen=True)
@@ -74,11 +78,29 @@ def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinema
         sim.set_body_state(body_velocity or {}, d)
         n = sim.grid.finest_steps
         if sim.handler.native:
-            out = native.cycle_mean(sim.model, d, n)
+            out = _compiled_cycle_mean(sim, d, n)
             return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],
                              wing_weight_moment=out[6:9],
                              per_wing_force={"left": out[9:12], "right": out[12:15]})
         return _numpy_cycle_mean(sim, d, n)
+
+
+def _compiled_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> np.ndarray:
+    """The compiled cycle mean of the body state and kinematics in ``d``, its phases shared
+    among the cores (scratch datas given ``d``'s state; the sum runs in phase order, so the
+    bits do not depend on the threads)."""
+    helpers = min(threads(), max(1, n // PHASES_PER_THREAD)) - 1
+    if not helpers:
+        return native.cycle_mean(sim.model, [d], n)
+    m = sim.model
+    what = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(m, what))
+    mujoco.mj_getState(m, d, state, what)
+    with ExitStack() as stack:
+        datas = [d, *(stack.enter_context(sim.scratch()) for _ in range(helpers))]
+        for other in datas[1:]:
+            mujoco.mj_setState(m, other, state, what)
+        return native.cycle_mean(m, datas, n)
 
 
 def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> CycleMean:

@@ -25,6 +25,7 @@
 #include <math.h>
 #include <pthread.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include <mujoco/mujoco.h>
@@ -885,43 +886,99 @@ void mjh_control(const mjModel* m, mjData* d) {
 
 /* ---- body-fixed cycle mean (trim.cycle_mean) ------------------------------------------ */
 
-/* The body state (qpos, qvel of the body joints) is taken from d as set by the caller; the
- * wings are placed on the analytic kinematics at n uniform phases. out[15]: aero force (3),
- * aero moment about the body CoM (3), wing-weight moment (3), left and right wing force (6),
- * all cycle means in world axes. d's wing state and time are overwritten. */
-int mjh_cycle_mean(const mjModel* m, mjData* d, int n, double out[15]) {
-  const Entry* e = lookup(m);
-  if (!e || n < 1) return -1;
-  for (int i = 0; i < 15; i++) out[i] = 0;
-  for (int k = 0; k < n; k++) {
-    double t = k * e->period / n;
-    d->time = t;
-    const PrescribedMotion* c = prescribed_motion(e, d);   /* wing_wrenches reuses it */
-    for (int side = 0; side < 2; side++) {
-      for (int j = 0; j < 3; j++) {
-        d->qpos[e->wing_qpos[side][j]] = c->q[side][j];
-        d->qvel[e->wing_dof[side][j]] = c->qd[side][j];
-      }
-    }
-    mj_kinematics(m, d);
-    mj_comPos(m, d);
-    mj_comVel(m, d);
-    double w[12];
-    wing_wrenches(e, m, d, w);
-    for (int side = 0; side < 2; side++) {
-      int wid = e->wing_id[side];
-      double arm[3], weight[3], mom[3];
-      for (int j = 0; j < 3; j++) {
-        out[j] += w[6 * side + j];
-        out[3 + j] += w[6 * side + 3 + j];
-        out[9 + 3 * side + j] += w[6 * side + j];
-        arm[j] = d->xipos[3 * wid + j] - d->xpos[3 * e->body_id + j];
-        weight[j] = m->body_mass[wid] * m->opt.gravity[j];
-      }
-      cross3(arm, weight, mom);
-      for (int j = 0; j < 3; j++) out[6 + j] += mom[j];
+/* One phase's terms of the cycle mean: the wings' wrenches (wing_wrenches' layout) and the
+ * moment of each wing's weight about the body CoM, world axes. */
+typedef struct {
+  double w[12];
+  double weight_moment[2][3];
+} PhaseTerms;
+
+/* The terms of phase k of n: the wings placed on the analytic kinematics at t = k T / n, the
+ * body as d has it. d's wing state and time are overwritten. */
+static void phase_terms(const Entry* e, const mjModel* m, mjData* d, int k, int n,
+                        PhaseTerms* terms) {
+  double t = k * e->period / n;
+  d->time = t;
+  const PrescribedMotion* c = prescribed_motion(e, d);   /* wing_wrenches reuses it */
+  for (int side = 0; side < 2; side++) {
+    for (int j = 0; j < 3; j++) {
+      d->qpos[e->wing_qpos[side][j]] = c->q[side][j];
+      d->qvel[e->wing_dof[side][j]] = c->qd[side][j];
     }
   }
+  mj_kinematics(m, d);
+  mj_comPos(m, d);
+  mj_comVel(m, d);
+  wing_wrenches(e, m, d, terms->w);
+  for (int side = 0; side < 2; side++) {
+    int wid = e->wing_id[side];
+    double arm[3], weight[3];
+    for (int j = 0; j < 3; j++) {
+      arm[j] = d->xipos[3 * wid + j] - d->xpos[3 * e->body_id + j];
+      weight[j] = m->body_mass[wid] * m->opt.gravity[j];
+    }
+    cross3(arm, weight, terms->weight_moment[side]);
+  }
+}
+
+typedef struct {
+  const Entry* e;
+  const mjModel* m;
+  mjData* d;
+  int first, last, n;   /* phases [first, last) of n */
+  PhaseTerms* terms;    /* the whole cycle's, indexed by phase */
+} PhaseRange;
+
+static void* phase_range(void* arg) {
+  PhaseRange* r = (PhaseRange*)arg;
+  for (int k = r->first; k < r->last; k++) phase_terms(r->e, r->m, r->d, k, r->n, &r->terms[k]);
+  return NULL;
+}
+
+#define MJH_MAXTHREAD 64
+
+/* The body state (qpos, qvel of the body joints) and the kinematics (userdata) are taken from
+ * d[0]; d[1] .. d[ndata - 1], when given, must hold the same, and each computes a share of
+ * the phases in a thread of its own (d[0] in the caller's). The wings are placed on the
+ * analytic kinematics at n uniform phases. out[15]: aero force (3), aero moment about the
+ * body CoM (3), wing-weight moment (3), left and right wing force (6), all cycle means in
+ * world axes, summed phase by phase in order whatever ndata (so bitwise the same). The datas'
+ * wing state and time are overwritten. */
+int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15]) {
+  const Entry* e = lookup(m);
+  if (!e || n < 1 || ndata < 1) return -1;
+  if (ndata > MJH_MAXTHREAD) ndata = MJH_MAXTHREAD;
+  if (ndata > n) ndata = n;
+  PhaseTerms* terms = (PhaseTerms*)malloc(sizeof(PhaseTerms) * (size_t)n);
+  if (!terms) return -1;
+  PhaseRange ranges[MJH_MAXTHREAD];
+  pthread_t threads[MJH_MAXTHREAD];
+  int started[MJH_MAXTHREAD] = {0};
+  for (int i = 0; i < ndata; i++) {
+    ranges[i] = (PhaseRange){e, m, d[i], (int)((long)n * i / ndata),
+                             (int)((long)n * (i + 1) / ndata), n, terms};
+  }
+  for (int i = 1; i < ndata; i++) {
+    started[i] = pthread_create(&threads[i], NULL, phase_range, &ranges[i]) == 0;
+  }
+  phase_range(&ranges[0]);
+  for (int i = 1; i < ndata; i++) {
+    if (started[i]) pthread_join(threads[i], NULL);
+    else phase_range(&ranges[i]);   /* no thread to be had: this one does it */
+  }
+  for (int i = 0; i < 15; i++) out[i] = 0;
+  for (int k = 0; k < n; k++) {
+    const PhaseTerms* p = &terms[k];
+    for (int side = 0; side < 2; side++) {
+      for (int j = 0; j < 3; j++) {
+        out[j] += p->w[6 * side + j];
+        out[3 + j] += p->w[6 * side + 3 + j];
+        out[9 + 3 * side + j] += p->w[6 * side + j];
+      }
+      for (int j = 0; j < 3; j++) out[6 + j] += p->weight_moment[side][j];
+    }
+  }
+  free(terms);
   for (int i = 0; i < 15; i++) out[i] /= n;
   return 0;
 }

@@ -13,9 +13,10 @@
 
 #include <mujoco/mujoco.h>
 
-#define MJH_INTERFACE_VERSION 4   /* 1: mjh_register took two positional arrays (ints, reals);
+#define MJH_INTERFACE_VERSION 5   /* 1: mjh_register took two positional arrays (ints, reals);
                                    * 2: no registration ids, no model signature, no table queries;
-                                   * 3: no lift_scale, drag_scale */
+                                   * 3: no lift_scale, drag_scale;
+                                   * 4: mjh_cycle_mean took one mjData */
 #define MJH_NPARAM 6              /* kinematic parameters per wing (kinematics.N_PARAMS) */
 #define MJH_MAXSTRIP 200          /* strips per wing (the spec's limit) */
 #define MJH_MAXBODYDOF 6          /* body dofs (a free joint's) */
@@ -86,8 +87,10 @@ void mjh_control(const mjModel* m, mjData* d);
 
 /* per-wing force and moment about the body CoM, world axes; -1 if m is not registered */
 int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]);
-/* body-fixed cycle means over n phases; -1 if m is not registered or n < 1 */
-int mjh_cycle_mean(const mjModel* m, mjData* d, int n, double out[15]);
+/* body-fixed cycle means over n phases, shared among the ndata datas d (each in a thread of
+ * its own, the first in the caller's; all with the same body state and userdata), summed in
+ * phase order; -1 if m is not registered, n < 1 or ndata < 1 */
+int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15]);
 
 const char* mjh_instruction_set(void);
 

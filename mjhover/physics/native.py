@@ -102,7 +102,7 @@ COEFFICIENT_KIND = {"dickinson1999": 0}   # Berman & Wang sets: 1
 
 # _qsaero.h's MJH_INTERFACE_VERSION: raised in both with any change to Registration or to an
 # exported function's signature, so that a library built from other sources is refused
-INTERFACE_VERSION = 4
+INTERFACE_VERSION = 5
 MAXSTRIP = 200     # MJH_MAXSTRIP: strips per wing
 MAXBODYDOF = 6     # MJH_MAXBODYDOF
 NWINGDOF = 6       # MJH_NWINGDOF
@@ -221,7 +221,8 @@ def _load() -> ctypes.CDLL:
         getattr(lib, name).restype = ctypes.c_int
     lib.mjh_wrenches.argtypes = [ptr, ptr, ctypes.POINTER(ctypes.c_double)]
     lib.mjh_wrenches.restype = ctypes.c_int
-    lib.mjh_cycle_mean.argtypes = [ptr, ptr, ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
+    lib.mjh_cycle_mean.argtypes = [ptr, ctypes.POINTER(ptr), ctypes.c_int, ctypes.c_int,
+                                   ctypes.POINTER(ctypes.c_double)]
     lib.mjh_cycle_mean.restype = ctypes.c_int
     lib.mjh_instruction_set.argtypes = []
     lib.mjh_instruction_set.restype = ctypes.c_char_p
@@ -428,12 +429,16 @@ def wrenches(model, data) -> np.ndarray:
     return out.reshape(2, 2, 3)
 
 
-def cycle_mean(model, data, n: int) -> np.ndarray:
-    """Body-fixed cycle means over n phases (see trim.cycle_mean), 15 values."""
+def cycle_mean(model, datas: list, n: int) -> np.ndarray:
+    """Body-fixed cycle means over n phases (see trim.cycle_mean), 15 values. ``datas``: the
+    MjData to place the wings on, all holding the same body state and userdata; each takes a
+    share of the phases in a thread of its own (the first in the calling one, with the GIL
+    released), and the phases' terms are summed in order, so any number of datas gives the
+    same bits."""
     out = np.zeros(15)
-    status = library().mjh_cycle_mean(ctypes.c_void_p(address(model)),
-                                      ctypes.c_void_p(address(data)), n,
-                                      out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+    pointers = (ctypes.c_void_p * len(datas))(*(address(d) for d in datas))
+    status = library().mjh_cycle_mean(ctypes.c_void_p(address(model)), pointers, len(datas),
+                                      n, out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
     if status != 0:
         raise RuntimeError("model is not registered with the compiled backend")
     return out

@@ -334,3 +334,32 @@ def test_asymmetric_and_blending_trajectories_agree(pairs, trims):
         sim.step(sim.steps_per_wingbeat)
     assert_trajectories_agree(ref, fast)
     assert abs(fast.body_state()["phi"]) > 1e-6   # the asymmetry did roll the body
+
+
+@pytest.mark.parametrize("name", ["hawkmoth", "dronefly"])
+def test_the_cycle_mean_is_the_same_bits_on_any_number_of_threads(specs, trims, name):
+    """The compiled cycle mean shares its phases among threads and sums them in phase order:
+    one data or several, the same bits (and the numpy backend's value to 1e-12)."""
+    from mjhover.analysis.trim import cycle_mean
+
+    velocity = {"u": 0.01, "w": -0.02, "q": 0.003}
+    sim = Simulator(specs[name], "planar", backend="c")
+    m, what = sim.model, mujoco.mjtState.mjSTATE_INTEGRATION
+    sim.set_kinematics(trims[name].kinematics)
+    sim.set_body_state(velocity)
+    state = np.empty(mujoco.mj_stateSize(m, what))
+    mujoco.mj_getState(m, sim.data, state, what)
+    means = []
+    for count in (1, 2, 3, 7):
+        datas = [mujoco.MjData(m) for _ in range(count)]
+        for d in datas:
+            mujoco.mj_setState(m, d, state, what)
+        means.append(native.cycle_mean(m, datas, sim.grid.finest_steps))
+    assert all(mean.tobytes() == means[0].tobytes() for mean in means[1:])
+    assert cycle_mean(sim, trims[name].kinematics, velocity).aero_force.tobytes() == \
+        means[0][:3].tobytes()   # the library's call, its threads as it chooses
+    reference = Simulator(specs[name], "planar", backend="numpy")
+    force = cycle_mean(reference, trims[name].kinematics, velocity).aero_force
+    assert np.allclose(means[0][:3], force, rtol=0, atol=1e-12 * np.max(np.abs(force)))
+    reference.close()
+    sim.close()
