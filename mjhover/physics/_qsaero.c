@@ -15,7 +15,8 @@
  * Working memory is on the
  * stack or per thread (the prescribed-motion cache), the only shared state is the read-only
  * table, so the callbacks are re-entrant and thread-safe (multi-threaded mujoco.rollout,
- * mujoco.batch). Registration takes a lock.
+ * mujoco.batch). Registration takes a lock. The cycle mean starts threads of its own, one per
+ * mjData it is given, and sums their phases in order (see mjh_cycle_mean).
  *
  * Kinematic parameters are read from d->userdata (layout of kinematics.py): the old and the
  * new parameters, per wing (left, right) stroke amplitude, mean stroke, alpha_down, alpha_up
