@@ -43,7 +43,7 @@ from mjhover.spec import InsectSpec, field_metadata
 from mjhover.spec.fields import range_text
 
 TRIM_TOLERANCE = 1e-10
-#: phases of a compiled cycle mean per thread at least (a thread costs about as much as 30)
+#: phases of a compiled cycle mean per thread at least (fewer are not worth a thread's start)
 PHASES_PER_THREAD = 100
 
 
