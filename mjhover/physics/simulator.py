@@ -133,7 +133,7 @@ class Simulator:
     def table_slots(self) -> int:
         """Slots of the compiled backend's model table this simulator holds (2 with a
         refined grid: its fine model is attached too)."""
-        return 1 if self.fine_model is None else 2
+        return self.grid.models
 
     @property
     def closed(self) -> bool:

@@ -21,11 +21,27 @@ from mjhover.rl.task import (
     HoverTask,
     TaskArguments,
 )
-from mjhover.spec import BUILTIN_INSECTS, load_spec, resolve_insect
+from mjhover.spec import BUILTIN_INSECTS, InsectSpec, load_spec, resolve_insect
 
 #: the largest frame width or height, pixels (a common OpenGL limit of an offscreen buffer)
 MAX_FRAME_PIXELS = 16384
 HOVER_ENV_INSECT = "hawkmoth"   # the insect an environment flies by default
+
+
+def check_spec_overrides(spec_overrides: Any) -> None:
+    """:class:`ParameterError` unless ``spec_overrides`` is None or a mapping."""
+    if spec_overrides is not None and not isinstance(spec_overrides, Mapping):
+        raise ParameterError("spec_overrides: must be a mapping of dotted spec keys to "
+                             f"values, got {type(spec_overrides).__name__}")
+
+
+def insect_specs(insect: str, spec_overrides: Mapping[str, Any] | None = None
+                 ) -> tuple[InsectSpec, InsectSpec]:
+    """The nominal insect's spec (a built-in's name or a spec file) and the spec of the insect
+    that flies, ``spec_overrides`` (dotted keys) applied: what :class:`HoverEnv` builds."""
+    check_spec_overrides(spec_overrides)
+    nominal = load_spec(insect)
+    return nominal, (nominal.with_values(dict(spec_overrides)) if spec_overrides else nominal)
 
 
 class HoverEnv(MujocoEnvHooks, MujocoEnv, utils.EzPickle):
@@ -180,9 +196,7 @@ class HoverEnv(MujocoEnvHooks, MujocoEnv, utils.EzPickle):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ParameterError(f"render_mode: {render_mode!r} is not one of None, "
                                  f"{', '.join(self.metadata['render_modes'])}")
-        if spec_overrides is not None and not isinstance(spec_overrides, Mapping):
-            raise ParameterError("spec_overrides: must be a mapping of dotted spec keys to "
-                                 f"values, got {type(spec_overrides).__name__}")
+        check_spec_overrides(spec_overrides)
         task_arguments = TaskArguments(   # all checked before anything is built
             action_scale_deg=action_scale_deg, reset_noise_scale=reset_noise_scale,
             alive_reward=alive_reward, position_weight=position_weight,
@@ -191,9 +205,7 @@ class HoverEnv(MujocoEnvHooks, MujocoEnv, utils.EzPickle):
             max_position_error_body_lengths=max_position_error_body_lengths,
             position_scale_body_lengths=position_scale_body_lengths,
             attitude_scale_deg=attitude_scale_deg)
-        nominal = load_spec(insect)
-        self.insect_spec = (nominal.with_values(dict(spec_overrides)) if spec_overrides
-                            else nominal)
+        nominal, self.insect_spec = insect_specs(insect, spec_overrides)
         self.body = body
         self.sim = Simulator(self.insect_spec, body)
         # the hover the actions are added to is the nominal insect's (see spec_overrides)

@@ -66,8 +66,7 @@ from mjhover.core.errors import ParameterError, require_int
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.grid import StepGrid
 from mjhover.physics.native import require_table_room
-from mjhover.rl.hover_env import HOVER_ENV_INSECT, HoverEnv
-from mjhover.spec import load_spec
+from mjhover.rl.hover_env import HOVER_ENV_INSECT, HoverEnv, insect_specs
 
 
 def fly_wingbeats(envs: list[HoverEnv], workers: list[mujoco.MjData]) -> None:
@@ -156,11 +155,10 @@ class HoverVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
                  copy: bool = True, **env_kwargs: Any) -> None:
-        spec = load_spec(env_kwargs.get("insect", HOVER_ENV_INSECT))
-        if env_kwargs.get("spec_overrides"):
-            spec = spec.with_values(dict(env_kwargs["spec_overrides"]))
+        _, flown = insect_specs(env_kwargs.get("insect", HOVER_ENV_INSECT),
+                                env_kwargs.get("spec_overrides"))
         num_envs = require_table_room("num_envs", num_envs,
-                                      per_item=StepGrid.of(spec).models)
+                                      per_item=StepGrid.of(flown).models)
         if max_episode_steps is not None:
             max_episode_steps = require_int("max_episode_steps", max_episode_steps, 1)
         self.copy = copy

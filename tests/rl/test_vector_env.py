@@ -303,6 +303,11 @@ def test_a_diverging_sub_env_gives_no_nan_as_sync_vector_env():
     sync.close()
 
 
+def test_vector_env_refuses_overrides_that_are_no_mapping_as_the_env_does():
+    with pytest.raises(ParameterError, match=r"^spec_overrides: must be a mapping"):
+        HoverVectorEnv(num_envs=2, insect="dronefly", spec_overrides="body.mass_mg=150")
+
+
 @pytest.mark.parametrize("argument, value", [
     ("num_envs", float("nan")), ("num_envs", 10**6), ("num_envs", 2.5),
     ("max_episode_steps", float("inf")), ("max_episode_steps", float("nan")),
