@@ -25,7 +25,13 @@ import numpy as np
 
 from mjhover.analysis.periods import PeriodRun, run_period, run_periods
 from mjhover.analysis.trim import TrimResult, body_fixed_trim
-from mjhover.core.errors import ConvergenceError, ParameterError, require_int, require_positive
+from mjhover.core.errors import (
+    ConvergenceError,
+    ParameterError,
+    SpecError,
+    require_int,
+    require_positive,
+)
 from mjhover.insect.bodystate import (
     LATERAL,
     LONGITUDINAL,
@@ -196,9 +202,16 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
     """Shoot for the hover limit cycle.
 
     The shooting starts from rest with the fixed-body trim's kinematics, or from ``guess``.
+    A model with an inflow state (``aero.inflow``) is refused with a
+    :class:`~mjhover.core.errors.SpecError`: its state is not yet among the unknowns.
     Raises :class:`~mjhover.core.errors.ConvergenceError` if there is none; the failed
     :class:`OrbitResult` rides on the error as ``result``.
     """
+    if sim.handler.inflow is not None:
+        raise SpecError(
+            f"aero.inflow: {sim.spec.aero.inflow!r} adds a state that the shooting and the "
+            "Floquet monodromy do not carry yet (docs/stateful-aero.md#3-results); allowed "
+            "for the hover orbit and everything built on it: 'none'")
     tolerance = require_positive("tolerance", tolerance)
     max_iterations = require_int("max_iterations", max_iterations, 0)
     fd_step = require_positive("fd_step", fd_step)

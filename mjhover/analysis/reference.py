@@ -72,7 +72,7 @@ MODEL_KEYS = frozenset({
     "kinematics.alpha_down_deg", "kinematics.alpha_up_deg", "kinematics.mean_stroke_angle_deg",
     "aero.coefficients", "aero.centre_of_pressure_chord", "aero.rotational_force",
     "aero.lift_scale", "aero.drag_scale", "aero.rotational_scale", "aero.added_mass",
-    "aero.lift_sign_eps", "aero.rotation_sign_eps_over_U",
+    "aero.lift_sign_eps", "aero.rotation_sign_eps_over_U", "aero.inflow",
     "simulation.steps_per_wingbeat", "simulation.flip_substeps",
     "simulation.flip_window_wingbeats",
 })

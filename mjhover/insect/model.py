@@ -50,6 +50,7 @@ BODIES: tuple[BodyJoints, ...] = ("planar", "free")   # planar sagittal joints, 
 WING_JOINTS = ("stroke", "deviation", "pitch")
 MARKER = "mjhover"     # the custom numeric field: (MARKER_VERSION, attachment stamp)
 MARKER_VERSION = 1
+INFLOW_ACTUATOR = "inflow"   # the inflow state's actuator (aero.inflow = "momentum")
 
 # -- what the model looks like: visual only ---------------------------------------------------
 # Every geom is massless and collision-free (MASSLESS; contacts are disabled besides, and the
@@ -175,6 +176,14 @@ def build_mjcf(spec: InsectSpec, body: BodyJoints,
         for joint in WING_JOINTS:
             root.actuator.add("motor", name=f"{side}_{joint}", joint=f"{side}_{joint}",
                               gear=[1.0])
+    if insect.inflow is not None:
+        # the inflow state (docs/stateful-aero.md): an activation with first-order dynamics
+        # and no force; the passive callback sets its control so that it follows Pitt-Peters'
+        # momentum inflow
+        root.actuator.add("general", name=INFLOW_ACTUATOR, joint=f"{SIDES[0]}_{WING_JOINTS[0]}",
+                          gainprm=[0.0], biasprm=[0.0, 0.0, 0.0], dyntype="filter",
+                          dynprm=[insect.inflow.time_constant_ms], ctrllimited=False,
+                          actlimited=False)
     return root
 
 
@@ -440,12 +449,13 @@ def mjcf_text(root) -> str:
 def model_xml(spec: InsectSpec, body: BodyJoints, integrator: str = "RK4") -> str:
     """MJCF text of the insect, loadable with ``mujoco.MjModel.from_xml_string``.
 
-    The text does not depend on the aerodynamics (``spec.aero`` lives in the handler), so
-    the last few texts are kept by everything else: the derivative budget's variants, which
-    differ in their aerodynamics only, share one (a test checks the independence).
+    The text does not depend on the aerodynamics (``spec.aero`` lives in the handler) but
+    for ``aero.inflow``, which adds the inflow state's actuator, so the last few texts are
+    kept by everything else: the derivative budget's variants, which differ in their
+    aerodynamics only, share one (a test checks the independence).
     """
-    key = (spec.insect, spec.body, spec.wing, spec.kinematics, spec.simulation, body,
-           integrator)
+    key = (spec.insect, spec.body, spec.wing, spec.kinematics, spec.simulation,
+           spec.aero.inflow, body, integrator)
     with _XML_LOCK:
         if key in _XML_CACHE:
             _XML_CACHE.move_to_end(key)

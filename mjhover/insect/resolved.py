@@ -26,6 +26,7 @@ import numpy as np
 
 from mjhover.core.errors import ParameterError
 from mjhover.core.units import HZ_TO_PER_MS, period_ms
+from mjhover.insect.inflow import InflowDisc, inflow_disc
 from mjhover.insect.kinematics import SIDES, SPAN_SIGN
 from mjhover.insect.planform import Planform, WingInertia, wing_inertia, wing_planform
 from mjhover.spec import InsectSpec
@@ -47,6 +48,7 @@ class ResolvedInsect:
     wing_roots_mm: Mapping[str, np.ndarray]  #: each wing root in the body frame, mm
     body_mass_mg: float                   #: the body without its wings, mg
     body_principal_inertia: np.ndarray    #: the body ellipsoid's, long axis first, mg mm^2
+    inflow: InflowDisc | None = None      #: the momentum inflow's disc (aero.inflow), or None
 
     @property
     def name(self) -> str:
@@ -99,7 +101,8 @@ def _resolve(spec: InsectSpec) -> ResolvedInsect:
         wing_inertia=MappingProxyType(inertia),
         wing_roots_mm=MappingProxyType({side: _read_only(wing_root_position(spec, side))
                                         for side in SIDES}),
-        body_mass_mg=mass, body_principal_inertia=_read_only(principal))
+        body_mass_mg=mass, body_principal_inertia=_read_only(principal),
+        inflow=inflow_disc(spec))
 
 
 _cache: OrderedDict[int, ResolvedInsect] = OrderedDict()

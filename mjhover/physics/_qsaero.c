@@ -81,6 +81,7 @@ typedef struct {
   int wing_qpos[2][3], wing_dof[2][3], wing_act[2][3];
   int nbody, body_dofs[MJH_MAXBODYDOF], nwing, wing_dofs[MJH_NWINGDOF];
   int nstrip, coeff, rotational, added_mass, aero_on;
+  int inflow_act, inflow_adr;   /* the inflow state's actuator and activation address, or -1 */
   int root_body;   /* the body is a child of the world and its dofs are body_dofs */
   /* The drive's view of the sparse inertia d->M (lower triangle by rows, as mj_mulM reads
    * it): each body dof's row starts with the body columns, in body_dofs order (bb_row: its
@@ -91,6 +92,7 @@ typedef struct {
   double width, rho, ct, cd0, cd90, c_rot, lift_scale, drag_scale, eps_lift, eps_rot, period,
       beta, bandwidth;
   double stroke_plane[9];      /* rotation by beta about the body y axis */
+  double disc_area, hover_inflow, disc_normal[3];   /* the inflow's disc (registration) */
   /* strip added mass m_a = pi/4 rho c^2 width and its moments over the half-chord points
    * (x, y) of each wing: sum m_a x, m_a y, m_a x^2, m_a x y, m_a y^2 */
   double am_x[2], am_y[2], am_xx[2], am_xy[2], am_yy[2];
@@ -246,6 +248,21 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg, unsigned long lon
   e.rotational = reg->rotational_force;
   e.added_mass = reg->added_mass;
   e.aero_on = reg->aerodynamics;
+  e.inflow_act = reg->inflow_act;
+  e.inflow_adr = -1;
+  if (e.inflow_act >= 0) {   /* a filter actuator with one activation, not a wing motor's */
+    if (e.inflow_act >= m->nu || m->actuator_dyntype[e.inflow_act] != mjDYN_FILTER ||
+        m->actuator_actnum[e.inflow_act] != 1) return MJH_REFUSED;
+    for (int s = 0; s < 2; s++) {
+      for (int j = 0; j < 3; j++) {
+        if (e.wing_act[s][j] == e.inflow_act) return MJH_REFUSED;
+      }
+    }
+    if (!(reg->disc_area > 0) || !(reg->hover_inflow > 0)) return MJH_REFUSED;
+    e.inflow_adr = m->actuator_actadr[e.inflow_act];
+  }
+  e.disc_area = reg->disc_area; e.hover_inflow = reg->hover_inflow;
+  memcpy(e.disc_normal, reg->disc_normal, sizeof(e.disc_normal));
   e.width = reg->strip_width; e.rho = reg->air_density;
   e.ct = reg->c_t; e.cd0 = reg->c_d0; e.cd90 = reg->c_d90; e.c_rot = reg->c_rot;
   e.lift_scale = reg->lift_scale; e.drag_scale = reg->drag_scale;
@@ -662,8 +679,21 @@ static void prescribed_added_mass(const Entry* e, PrescribedMotion* c) {
   c->have_added_mass = 1;
 }
 
-/* per-wing force (world) and moment about the body CoM (world), out[12] */
-static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, double out[12]) {
+/* The inflow actuator's control (insect/inflow.py, InflowDisc.control): the value that makes
+ * its filter dynamics (ctrl - v) / tau the Pitt-Peters rate (T - 2 rho A |V_c + v| v) / m_a,
+ * for the inflow v, the thrust T along the disc normal and the disc's climb velocity V_c. */
+static double inflow_control(const Entry* e, double inflow, double thrust, double climb) {
+  double flux = 2.0 * e->rho * e->disc_area * fabs(climb + inflow) * inflow;
+  return inflow + (thrust - flux) / (4.0 * e->rho * e->disc_area * e->hover_inflow);
+}
+
+/* per-wing force (world) and moment about the body CoM (world), out[12]; each strip's
+ * velocity through the air gains inflow n (n the disc normal, world axes): the inflow's
+ * perturbation from hover, or 0. With inflow_out (not NULL, a model with an inflow state),
+ * inflow_out[0] is the thrust (the quasi-steady forces along n) and inflow_out[1] the climb
+ * velocity of the hinges along n. */
+static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, double out[12],
+                          double inflow, double inflow_out[2]) {
   const double* body_rot = d->xmat + 9 * e->body_id;
   const double* centre = d->xpos + 3 * e->body_id;
   const PrescribedMotion* motion = NULL;
@@ -673,12 +703,23 @@ static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, dou
     motion = c;
   }
   const double* R[2];
-  double vel[2][6], force[2][3], torque[2][3];
+  double vel[2][6], force[2][3], torque[2][3], normal[3] = {0, 0, 0}, climb = 0;
+  if (e->inflow_act >= 0) matvec3(body_rot, e->disc_normal, normal);
   for (int side = 0; side < 2; side++) {
     R[side] = d->xmat + 9 * e->wing_id[side];
     mj_objectVelocity(m, d, mjOBJ_XBODY, e->wing_id[side], vel[side], 0);
+    if (e->inflow_act >= 0) {   /* the wing frame's origin is its hinge */
+      climb += 0.5 * (vel[side][3] * normal[0] + vel[side][4] * normal[1] +
+                      vel[side][5] * normal[2]);
+      for (int j = 0; j < 3; j++) vel[side][3 + j] += inflow * normal[j];
+    }
   }
   quasi_steady_wrenches(e, R, (const double (*)[6])vel, force, torque);
+  if (inflow_out) {
+    inflow_out[0] = 0;
+    for (int j = 0; j < 3; j++) inflow_out[0] += (force[0][j] + force[1][j]) * normal[j];
+    inflow_out[1] = climb;
+  }
   for (int side = 0; side < 2; side++) {
     int wid = e->wing_id[side];
     if (motion) {
@@ -700,11 +741,17 @@ static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, dou
   }
 }
 
+/* The inflow's perturbation from hover that acts on the wings: act - v_0, or 0 without an
+ * inflow state. */
+static double inflow_perturbation(const Entry* e, const mjData* d) {
+  return e->inflow_act >= 0 ? d->act[e->inflow_adr] - e->hover_inflow : 0.0;
+}
+
 /* For the Python side: the wrenches at the current state (positions and cvel computed). */
 int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]) {
   const Entry* e = lookup(m);
   if (!e) return -1;
-  wing_wrenches(e, m, d, out);
+  wing_wrenches(e, m, d, out, inflow_perturbation(e, d), NULL);
   return 0;
 }
 
@@ -720,8 +767,13 @@ void mjh_passive(const mjModel* m, mjData* d) {
     return;
   }
   if (!e->aero_on) return;
-  double w[12], force[3], torque[3];
-  wing_wrenches(e, m, d, w);
+  double w[12], force[3], torque[3], inflow[2];
+  if (e->inflow_act >= 0) {
+    wing_wrenches(e, m, d, w, inflow_perturbation(e, d), inflow);
+    d->ctrl[e->inflow_act] = inflow_control(e, d->act[e->inflow_adr], inflow[0], inflow[1]);
+  } else {
+    wing_wrenches(e, m, d, w, 0.0, NULL);
+  }
   for (int j = 0; j < 3; j++) {
     force[j] = w[j] + w[6 + j];
     torque[j] = w[3 + j] + w[9 + j];
@@ -910,7 +962,7 @@ static void phase_terms(const Entry* e, const mjModel* m, mjData* d, int k, int 
   mj_kinematics(m, d);
   mj_comPos(m, d);
   mj_comVel(m, d);
-  wing_wrenches(e, m, d, terms->w);
+  wing_wrenches(e, m, d, terms->w, 0.0, NULL);   /* the held body: the inflow at hover */
   for (int side = 0; side < 2; side++) {
     int wid = e->wing_id[side];
     double arm[3], weight[3];

@@ -13,10 +13,11 @@
 
 #include <mujoco/mujoco.h>
 
-#define MJH_INTERFACE_VERSION 5   /* 1: mjh_register took two positional arrays (ints, reals);
+#define MJH_INTERFACE_VERSION 6   /* 1: mjh_register took two positional arrays (ints, reals);
                                    * 2: no registration ids, no model signature, no table queries;
                                    * 3: no lift_scale, drag_scale;
-                                   * 4: mjh_cycle_mean took one mjData */
+                                   * 4: mjh_cycle_mean took one mjData;
+                                   * 5: no inflow state */
 #define MJH_NPARAM 6              /* kinematic parameters per wing (kinematics.N_PARAMS) */
 #define MJH_MAXSTRIP 200          /* strips per wing (the spec's limit) */
 #define MJH_MAXBODYDOF 6          /* body dofs (a free joint's) */
@@ -47,6 +48,7 @@ typedef struct {
   int rotational_force;              /* boolean: the rotational force term */
   int added_mass;                    /* boolean: the body-fixed added mass */
   int aerodynamics;                  /* boolean: mjh_passive applies the air loads */
+  int inflow_act;                    /* the inflow state's actuator (a filter), -1: none */
   double strip_width;                /* dr of every strip */
   double air_density;                /* rho, mg/mm^3 */
   double c_t, c_d0, c_d90;           /* the Berman & Wang set (0 for Dickinson) */
@@ -57,6 +59,9 @@ typedef struct {
   double period;                     /* wingbeat period */
   double stroke_plane_angle;         /* beta, rad, about the body y axis */
   double drive_bandwidth_steps;      /* drive error time constant, in timesteps */
+  double disc_area;                  /* the stroke-plane disc's area A, mm^2 */
+  double hover_inflow;               /* v_0, mm/ms: the inflow whose change acts */
+  double disc_normal[3];             /* the disc's normal n, body axes (unit, up) */
   double span_y[2][MJH_MAXSTRIP];    /* per wing, wing-frame y of each strip centre */
   double chord[MJH_MAXSTRIP];        /* strip chord (both wings) */
   double x_cp[MJH_MAXSTRIP];         /* wing-frame x of the centre of pressure */
@@ -81,13 +86,16 @@ int mjh_registered(const mjModel* m);
 
 /* mjcb_passive and mjcb_control: nothing for a model that is not registered, except that a
  * model carrying a nonzero attachment stamp (a copy of an attached model, or one detached by
- * env.close()) is refused with mju_error (mujoco.FatalError in Python) */
+ * env.close()) is refused with mju_error (mujoco.FatalError in Python). With an inflow state,
+ * mjh_passive also sets its actuator's control, so that its filter follows Pitt-Peters'
+ * momentum inflow (docs/stateful-aero.md) */
 void mjh_passive(const mjModel* m, mjData* d);
 void mjh_control(const mjModel* m, mjData* d);
 
-/* per-wing force and moment about the body CoM, world axes; -1 if m is not registered */
+/* per-wing force and moment about the body CoM, world axes (with the inflow state's
+ * perturbation, where the model has one); -1 if m is not registered */
 int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]);
-/* body-fixed cycle means over n phases, shared among the ndata datas d (each in a thread of
+/* body-fixed cycle means over n phases (the inflow at its hover value), shared among the ndata datas d (each in a thread of
  * its own, the first in the caller's; all with the same body state and userdata), summed in
  * phase order; -1 if m is not registered, n < 1 or ndata < 1 */
 int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15]);

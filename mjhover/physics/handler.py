@@ -26,7 +26,7 @@ import numpy as np
 
 from mjhover.core.errors import ParameterError
 from mjhover.insect.kinematics import SIDES, SPAN_SIGN, cross, joint_motion, joint_state
-from mjhover.insect.model import stamp_address
+from mjhover.insect.model import INFLOW_ACTUATOR, stamp_address
 from mjhover.insect.resolved import resolve
 from mjhover.physics import native
 from mjhover.physics.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_wrench
@@ -62,6 +62,17 @@ class WingHandler:
         self.aero: dict[str, AeroModel] = {
             side: aero_model(spec, strips, SPAN_SIGN[side]) for side in SIDES}
         self.indices = ModelIndices.of(model)
+        # the inflow state (docs/stateful-aero.md): its disc, actuator and activation address
+        self.inflow = insect.inflow
+        self.inflow_act = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR,
+                                            INFLOW_ACTUATOR)
+        if (self.inflow is None) != (self.inflow_act < 0):
+            raise ParameterError(
+                f"model: aero.inflow is {spec.aero.inflow!r} but the model "
+                f"{'has no' if self.inflow_act < 0 else 'has an'} {INFLOW_ACTUATOR!r} "
+                "actuator; build the model from the same spec")
+        self.inflow_adr = (-1 if self.inflow_act < 0
+                           else int(model.actuator_actadr[self.inflow_act]))
         self.native = False   # set by attach once the compiled backend has the model
         self.attached = False   # set by attach, cleared by detach
         self._native_entry: native.NativeEntry | None = None
@@ -95,18 +106,40 @@ class WingHandler:
             return {s: WingWrench(force=out[i, 0], moment=out[i, 1]) for i, s in enumerate(SIDES)}
         return self.numpy_wing_wrenches(m, d)
 
+    def inflow_perturbation(self, d: mujoco.MjData) -> float:
+        """The inflow's change from hover that acts on the wings, act - v_0 (mm/ms), or 0
+        without an inflow state."""
+        if self.inflow is None:
+            return 0.0
+        return float(d.act[self.inflow_adr]) - self.inflow.hover_inflow
+
     def numpy_wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
         """The numpy reference of :meth:`wing_wrenches` (whatever the backend)."""
+        return self._numpy_wrenches(m, d)[0]
+
+    def _numpy_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData
+                        ) -> tuple[dict[str, WingWrench], float, float]:
+        """The wrenches, the thrust along the disc normal (the quasi-steady forces, mN) and the
+        hinges' climb velocity along it (mm/ms); each strip's velocity through the air gains
+        the inflow's perturbation along the normal (the last two are 0 without an inflow)."""
         ix = self.indices
         body_rot = d.xmat[ix.body_id].reshape(3, 3)
         centre = d.xpos[ix.body_id]
         out = {}
         vel = np.zeros(6)
+        normal = (np.zeros(3) if self.inflow is None
+                  else body_rot @ np.array(self.inflow.normal_body))
+        inflow = self.inflow_perturbation(d)
+        thrust = climb = 0.0
         for side in SIDES:
             wid = ix.wing_id[side]
             rot = d.xmat[wid].reshape(3, 3)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, wid, vel, 0)
+            if self.inflow is not None:   # the wing frame's origin is its hinge
+                climb += 0.5 * float(vel[3:] @ normal)
+                vel[3:] = vel[3:] + inflow * normal
             force, torque = quasi_steady_wrench(self.aero[side], rot, vel[3:], vel[:3])
+            thrust += float(force @ normal)
             if self.aero[side].added_mass:
                 r_rel, w_rel, wd_rel = joint_motion(
                     *joint_state(d.userdata, side, d.time, self.period), side,
@@ -116,7 +149,7 @@ class WingHandler:
                 torque = torque + body_rot @ t_am
             arm = d.xpos[wid] - centre
             out[side] = WingWrench(force=force, moment=torque + cross(arm, force))
-        return out
+        return out, thrust, climb
 
     def passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """mjcb_passive: add the aerodynamic wrenches to ``qfrc_passive``."""
@@ -126,7 +159,11 @@ class WingHandler:
         if not self.aerodynamics:
             return
         body = self.indices.body_id
-        for wrench in self.wing_wrenches(m, d).values():
+        wrenches, thrust, climb = self._numpy_wrenches(m, d)
+        if self.inflow is not None:
+            d.ctrl[self.inflow_act] = self.inflow.control(float(d.act[self.inflow_adr]),
+                                                          thrust, climb)
+        for wrench in wrenches.values():
             mujoco.mj_applyFT(m, d, wrench.force, wrench.moment, d.xpos[body], body,
                               d.qfrc_passive)
 

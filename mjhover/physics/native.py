@@ -102,7 +102,7 @@ COEFFICIENT_KIND = {"dickinson1999": 0}   # Berman & Wang sets: 1
 
 # _qsaero.h's MJH_INTERFACE_VERSION: raised in both with any change to Registration or to an
 # exported function's signature, so that a library built from other sources is refused
-INTERFACE_VERSION = 5
+INTERFACE_VERSION = 6
 MAXSTRIP = 200     # MJH_MAXSTRIP: strips per wing
 MAXBODYDOF = 6     # MJH_MAXBODYDOF
 NWINGDOF = 6       # MJH_NWINGDOF
@@ -132,6 +132,7 @@ class Registration(ctypes.Structure):
         ("rotational_force", _int),
         ("added_mass", _int),
         ("aerodynamics", _int),
+        ("inflow_act", _int),
         ("strip_width", _double),
         ("air_density", _double),
         ("c_t", _double),
@@ -145,6 +146,9 @@ class Registration(ctypes.Structure):
         ("period", _double),
         ("stroke_plane_angle", _double),
         ("drive_bandwidth_steps", _double),
+        ("disc_area", _double),
+        ("hover_inflow", _double),
+        ("disc_normal", _double * 3),
         ("span_y", (_double * MAXSTRIP) * 2),
         ("chord", _double * MAXSTRIP),
         ("x_cp", _double * MAXSTRIP),
@@ -282,7 +286,8 @@ def build_registration(handler) -> Registration:
 
     Reads the handler's model, indices (a :class:`mjhover.physics.drive.ModelIndices`: body_id,
     wing_id, wing_qpos, wing_dof, wing_act, body_dofs, wing_dofs), aero (side -> AeroModel),
-    aerodynamics, period and stroke_plane_angle only.
+    aerodynamics, period, stroke_plane_angle, inflow_act and inflow (an
+    :class:`~mjhover.insect.inflow.InflowDisc` or None) only.
     """
     sides = ("left", "right")
     ix = handler.indices
@@ -315,6 +320,11 @@ def build_registration(handler) -> Registration:
     reg.period = float(handler.period)
     reg.stroke_plane_angle = float(handler.stroke_plane_angle)
     reg.drive_bandwidth_steps = float(DRIVE_BANDWIDTH_STEPS)
+    reg.inflow_act = int(handler.inflow_act)
+    if handler.inflow is not None:
+        reg.disc_area = float(handler.inflow.area_mm2)
+        reg.hover_inflow = float(handler.inflow.hover_inflow)
+        _fill(reg.disc_normal, handler.inflow.normal_body, float)
     for i, s in enumerate(sides):
         _fill(reg.span_y[i], aero[s].span_y, float)
     _fill(reg.chord, left.chord, float)

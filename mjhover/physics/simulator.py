@@ -260,7 +260,8 @@ class Simulator:
     def reset(self, body: dict[str, float] | None = None, time: float = 0.0,
               data: mujoco.MjData | None = None) -> None:
         """Body at the given state (default: reference attitude at rest), wings on the drive's
-        settled motion at ``time`` (ms), then ``mj_forward``."""
+        settled motion at ``time`` (ms), the inflow state (if any) at its hover value, then
+        ``mj_forward``."""
         self._check_open()
         time = require_finite("time", time)
         if body:
@@ -275,8 +276,16 @@ class Simulator:
         d.time = time
         self.set_body_state(body or {}, d)
         self.settle_wings(time, d)
+        self.set_hover_inflow(d)
         with REGISTRY.installed():
             mujoco.mj_forward(self.model, d)
+
+    def set_hover_inflow(self, data: mujoco.MjData | None = None) -> None:
+        """Put the inflow state (``aero.inflow``; nothing without one) at its hover value v_0,
+        where its perturbation, the part that acts on the wings, is 0."""
+        if self.handler.inflow is not None:
+            d = self.data if data is None else data
+            d.act[self.handler.inflow_adr] = self.handler.inflow.hover_inflow
 
     def step(self, n: int = 1, data: mujoco.MjData | None = None) -> None:
         """Advance ``n`` timesteps (outer steps of the step grid) with the aerodynamics and

@@ -42,6 +42,11 @@ COEFFICIENT_SETS = (
 ADDED_MASS_MODELS = ("body_fixed", "none")
 
 
+#: Induced-inflow models (docs/stateful-aero.md): none (quasi-steady), or one momentum-theory
+#: inflow state over the stroke-plane disc.
+INFLOW_MODELS = ("none", "momentum")
+
+
 #: Named sets of quasi-steady corrections (``assets/corrections_<name>.toml``), fitted by
 #: ``mjhover calibrate`` (docs/checks.md#4-calibration-against-cfd); never applied by default.
 CORRECTION_SETS = ("sun_xiong2005_rotational",)

@@ -23,6 +23,7 @@ from mjhover.spec.fields import (
     BETA_SHAPE_RANGE,
     CHORD_OVER_LENGTH_RANGE,
     COEFFICIENT_SETS,
+    INFLOW_MODELS,
     MIN_WING_INERTIA_MG_MM2,
     MUJOCO_MIN_FULLINERTIA,
     NAME_PATTERN,
@@ -178,6 +179,12 @@ class AeroSpec:
         why="as aero.lift_scale")
     added_mass: str = spec_field(kind=str, choices=ADDED_MASS_MODELS, doc="added-mass model",
                              why="the models mjhover implements")
+    inflow: str = spec_field(
+        kind=str, choices=INFLOW_MODELS, default="none",
+        doc="induced inflow: none (quasi-steady) or momentum (a momentum-theory inflow state "
+            "over the stroke-plane disc whose change from hover acts on the wings, "
+            "docs/stateful-aero.md)",
+        why="the models mjhover implements")
     lift_sign_eps: float = spec_field(
         1e-6, 1, unit="", doc="tanh width on cos/sin of the angle of attack",
         why="below 1e-6 a regularised sign is a step (and 1/eps overflows near 1e-308)")

@@ -251,7 +251,8 @@ def test_registration_mirrors_the_header():
 def test_registration_reads_only_the_handlers_documented_attributes(specs):
     sim = Simulator(specs["dronefly"], "free", backend="c")
     h = sim.handler
-    names = ("model", "indices", "aero", "aerodynamics", "period", "stroke_plane_angle")
+    names = ("model", "indices", "aero", "aerodynamics", "period", "stroke_plane_angle",
+             "inflow_act", "inflow")
     bare = types.SimpleNamespace(**{name: getattr(h, name) for name in names})
     assert bytes(native.build_registration(bare)) == bytes(native.build_registration(h))
     assert native.register(bare)
