@@ -3,9 +3,11 @@
     python benchmarks/bench.py [--json] [--repeats N]
 
 Prints the step cost of a bare ``mj_step`` of the insect model (no callbacks), the same step
-with the numpy and the compiled aerodynamics, their ratio; the wall time of the stability
-analysis (trim, orbit, Floquet and both averaged models, no validation) per built-in insect,
-and of the whole of ``mjhover stability`` (``stability_full_s``); the wall time per point of a
+with the numpy and the compiled aerodynamics, their ratio (and the hawkmoth's with every
+air-load state on, ``hawkmoth_richest_aero_step``); the wall time of the stability analysis
+(trim, orbit, Floquet and both averaged models, no validation) per built-in insect, the same
+with every air-load state over quasi-steady (``stability_richest_aero_over_qs``), and of the
+whole of ``mjhover stability`` (``stability_full_s``); the wall time per point of a
 hawkmoth continuation (``continuation_s_per_point``), of the hawkmoth branch from the command
 line (``continuation_cli``: ``mjhover continue`` in a fresh process, start-up included) and of
 a small hawkmoth sweep on all cores (``sweep_s_per_point``); the
@@ -79,8 +81,10 @@ def interleaved_minimum(first, second, repeats: int) -> tuple[float, float]:
     return min(times[0]), min(times[1])
 
 
-def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
-    """Microseconds per RK4 step of the free-body model: bare, numpy and compiled aero.
+def step_costs(name: str, steps: int, repeats: int,
+               overrides: dict | None = None) -> dict[str, float | None]:
+    """Microseconds per RK4 step of the free-body model: bare, numpy and compiled aero
+    (``overrides``: spec values changed, such as an air-load model).
 
     Every variant steps from the same recorded states of one hover wingbeat, one step from
     each, so the bare step is timed on physical states too: run on its own, an undriven wing
@@ -88,7 +92,7 @@ def step_costs(name: str, steps: int, repeats: int) -> dict[str, float | None]:
     ``mujoco.rollout`` over those states (no Python between steps), alternately, and the
     fastest of each counts; the numpy step, whose callbacks are Python, from a Python loop.
     """
-    spec = load_spec(name)
+    spec = load_spec(name).with_values(overrides or {})
     kin = body_fixed_trim(Simulator(spec)).kinematics
     out: dict[str, float | None] = {"c_aero_step_us": None}
     for backend in ("numpy", "c"):
@@ -140,6 +144,28 @@ def stability_seconds(name: str, repeats: int) -> float:
     options = Options(validate=False, checks=False, lateral=False)
     analyse(spec, options)   # warm-up: imports, thread pools
     return median_time(lambda: analyse(spec, options), repeats)
+
+
+#: the richest air-load model: every stateful ingredient on (docs/stateful-aero.md)
+RICHEST_AERO = {"aero.inflow": "momentum"}
+
+
+def stateful_aero_cost(name: str, repeats: int) -> dict[str, float]:
+    """The stability analysis of :func:`stability_seconds` with the richest air-load model
+    over the quasi-steady one, both timed alternately in this run (fastest of ``repeats``
+    each): as run (``ratio``; the product-of-Jacobians cross-check covers the body state
+    only, so it is left out with the air-load states), and with that cross-check left out of
+    both (``ratio_same_checks``)."""
+    qs, rich = load_spec(name), load_spec(name).with_values(RICHEST_AERO)
+    out = {}
+    for key, options in (("ratio", Options(validate=False, checks=False, lateral=False)),
+                         ("ratio_same_checks", Options(validate=False, checks=False,
+                                                       lateral=False, cross_check=False))):
+        analyse(qs, options), analyse(rich, options)   # warm-up
+        first, second = interleaved_minimum(lambda o=options: analyse(qs, o),
+                                            lambda o=options: analyse(rich, o), repeats)
+        out[key] = second / first
+    return out
 
 
 def full_stability_seconds(name: str, repeats: int) -> float:
@@ -336,8 +362,14 @@ def main(argv: list[str] | None = None) -> int:
                                                                    4 * args.repeats))),
         ("step costs, dronefly", lambda: result.__setitem__(
             "dronefly_step", step_costs("dronefly", 200, 4 * args.repeats))),
+        ("step costs, hawkmoth with every air-load state", lambda: result.__setitem__(
+            "hawkmoth_richest_aero_step", step_costs("hawkmoth", 200, 4 * args.repeats,
+                                                     RICHEST_AERO))),
         ("stability analyses", lambda: result.__setitem__(
             "stability_s", {n: stability_seconds(n, args.repeats) for n in BUILTIN_INSECTS})),
+        ("stability analyses, richest air loads over QS", lambda: result.__setitem__(
+            "stability_richest_aero_over_qs", {n: stateful_aero_cost(n, args.repeats)
+                                               for n in BUILTIN_INSECTS})),
         ("full stability analyses", lambda: result.__setitem__(
             "stability_full_s", {n: full_stability_seconds(n, args.repeats)
                                  for n in BUILTIN_INSECTS})),

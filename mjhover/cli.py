@@ -53,6 +53,7 @@ from mjhover.core.io import (
 from mjhover.spec import (
     BUILTIN_INSECTS,
     CORRECTION_SETS,
+    INFLOW_MODELS,
     InsectSpec,
     builtin_spec,
     correction_path,
@@ -296,10 +297,13 @@ def _inputs(args: argparse.Namespace, *specs: InsectSpec) -> tuple[Path, ...]:
 
 
 def _load(args: argparse.Namespace) -> InsectSpec:
-    """The command's insect, with ``--corrections`` applied where the command has it."""
+    """The command's insect, with ``--corrections`` and ``--inflow`` applied where the
+    command has them."""
     spec = load_spec(args.insect)
     corrections = getattr(args, "corrections", None)
-    return spec if corrections is None else spec.with_corrections(corrections)
+    spec = spec if corrections is None else spec.with_corrections(corrections)
+    inflow = getattr(args, "inflow", None)
+    return spec if inflow is None else spec.with_values({"aero.inflow": inflow})
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -672,6 +676,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
+    p.add_argument("--inflow", choices=INFLOW_MODELS, default=None,
+                   help="the induced-inflow model, aero.inflow (default: the spec's, none "
+                        "for the built-ins): momentum adds a Pitt-Peters inflow state "
+                        "(docs/stateful-aero.md)")
     p.set_defaults(func=_cmd_stability)
 
     p = command("continue", help="follow the hover orbit as one spec value changes, "

@@ -121,12 +121,68 @@ def reference_scales(sim: Simulator, kinematics: WingKinematics) -> ReferenceSca
 
 
 def nondim_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                 velocity: dict[str, float]) -> np.ndarray:
-    """Cycle-mean (X+, Z+, M+) on the held body (Sun's axes: z down, pitch nose-up)."""
-    mean = cycle_mean(sim, kinematics, velocity)
+                 velocity: dict[str, float], inflow: float = 0.0) -> np.ndarray:
+    """Cycle-mean (X+, Z+, M+) on the held body (Sun's axes: z down, pitch nose-up); with an
+    inflow state, the inflow held ``inflow`` (mm/ms) above its hover value."""
+    return _nondim(cycle_mean(sim, kinematics, velocity, inflow), scales)
+
+
+def _nondim(mean, scales: ReferenceScales) -> np.ndarray:
     pitch = -mean.aero_moment[1]
     return np.array([mean.aero_force[0], -mean.aero_force[2], pitch / scales.chord]) / (
         scales.force)
+
+
+def held_climb(sim: Simulator, velocity: dict[str, float]) -> float:
+    """The climb velocity of the inflow's disc (mm/ms, along its normal) of the body held at
+    the reference attitude with ``velocity`` (Sun's convention, simulation units): the
+    hinges' velocity, which the wings' motion does not change."""
+    with sim.scratch() as d:
+        sim.set_body_state(velocity, d)
+        mujoco.mj_forward(sim.model, d)   # no callbacks installed: kinematics only
+        return sim.handler.disc_climb(sim.model, d)
+
+
+def inflow_derivatives(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
+                       delta: float = 1e-4) -> dict[str, float]:
+    """The inflow part of each of Sun's derivatives (0 without an inflow state): the held
+    body's velocity x (u+, w+, q+) changes the cycle-mean thrust T and the disc's climb V_c,
+    the inflow settles where the cycle-mean momentum balance R = T - 2 rho A |V_c + v| v holds
+    again (quasi-static: it relaxes within a fraction of a wingbeat), and its change dv acts
+    on the loads L (X+, Z+, M+):
+
+        dL/dx (inflow part) = dL/dv dv/dx,  dv/dx = -(dR/dx) / (dR/dv),
+
+    linearised at hover (V_c = 0, v = v_0: dR/dx = dT/dx - 2 rho A v_0 dV_c/dx,
+    dR/dv = dT/dv - 4 rho A v_0), every partial a central difference of step ``delta`` (in
+    u+, w+, q+; in the inflow, ``delta`` U) of the cycle means
+    (docs/stateful-aero.md#4-the-averaged-model-and-the-budget)."""
+    disc = sim.handler.inflow
+    if disc is None:
+        return dict.fromkeys(DERIVATIVE_NAMES, 0.0)
+    normal = np.array(disc.normal_body)   # the held body's axes are the world's
+    rho_a = disc.air_density * disc.area_mm2
+
+    def loads_and_thrust(velocity: dict[str, float], inflow: float = 0.0):
+        mean = cycle_mean(sim, kinematics, velocity, inflow)
+        return _nondim(mean, scales), float(mean.aero_force @ normal)
+
+    step = delta * scales.U
+    (l_plus, t_plus), (l_minus, t_minus) = (loads_and_thrust({}, sign * step)
+                                            for sign in (1, -1))
+    dl_dv = central_quotient([l_plus], [l_minus], step)[:, 0]
+    dr_dv = (t_plus - t_minus) / (2 * step) - 4 * rho_a * disc.hover_inflow
+    unit = {"u": scales.U, "w": scales.U, "q": 1 / scales.T}
+    out = {}
+    for var in ("u", "w", "q"):
+        probes = [{var: sign * delta * unit[var]} for sign in (1, -1)]
+        (_, thrust_plus), (_, thrust_minus) = (loads_and_thrust(v) for v in probes)
+        climb_plus, climb_minus = (held_climb(sim, v) for v in probes)
+        dr_dx = ((thrust_plus - thrust_minus)
+                 - 2 * rho_a * disc.hover_inflow * (climb_plus - climb_minus)) / (2 * delta)
+        for load, value in zip("XZM", dl_dv * (-dr_dx / dr_dv), strict=True):
+            out[f"{load}{var}"] = float(value)
+    return {k: out[k] for k in DERIVATIVE_NAMES}
 
 
 def inertial_loads(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
@@ -205,12 +261,14 @@ def inertial_derivatives(sim: Simulator, kinematics: WingKinematics,
 
 
 def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                    delta: float = 1e-4, inertia: dict[str, float] | None = None
-                    ) -> dict[str, float]:
+                    delta: float = 1e-4, inertia: dict[str, float] | None = None,
+                    inflow: dict[str, float] | None = None) -> dict[str, float]:
     """Central-difference derivatives of the cycle-mean loads on the held body w.r.t. u+, w+
-    and q+: the air loads (step ``delta``) plus the wings' inertia and gravity
-    (:func:`inertial_derivatives`, whose derivatives vanish: see :func:`derivative_budget`;
-    ``inertia``: those of the same sim, kinematics and scales, computed already)."""
+    and q+: the air loads (step ``delta``, the inflow state at hover) plus the wings' inertia
+    and gravity (:func:`inertial_derivatives`, whose derivatives vanish: see
+    :func:`derivative_budget`; ``inertia``: those of the same sim, kinematics and scales,
+    computed already) plus, with an inflow state, the quasi-static inflow's part
+    (:func:`inflow_derivatives`; ``inflow``: computed already)."""
     delta = require_positive("delta", delta)
     if sim.body != "planar":
         raise ParameterError(f"sim: Sun's derivatives use the planar (longitudinal) model, got "
@@ -218,7 +276,11 @@ def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: Referenc
     air = _central_differences(_air_loads(sim, kinematics, scales), scales, delta)
     if inertia is None:
         inertia = inertial_derivatives(sim, kinematics, scales)
-    return {k: air[k] + inertia[k] for k in DERIVATIVE_NAMES}
+    if sim.handler.inflow is None:   # today's sum, bit for bit
+        return {k: air[k] + inertia[k] for k in DERIVATIVE_NAMES}
+    if inflow is None:
+        inflow = inflow_derivatives(sim, kinematics, scales, delta)
+    return {k: air[k] + inertia[k] + inflow[k] for k in DERIVATIVE_NAMES}
 
 
 #: The quasi-steady ingredients of the air loads, each alone: the spec values that switch the
@@ -229,15 +291,18 @@ AIR_INGREDIENTS = {
     "added_mass": {"aero.lift_scale": 0.0, "aero.drag_scale": 0.0,
                    "aero.rotational_force": False},
 }
-BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity")
+BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity", "inflow")
 
 
 def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
-                      delta: float = 1e-4, inertia: dict[str, float] | None = None
+                      delta: float = 1e-4, inertia: dict[str, float] | None = None,
+                      inflow: dict[str, float] | None = None
                       ) -> dict[str, dict[str, float]]:
     """Each of the nine derivatives of :func:`sun_derivatives`, split by the ingredient
     that makes it: translational lift and drag, rotational force, added mass (each computed
-    alone, on the same kinematics and scales), and the wings' inertia and gravity.
+    alone, on the same kinematics and scales, the inflow at hover), the wings' inertia and
+    gravity, and the quasi-static inflow's response (:func:`inflow_derivatives`: 0 without an
+    inflow state; ``inflow``: computed already).
 
     Returns ``{ingredient: {"Xu": ..., ...}}``; the ingredients sum to the derivatives
     (to rounding). Two ingredients vanish, and the budget measures how closely: the
@@ -258,6 +323,8 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
             part.close()
     out["wing_inertia_and_gravity"] = dict(
         inertial_derivatives(sim, kinematics, scales) if inertia is None else inertia)
+    out["inflow"] = dict(inflow_derivatives(sim, kinematics, scales, delta) if inflow is None
+                         else inflow)
     return out
 
 
@@ -332,7 +399,7 @@ def _refined_nodes(orbit: OrbitResult, d: mujoco.MjData) -> tuple[np.ndarray, np
     with REGISTRY.installed():
         for model, nstep, _ in sim.plan(0.0, sim.steps_per_wingbeat):
             for _ in range(nstep):
-                state = sim.body_state(d)
+                state = sim.state(d)
                 times.append(d.time)
                 rows.append([state[name] for name in names])
                 mujoco.mj_step(model, d)
@@ -340,15 +407,19 @@ def _refined_nodes(orbit: OrbitResult, d: mujoco.MjData) -> tuple[np.ndarray, np
 
 
 def _body_accelerations(sim: Simulator, d: mujoco.MjData, times, qpos: np.ndarray,
-                        qvel: np.ndarray) -> np.ndarray:
+                        qvel: np.ndarray, act: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray | None]:
     """The planar body's (x, z, pitch) accelerations (simulation units) of ``mj_forward`` at
     each phase ``times[k]`` (ms) and probe ``p``: the wings placed on the kinematics in ``d``
-    at that time, the body at ``qpos[k, p]``, ``qvel[k, p]`` (x, z, pitch). One threaded
-    ``mujoco.batch`` forward where the callbacks dispatch natively (each probe's state is the
-    whole of what mj_forward reads: the model has no activations or constraints, a test
-    checks it against the loop), else a loop on ``d``."""
+    at that time, the body at ``qpos[k, p]``, ``qvel[k, p]`` (x, z, pitch), and with an
+    inflow state (``act``: its value per phase and probe) that state's rate too (else None).
+    One threaded ``mujoco.batch`` forward where the callbacks dispatch natively (each probe's
+    state is the whole of what mj_forward reads: the model has no constraints and at most
+    the inflow's activation, a test checks it against the loop), else a loop on ``d``."""
     m = sim.model
     n, probes = qpos.shape[:2]
+    adr = sim.handler.inflow_adr
+    act_dot = None if act is None else np.empty(act.shape)
     placed_qpos, placed_qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
     for k, t in enumerate(times):   # once per phase: the body's state moves the body only
         sim.place_wings(t, data=d)
@@ -362,12 +433,17 @@ def _body_accelerations(sim: Simulator, d: mujoco.MjData, times, qpos: np.ndarra
                 for p in range(probes):
                     d.qpos[:3] = qpos[k, p]
                     d.qvel[:3] = qvel[k, p]
+                    if act is not None:
+                        d.act[adr] = act[k, p]
                     mujoco.mj_forward(m, d)
                     qacc[k, p] = d.qacc[:3]
-            return qacc
+                    if act_dot is not None:
+                        act_dot[k, p] = d.act_dot[adr]
+            return qacc, act_dot
         batch = mujoco.batch.Batch(m, nsim=n * probes, nthread=threads())
         batch.set_models(m)   # the registered model: the compiled callbacks key on it
         accelerations = batch.bind("qacc")   # outputs are copied only into bound fields
+        rates = None if act is None else batch.bind("act_dot")
         full_qpos = np.repeat(placed_qpos[:, None], probes, axis=1)
         full_qvel = np.repeat(placed_qvel[:, None], probes, axis=1)
         full_qpos[..., :3], full_qvel[..., :3] = qpos, qvel
@@ -375,9 +451,15 @@ def _body_accelerations(sim: Simulator, d: mujoco.MjData, times, qpos: np.ndarra
         batch.bind("qvel")[:] = full_qvel.reshape(n * probes, m.nv)
         batch.bind("time")[:] = np.repeat(np.asarray(times, dtype=float), probes)
         batch.bind("userdata")[:] = d.userdata
+        if act is not None:
+            full_act = np.zeros((n * probes, m.na))
+            full_act[:, adr] = act.reshape(n * probes)
+            batch.bind("act")[:] = full_act
         batch.forward()
         qacc[:] = np.asarray(accelerations)[:, :3].reshape(n, probes, 3)
-    return qacc
+        if act_dot is not None:
+            act_dot[:] = np.asarray(rates)[:, adr].reshape(n, probes)
+    return qacc, act_dot
 
 
 def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndarray:
@@ -393,16 +475,19 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
         times, rows = _refined_nodes(orbit, d)
         n = len(times)
         weights = sectioned_trapezoid_weights(np.asarray(times), sim.period)
-    scales = state_scales(sim.spec, LONGITUDINAL)
-    nvar = len(LONGITUDINAL)
+    variables = LONGITUDINAL + sim.aero_states   # the inflow, with aero.inflow, after theta
+    scales = state_scales(sim.spec, variables)
+    nvar = len(variables)
     # the probes of phase k, in the order they are flown: u+, u-, w+, w-, q+, q-, th+, th-
-    base = rows[:, [names.index(v) for v in LONGITUDINAL]]
-    state = np.repeat(base[:, None, :], 2 * nvar, axis=1)   # (phase, probe, u w q theta)
+    # (then inflow+, inflow-)
+    base = rows[:, [names.index(v) for v in variables]]
+    state = np.repeat(base[:, None, :], 2 * nvar, axis=1)   # (phase, probe, u w q theta ..)
     for j in range(nvar):
         offset = eps * scales[j]
         state[:, 2 * j, j] = base[:, j] + offset
         state[:, 2 * j + 1, j] = base[:, j] - offset
-    u, w, q, th = (state[..., i] for i in range(nvar))
+    u, w, q, th = (state[..., i] for i in range(len(LONGITUDINAL)))
+    inflow = state[..., len(LONGITUDINAL)] if sim.aero_states else None
     cos, sin = np.empty_like(th), np.empty_like(th)
     turned = 2 * LONGITUDINAL.index("theta")   # the probes th+ and th-; the others: the orbit's
     for k in range(n):   # scalar np.cos and np.sin, as bodystate.set_body_state takes them
@@ -414,14 +499,15 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
     xz = rows[:, [names.index("x"), names.index("z")]]
     qpos = np.concatenate([np.repeat(xz[:, None, :], 2 * nvar, axis=1), th[..., None]], axis=2)
     qvel = np.stack([vx, vz, q], axis=2)
-    qacc = _body_accelerations(sim, d, times, qpos, qvel)
+    qacc, inflow_rate = _body_accelerations(sim, d, times, qpos, qvel, inflow)
     ax, az, aq = qacc[..., 0], qacc[..., 1], qacc[..., 2]
     ub, wb = planar_frame_change(vx, vz, cos, sin)   # bodystate.body_state's u and w
     a_forward, a_down = planar_frame_change(ax, az, cos, sin)
-    rates = np.stack([a_forward - q * wb, a_down + q * ub, aq, q], axis=2)
-    vectors = rates * sim.period / scales   # (phase, probe, d(u+ w+ q+ theta)/dt+)
+    rates = np.stack([a_forward - q * wb, a_down + q * ub, aq, q]
+                     + ([] if inflow_rate is None else [inflow_rate]), axis=2)
+    vectors = rates * sim.period / scales   # (phase, probe, d(u+ w+ q+ theta ..)/dt+)
     two_h = 2 * np.broadcast_to(np.asarray(eps, dtype=float), (nvar,))[:, None]
-    total = np.zeros((4, 4))
+    total = np.zeros((nvar, nvar))
     for k in range(n):   # central_quotient, summed phase by phase in order
         quotient = ((vectors[k, 0::2] - vectors[k, 1::2]) / two_h).T
         total += quotient if weights is None else weights[k] * quotient

@@ -2,8 +2,9 @@
 
 See docs/equations.md#42-free-flight-orbit and docs/checks.md#21-periodic-orbit.
 
-Unknowns: the reduced body state at phase 0 (velocities and attitude; position dropped) and
-the trim variables (alpha_d, alpha_u, phi_bar). Conditions: periodicity of the reduced state,
+Unknowns: the reduced body state at phase 0 (velocities and attitude; position dropped), the
+trim variables (alpha_d, alpha_u, phi_bar) and, with ``aero.inflow``, the inflow state at
+phase 0. Conditions: periodicity of the reduced state (and of the inflow),
 zero mean horizontal and vertical velocity over the cycle, and mean pitch equal to the
 reference body angle. Solved by :func:`mjhover.numerics.shooting.newton_broyden` with a central
 finite-difference Jacobian, each Jacobian's columns flown as one batch of period runs.
@@ -25,13 +26,7 @@ import numpy as np
 
 from mjhover.analysis.periods import PeriodRun, run_period, run_periods
 from mjhover.analysis.trim import TrimResult, body_fixed_trim
-from mjhover.core.errors import (
-    ConvergenceError,
-    ParameterError,
-    SpecError,
-    require_int,
-    require_positive,
-)
+from mjhover.core.errors import ConvergenceError, ParameterError, require_int, require_positive
 from mjhover.insect.bodystate import (
     LATERAL,
     LONGITUDINAL,
@@ -49,6 +44,7 @@ from mjhover.spec import InsectSpec
 
 ORBIT_TOLERANCE = 1e-11
 MAX_STEP = np.array([0.2, 0.2, 0.2, 0.2, 0.15, 0.15, 0.15])   # Newton step bound per unknown
+AERO_MAX_STEP = 0.2   # Newton step bound of an air-load state's unknown (non-dimensional)
 TRIM_NAMES = ("alpha_down", "alpha_up", "mean_stroke")
 HOVER_CACHE_SIZE = 32
 
@@ -90,7 +86,8 @@ class OrbitResult:
 
     @property
     def names(self) -> tuple[str, ...]:
-        return REDUCED[self.sim.body]
+        """The state at phase 0's names: the reduced body state and the air-load states."""
+        return REDUCED[self.sim.body] + self.sim.aero_states
 
     def amplitudes(self) -> dict[str, float]:
         """Half peak-to-peak oscillation of each body state over the cycle (sim. units); empty
@@ -133,18 +130,41 @@ class OrbitResult:
         }
 
 
+#: where the unknowns hold what: the longitudinal state, the trim variables, the air-load states
+STATE_SLICE, TRIM_SLICE = slice(0, len(LONGITUDINAL)), slice(len(LONGITUDINAL), 7)
+AERO_START = 7
+
+
+def unknown_count(sim: Simulator) -> int:
+    """How many shooting unknowns ``sim``'s orbit has: 7, plus one per air-load state."""
+    return AERO_START + len(sim.aero_states)
+
+
+def step_bounds(sim: Simulator) -> np.ndarray:
+    """The Newton step bound of each shooting unknown."""
+    return np.append(MAX_STEP, np.full(len(sim.aero_states), AERO_MAX_STEP))
+
+
 def _unknowns_to_start(sim: Simulator, z: np.ndarray, base: WingKinematics
                        ) -> tuple[dict[str, float], WingKinematics]:
-    start = dict(zip(LONGITUDINAL, z[:4] * state_scales(sim.spec, LONGITUDINAL), strict=True))
-    return start, base.with_changes(**dict(zip(TRIM_NAMES, z[4:], strict=True)))
+    start = dict(zip(LONGITUDINAL, z[STATE_SLICE] * state_scales(sim.spec, LONGITUDINAL),
+                     strict=True))
+    aero = sim.aero_states
+    if aero:
+        start.update(zip(aero, z[AERO_START:] * state_scales(sim.spec, aero), strict=True))
+    return start, base.with_changes(**dict(zip(TRIM_NAMES, z[TRIM_SLICE], strict=True)))
 
 
 def orbit_unknowns(orbit: OrbitResult) -> np.ndarray:
-    """The shooting unknowns of an orbit: its non-dimensional longitudinal state at phase 0
-    and its trim variables (rad), the vector :func:`find_orbit` solves for."""
+    """The shooting unknowns of an orbit: its non-dimensional longitudinal state at phase 0,
+    its trim variables (rad) and its air-load states at phase 0 (non-dimensional; none
+    without ``aero.inflow``), the vector :func:`find_orbit` solves for."""
     k = orbit.kinematics
-    state = nondimensional(orbit.state, LONGITUDINAL, state_scales(orbit.sim.spec, LONGITUDINAL))
-    return np.concatenate([state, [getattr(k, name) for name in TRIM_NAMES]])
+    spec = orbit.sim.spec
+    state = nondimensional(orbit.state, LONGITUDINAL, state_scales(spec, LONGITUDINAL))
+    aero = orbit.sim.aero_states
+    return np.concatenate([state, [getattr(k, name) for name in TRIM_NAMES],
+                           nondimensional(orbit.state, aero, state_scales(spec, aero))])
 
 
 def shooting_residuals(sim: Simulator, zs: list[np.ndarray],
@@ -165,7 +185,10 @@ def _residuals(sim: Simulator, zs: list[np.ndarray], base: WingKinematics,
 def _residual_of(sim: Simulator, z: np.ndarray, run: PeriodRun, lateral: bool) -> np.ndarray:
     end = nondimensional(run.end, LONGITUDINAL, state_scales(sim.spec, LONGITUDINAL))
     drift = nondimensional(run.end, ("x", "z"), state_scales(sim.spec, ("x", "z")))
-    res = np.concatenate([end - z[:4], drift, [run.mean_theta]])
+    aero = sim.aero_states
+    aero_end = nondimensional(run.end, aero, state_scales(sim.spec, aero))
+    res = np.concatenate([end - z[STATE_SLICE], drift, [run.mean_theta],
+                          aero_end - z[AERO_START:]])
     if lateral:   # 6 DoF: the symmetric orbit must not leave the sagittal plane
         lat = np.array([run.end[n] for n in LATERAL]) / state_scales(sim.spec, LATERAL)
         if np.max(np.abs(lat)) > 1e-9:
@@ -202,29 +225,28 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
     """Shoot for the hover limit cycle.
 
     The shooting starts from rest with the fixed-body trim's kinematics, or from ``guess``.
-    A model with an inflow state (``aero.inflow``) is refused with a
-    :class:`~mjhover.core.errors.SpecError`: its state is not yet among the unknowns.
+    With an inflow state (``aero.inflow``) its value at phase 0 is an unknown too, and its
+    periodicity a condition.
     Raises :class:`~mjhover.core.errors.ConvergenceError` if there is none; the failed
     :class:`OrbitResult` rides on the error as ``result``.
     """
-    if sim.handler.inflow is not None:
-        raise SpecError(
-            f"aero.inflow: {sim.spec.aero.inflow!r} adds a state that the shooting and the "
-            "Floquet monodromy do not carry yet (docs/stateful-aero.md#3-results); allowed "
-            "for the hover orbit and everything built on it: 'none'")
     tolerance = require_positive("tolerance", tolerance)
     max_iterations = require_int("max_iterations", max_iterations, 0)
     fd_step = require_positive("fd_step", fd_step)
     fixed_body = fixed_body or body_fixed_trim(sim)
     base = fixed_body.kinematics
     lateral = sim.body == "free"
-    if guess is None:
-        z0 = np.array([0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up, base.mean_stroke])
+    count = unknown_count(sim)
+    if guess is None:   # at rest, the air-load states at hover
+        aero = sim.aero_states
+        hover = [sim.handler.inflow.hover_inflow] if aero else []
+        z0 = np.concatenate([[0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up,
+                              base.mean_stroke],
+                             np.asarray(hover) / state_scales(sim.spec, aero)])
     else:
         z0 = np.array(guess.unknowns, dtype=float)
-        if z0.shape != (len(LONGITUDINAL) + len(TRIM_NAMES),):
-            raise ParameterError(f"guess: expected {len(LONGITUDINAL) + len(TRIM_NAMES)} "
-                                 f"unknowns, got shape {z0.shape}")
+        if z0.shape != (count,):
+            raise ParameterError(f"guess: expected {count} unknowns, got shape {z0.shape}")
         if not np.all(np.isfinite(z0)):
             raise ParameterError("guess: every unknown must be finite")
 
@@ -235,7 +257,7 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
         return central_jacobian(lambda probes: _residuals(sim, list(probes), base, lateral),
                                 x, central_steps(x, fd_step, name="fd_step"))
 
-    sol = newton_broyden(F, z0, jacobian, tolerance, max_iterations, MAX_STEP,
+    sol = newton_broyden(F, z0, jacobian, tolerance, max_iterations, step_bounds(sim),
                          jacobian0=None if guess is None else guess.jacobian)
     start, kin = _unknowns_to_start(sim, sol.x, base)
     if lateral:

@@ -30,12 +30,20 @@ STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 @dataclass
 class PeriodRun:
-    """One period flown from phase 0: end state (simulation units) and cycle statistics."""
+    """One period flown from phase 0: end state (simulation units: :meth:`Simulator.state`, the
+    air-load states included) and cycle statistics."""
 
     end: dict[str, float]
     mean_theta: float
     samples: np.ndarray | None = None   # (N+1, len(names)) if recorded
     names: tuple[str, ...] = ()
+
+
+def coordinates(sim: Simulator) -> tuple[str, ...]:
+    """The Floquet coordinates of ``sim``'s period map: the reduced body state, the air-load
+    states (:attr:`~mjhover.physics.simulator.Simulator.aero_states`), then the symmetry
+    coordinates (positions; heading in 6 DoF)."""
+    return REDUCED[sim.body] + sim.aero_states + POSITIONS[sim.body]
 
 
 def apply_kinematics(sim: Simulator, kinematics: WingKinematics | np.ndarray,
@@ -56,14 +64,14 @@ def run_period(sim: Simulator, start: dict[str, float],
     sim.reset(start, time=0.0, data=d)
     guard = DivergenceGuard(d, sim.body, from_reset=True)
     n = sim.steps_per_wingbeat
-    names = REDUCED[sim.body] + POSITIONS[sim.body]
+    names = coordinates(sim)
     rows = []
     theta_sum = 0.0
     with REGISTRY.installed():   # once for the period: each step's own install only nests
         for k in range(n + 1):
             if k:
                 sim.step(data=d)   # Simulator.step: the one way a period run steps
-            state = sim.body_state(d)
+            state = sim.state(d)
             if k == n and guard.warned() is not None:
                 state = dict.fromkeys(state, np.nan)
             weight = 0.5 if k in (0, n) else 1.0
@@ -182,7 +190,7 @@ def _run_periods_on(sim: Simulator, scratch: mujoco.MjData, starts: list[dict[st
         theta = pitch_series(sim.body, qpos)
         mean_theta = (0.5 * (theta[0] + theta[-1]) + theta[1:-1].sum()) / n
         mujoco.mj_setState(m, scratch, states[i, -1], STATE)
-        end = sim.body_state(scratch)
+        end = sim.state(scratch)
         if blown[i]:   # (a completed rollout's state is finite)
             end = dict.fromkeys(end, np.nan)
         runs.append(PeriodRun(end=end, mean_theta=mean_theta))
@@ -201,7 +209,7 @@ class PeriodMap:
                  state: dict[str, float], names: tuple[str, ...] | None = None):
         self.sim = sim
         self.kinematics = kinematics
-        self.names = names or (REDUCED[sim.body] + POSITIONS[sim.body])
+        self.names = names or coordinates(sim)
         self.scales = state_scales(sim.spec, self.names)
         self.x0 = self.nondim({**dict.fromkeys(self.names, 0.0), **state})
 

@@ -25,6 +25,7 @@ from mjhover.analysis.averaged import (
     along_orbit_matrix,
     derivative_budget,
     inertial_derivatives,
+    inflow_derivatives,
     reference_scales,
     sun_derivatives,
     system_matrix,
@@ -38,12 +39,14 @@ from mjhover.core.errors import require_positive
 from mjhover.core.io import to_jsonable
 from mjhover.insect.bodystate import LATERAL, LONGITUDINAL, REDUCED
 from mjhover.numerics.floquet import (
+    FloquetResult,
     display_names,
     display_order,
     exponents,
     mode_labels,
     mode_shape,
     sort_order,
+    split_modes,
 )
 from mjhover.physics.simulator import Simulator
 from mjhover.spec import InsectSpec
@@ -145,10 +148,24 @@ def mode_table(rho: np.ndarray, vectors: np.ndarray, names: tuple[str, ...],
     return rows
 
 
-def _floquet_of(orbit: OrbitResult, eps: float) -> tuple[np.ndarray, object]:
+def _floquet_of(orbit: OrbitResult, eps: float) -> tuple[np.ndarray, object, object]:
+    """The monodromy (:func:`~mjhover.analysis.periods.coordinates`), the body's modes and the
+    air-load states' modes (none without ``aero.inflow``): of the dynamic block (reduced
+    state and air-load states), the modes that lie most in the air-load states are theirs."""
     M = finite_difference_monodromy(orbit, eps)
-    n = len(REDUCED[orbit.sim.body])
-    return M, exponents(M[:n, :n])
+    n_body = len(REDUCED[orbit.sim.body])
+    n = n_body + len(orbit.sim.aero_states)
+    body, aero = split_modes(exponents(M[:n, :n]), list(range(n_body, n)), n - n_body)
+    return M, body, aero
+
+
+def _aero_modes(aero, names: tuple[str, ...], period_s: float) -> list[dict]:
+    """The air-load states' modes: exponent and multiplier per wingbeat, e-folding time."""
+    return [{"exponent": rho, "multiplier": mu, "exponent_per_s": rho / period_s,
+             "time_constant_wingbeats": float(-1 / rho.real) if rho.real < 0 else None,
+             "shape": mode_shape(vec, names)}
+            for rho, mu, vec in zip(aero.exponents, aero.multipliers, aero.vectors.T,
+                                    strict=True)]
 
 
 @dataclass
@@ -177,13 +194,20 @@ class StabilityReport:
     ratios_to_reference: dict | None = None
     validation: dict | None = None
 
+    def aero_model(self) -> dict:
+        """The air-load model: ``inflow`` (``aero.inflow``) and ``states``, the air-load
+        states the monodromy holds beside the body's (docs/stateful-aero.md)."""
+        sim = self.orbit.sim
+        return {"inflow": sim.spec.aero.inflow, "states": list(sim.aero_states)}
+
     def to_dict(self) -> dict:
         """The stability JSON: plain dicts, lists, str, int, float, bool and None (complex
         numbers as ``{"re": .., "im": ..}``, non-finite numbers as None;
         :func:`mjhover.core.io.to_jsonable`)."""
         out = {"insect": self.insect, "period_ms": self.period_ms,
                "steps_per_wingbeat": self.steps_per_wingbeat,
-               "state_order": list(LONGITUDINAL), "trim": self.trim.to_dict(),
+               "state_order": list(LONGITUDINAL), "aero_model": self.aero_model(),
+               "trim": self.trim.to_dict(),
                "orbit": self.orbit.to_dict(), "floquet": self.floquet,
                "averaged": self.averaged, "averaged_along_orbit": self.averaged_along_orbit,
                "diagnostics": self.diagnostics}
@@ -231,30 +255,36 @@ def _analyse_on(sim: Simulator, spec: InsectSpec, options: Options, bar: tqdm,
     stage("trim")
     orbit = find_orbit(sim, fixed, guess=guess)
     stage("limit cycle")
-    M, fl = _floquet_of(orbit, options.eps)
-    n = len(LONGITUDINAL)
+    M, fl, aero_fl = _floquet_of(orbit, options.eps)
+    states = LONGITUDINAL + sim.aero_states   # the monodromy's dynamic coordinates
+    n = len(states)
     symmetry = sorted_values(np.linalg.eigvals(M[n:, n:]))
     stage("monodromy")
-    product = product_monodromy(orbit) if options.cross_check else None
+    # the product of one-step Jacobians covers the body state, not the air-load states
+    product = product_monodromy(orbit) if options.cross_check and not sim.aero_states else None
     stage("one-step Jacobians")
 
     floquet = {
         "exponents": fl.exponents,
         "multipliers": fl.multipliers,
         "exponents_per_s": fl.exponents / period_s,
-        "modes": mode_table(fl.exponents, fl.vectors, LONGITUDINAL, period_s),
+        "modes": mode_table(fl.exponents, fl.vectors, states, period_s),
         "monodromy": M[:n, :n],
+        "states": list(states),
+        "aero_modes": _aero_modes(aero_fl, states, period_s),
     }
     scales = reference_scales(sim, fixed.kinematics)
     inertia = inertial_derivatives(sim, fixed.kinematics, scales)   # shared with the budget
-    derivatives = sun_derivatives(sim, fixed.kinematics, scales, inertia=inertia)
+    inflow = inflow_derivatives(sim, fixed.kinematics, scales)        # and so is this
+    derivatives = sun_derivatives(sim, fixed.kinematics, scales, inertia=inertia, inflow=inflow)
     A = system_matrix(derivatives, scales.m_plus, scales.Iy_plus, scales.g_plus)
     eig, vec = np.linalg.eig(A)
     order = sort_order(eig)
     averaged = {
         "eigenvalues": eig[order],
         "derivatives": derivatives,
-        **({"budget": derivative_budget(sim, fixed.kinematics, scales, inertia=inertia)}
+        **({"budget": derivative_budget(sim, fixed.kinematics, scales, inertia=inertia,
+                                        inflow=inflow)}
            if options.budget else {}),
         "m_plus": scales.m_plus, "Iy_plus": scales.Iy_plus, "g_plus": scales.g_plus,
         "Iy_body_mg_mm2": scales.Iy_body, "Iy_insect_mg_mm2": scales.Iy_insect,
@@ -266,6 +296,12 @@ def _analyse_on(sim: Simulator, spec: InsectSpec, options: Options, bar: tqdm,
     A_orbit = along_orbit_matrix(orbit)
     stage("A(t) along the orbit")
     along_orbit = {"eigenvalues": sorted_values(np.linalg.eigvals(A_orbit)), "matrix": A_orbit}
+    if sim.aero_states:   # the air-load states' eigenvalues apart, as the Floquet modes
+        eig_t, vec_t = np.linalg.eig(A_orbit)
+        body_t, aero_t = split_modes(FloquetResult(np.exp(eig_t), eig_t, vec_t),
+                                     list(range(len(LONGITUDINAL), n)), len(sim.aero_states))
+        along_orbit.update(eigenvalues=sorted_values(body_t.exponents),
+                           aero_eigenvalues=sorted_values(aero_t.exponents))
     diagnostics = {
         "orbit_residual": orbit.residual,
         "symmetry_multipliers": symmetry,
@@ -327,14 +363,16 @@ def _lateral(spec: InsectSpec, planar: OrbitResult, longitudinal: np.ndarray,
     try:
         orbit = find_orbit(sim, planar.fixed_body_trim,
                            guess=OrbitGuess(orbit_unknowns(planar)))
-        M, _ = _floquet_of(orbit, options.eps)
+        M = _floquet_of(orbit, options.eps)[0]
+        aero = sim.aero_states
     finally:
         sim.close()
-    names = REDUCED["free"]
-    lon = [names.index(x) for x in LONGITUDINAL]
+    names = REDUCED["free"] + aero
+    lon = [names.index(x) for x in LONGITUDINAL + aero]   # the symmetric inflow is longitudinal
     lat = [names.index(x) for x in LATERAL]
     lat_result = exponents(M[np.ix_(lat, lat)])
-    lon_rho = exponents(M[np.ix_(lon, lon)]).exponents
+    lon_rho = split_modes(exponents(M[np.ix_(lon, lon)]),
+                          list(range(len(LONGITUDINAL), len(lon))), len(aero))[0].exponents
     k = len(names)
     return {
         "exponents": lat_result.exponents,

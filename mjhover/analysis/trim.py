@@ -65,9 +65,11 @@ class CycleMean:
 
 
 def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinematics],
-               body_velocity: dict[str, float] | None = None) -> CycleMean:
+               body_velocity: dict[str, float] | None = None,
+               inflow: float = 0.0) -> CycleMean:
     """Cycle-mean wrench on the body held at the reference with constant ``body_velocity``
-    (and the inflow state, if the model has one, at its hover value).
+    (and the inflow state, if the model has one, held at its hover value plus ``inflow``,
+    mm/ms).
 
     Works on a scratch MjData: the simulator's own state is left as it was.
     """
@@ -77,8 +79,8 @@ def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinema
         else:
             sim.set_kinematics(kinematics["left"], kinematics["right"], data=d)
         sim.set_body_state(body_velocity or {}, d)
-        sim.set_hover_inflow(d)   # the held body's loads: the inflow at hover (the compiled
-        n = sim.grid.finest_steps  # cycle mean holds it there itself)
+        sim.set_hover_inflow(d, inflow)
+        n = sim.grid.finest_steps
         if sim.handler.native:
             out = _compiled_cycle_mean(sim, d, n)
             return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],

@@ -58,7 +58,7 @@ def fly_perturbed(orbit: OrbitResult, direction: np.ndarray, amplitude: float = 
     size0 = np.linalg.norm(delta)
     for _ in range(max_wingbeats):
         sim.step(sim.steps_per_wingbeat, data=d)
-        state = sim.body_state(d)
+        state = sim.state(d)   # the air-load states too, where the orbit has them
         guard.check(state)
         x = np.array([state[n] for n in names]) / scales
         out.append(x - x_orbit)

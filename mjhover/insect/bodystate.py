@@ -32,7 +32,11 @@ REDUCED = {"planar": LONGITUDINAL, "free": LONGITUDINAL + LATERAL}
 """The reduced state of the Floquet analysis: the body state without its symmetry
 coordinates (positions; heading in 6 DoF)."""
 POSITIONS = {"planar": ("x", "z"), "free": ("x", "y", "z", "psi")}
-VELOCITIES = ("u", "w", "v")
+INFLOW = "inflow"
+"""The momentum inflow's state (``aero.inflow``, docs/stateful-aero.md): the mean induced
+velocity through the stroke-plane disc, mm/ms, non-dimensional in U like the velocities. An
+air-load state, not the body's: the Floquet coordinates hold it after the reduced state."""
+VELOCITIES = ("u", "w", "v", INFLOW)
 RATES = ("q", "p", "r")
 LENGTHS = ("x", "y", "z")
 ALL_STATES = ("u", "w", "q", "theta", "x", "z", "v", "p", "r", "phi", "y", "psi")

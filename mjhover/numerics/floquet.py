@@ -82,6 +82,25 @@ def exponents(M: np.ndarray, period: float = 1.0) -> FloquetResult:
     return FloquetResult(multipliers=mu[order], exponents=rho[order], vectors=vec[:, order])
 
 
+def split_modes(result: FloquetResult, rows: list[int], count: int
+                ) -> tuple[FloquetResult, FloquetResult]:
+    """The ``count`` modes whose eigenvectors lie most in the coordinates ``rows`` (largest
+    share of the vector's squared norm there), apart from the others; each part keeps
+    ``result``'s order. A conjugate pair has equal shares, so it stays together unless it
+    straddles the cut. ``count = 0`` leaves every mode in the first part."""
+    vectors = np.asarray(result.vectors)
+    total = np.sum(np.abs(vectors) ** 2, axis=0)
+    share = np.sum(np.abs(vectors[rows]) ** 2, axis=0) / np.where(total > 0, total, 1.0)
+    picked = np.zeros(vectors.shape[1], dtype=bool)
+    picked[np.argsort(-share, kind="stable")[:count]] = True
+
+    def part(mask: np.ndarray) -> FloquetResult:
+        return FloquetResult(multipliers=result.multipliers[mask],
+                             exponents=result.exponents[mask], vectors=vectors[:, mask])
+
+    return part(~picked), part(picked)
+
+
 def mode_labels(rho: np.ndarray) -> list[str]:
     """Names of the modes in the usual flight-dynamics terms, for exponents sorted as above.
 

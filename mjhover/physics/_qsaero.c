@@ -962,7 +962,7 @@ static void phase_terms(const Entry* e, const mjModel* m, mjData* d, int k, int 
   mj_kinematics(m, d);
   mj_comPos(m, d);
   mj_comVel(m, d);
-  wing_wrenches(e, m, d, terms->w, 0.0, NULL);   /* the held body: the inflow at hover */
+  wing_wrenches(e, m, d, terms->w, inflow_perturbation(e, d), NULL);   /* as d holds it */
   for (int side = 0; side < 2; side++) {
     int wid = e->wing_id[side];
     double arm[3], weight[3];

@@ -95,7 +95,7 @@ void mjh_control(const mjModel* m, mjData* d);
 /* per-wing force and moment about the body CoM, world axes (with the inflow state's
  * perturbation, where the model has one); -1 if m is not registered */
 int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]);
-/* body-fixed cycle means over n phases (the inflow at its hover value), shared among the ndata datas d (each in a thread of
+/* body-fixed cycle means over n phases (the inflow state, if any, as d[0] holds it), shared among the ndata datas d (each in a thread of
  * its own, the first in the caller's; all with the same body state and userdata), summed in
  * phase order; -1 if m is not registered, n < 1 or ndata < 1 */
 int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15]);

@@ -113,6 +113,20 @@ class WingHandler:
             return 0.0
         return float(d.act[self.inflow_adr]) - self.inflow.hover_inflow
 
+    def disc_climb(self, m: mujoco.MjModel, d: mujoco.MjData) -> float:
+        """The climb velocity of the inflow's disc along its normal (mm/ms): the wing hinges'
+        velocity along it, averaged over both (needs positions and cvel; 0 without an
+        inflow state). The wing frames' origins are the hinges."""
+        if self.inflow is None:
+            return 0.0
+        normal = d.xmat[self.indices.body_id].reshape(3, 3) @ np.array(self.inflow.normal_body)
+        climb, vel = 0.0, np.zeros(6)
+        for side in SIDES:
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, self.indices.wing_id[side],
+                                     vel, 0)
+            climb += 0.5 * float(vel[3:] @ normal)
+        return climb
+
     def numpy_wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
         """The numpy reference of :meth:`wing_wrenches` (whatever the backend)."""
         return self._numpy_wrenches(m, d)[0]
@@ -130,13 +144,12 @@ class WingHandler:
         normal = (np.zeros(3) if self.inflow is None
                   else body_rot @ np.array(self.inflow.normal_body))
         inflow = self.inflow_perturbation(d)
-        thrust = climb = 0.0
+        thrust = 0.0
         for side in SIDES:
             wid = ix.wing_id[side]
             rot = d.xmat[wid].reshape(3, 3)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, wid, vel, 0)
-            if self.inflow is not None:   # the wing frame's origin is its hinge
-                climb += 0.5 * float(vel[3:] @ normal)
+            if self.inflow is not None:
                 vel[3:] = vel[3:] + inflow * normal
             force, torque = quasi_steady_wrench(self.aero[side], rot, vel[3:], vel[:3])
             thrust += float(force @ normal)
@@ -149,7 +162,7 @@ class WingHandler:
                 torque = torque + body_rot @ t_am
             arm = d.xpos[wid] - centre
             out[side] = WingWrench(force=force, moment=torque + cross(arm, force))
-        return out, thrust, climb
+        return out, thrust, self.disc_climb(m, d)
 
     def passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """mjcb_passive: add the aerodynamic wrenches to ``qfrc_passive``."""

@@ -111,6 +111,10 @@ class Simulator:
                 self.handler.detach()
                 raise
         self.backend = self.handler.backend
+        #: the air-load states among the simulator's (``aero.inflow``): beside the body state
+        #: in :meth:`state`, :meth:`reset` and the Floquet coordinates
+        self.aero_states: tuple[str, ...] = (
+            () if self.handler.inflow is None else (bodystate.INFLOW,))
         self.weight = self.model.body_subtreemass[self.handler.indices.body_id] * (
             spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2)
         self._settled: OrderedDict[tuple[bytes, float, float | None],
@@ -257,35 +261,52 @@ class Simulator:
         """The body state in Sun's convention, with positions (mm) and heading."""
         return bodystate.body_state(self.data if data is None else data, self.body)
 
+    def state(self, data: mujoco.MjData | None = None) -> dict[str, float]:
+        """:meth:`body_state` and the air-load states (:attr:`aero_states`: the inflow,
+        mm/ms), what a period run ends in."""
+        d = self.data if data is None else data
+        out = bodystate.body_state(d, self.body)
+        if self.aero_states:
+            out[bodystate.INFLOW] = float(d.act[self.handler.inflow_adr])
+        return out
+
     def reset(self, body: dict[str, float] | None = None, time: float = 0.0,
               data: mujoco.MjData | None = None) -> None:
         """Body at the given state (default: reference attitude at rest), wings on the drive's
-        settled motion at ``time`` (ms), the inflow state (if any) at its hover value, then
-        ``mj_forward``."""
+        settled motion at ``time`` (ms), the inflow state (if any) at ``body["inflow"]``
+        (mm/ms; default its hover value), then ``mj_forward``."""
         self._check_open()
         time = require_finite("time", time)
-        if body:
-            unknown = sorted(set(body) - set(bodystate.ALL_STATES))
-            if unknown:
-                raise ParameterError(f"body: unknown state {', '.join(map(repr, unknown))}; "
-                                     f"allowed {', '.join(bodystate.ALL_STATES)}")
+        body = dict(body or {})
+        allowed = bodystate.ALL_STATES + self.aero_states
+        unknown = sorted(set(body) - set(allowed))
+        if unknown:
+            raise ParameterError(f"body: unknown state {', '.join(map(repr, unknown))}; "
+                                 f"allowed {', '.join(allowed)}")
+        inflow = body.pop(bodystate.INFLOW, None)
         d = self.data if data is None else data
         kin = d.userdata.copy()
         mujoco.mj_resetData(self.model, d)
         d.userdata[:] = kin
         d.time = time
-        self.set_body_state(body or {}, d)
+        self.set_body_state(body, d)
         self.settle_wings(time, d)
         self.set_hover_inflow(d)
+        if inflow is not None:
+            d.act[self.handler.inflow_adr] = require_finite(bodystate.INFLOW, inflow)
         with REGISTRY.installed():
             mujoco.mj_forward(self.model, d)
 
-    def set_hover_inflow(self, data: mujoco.MjData | None = None) -> None:
-        """Put the inflow state (``aero.inflow``; nothing without one) at its hover value v_0,
-        where its perturbation, the part that acts on the wings, is 0."""
+    def set_hover_inflow(self, data: mujoco.MjData | None = None,
+                         perturbation: float = 0.0) -> None:
+        """Put the inflow state (``aero.inflow``; nothing without one) at its hover value v_0
+        plus ``perturbation`` (mm/ms), the part that acts on the wings."""
         if self.handler.inflow is not None:
             d = self.data if data is None else data
-            d.act[self.handler.inflow_adr] = self.handler.inflow.hover_inflow
+            d.act[self.handler.inflow_adr] = self.handler.inflow.hover_inflow + perturbation
+        elif perturbation:
+            raise ParameterError("perturbation: this model has no inflow state "
+                                 "(aero.inflow is 'none'); allowed: 0")
 
     def step(self, n: int = 1, data: mujoco.MjData | None = None) -> None:
         """Advance ``n`` timesteps (outer steps of the step grid) with the aerodynamics and

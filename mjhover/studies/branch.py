@@ -17,11 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjhover.analysis.orbit import (
-    MAX_STEP,
     ORBIT_TOLERANCE,
     OrbitGuess,
     orbit_unknowns,
     shooting_residuals,
+    step_bounds,
 )
 from mjhover.analysis.stability import analyse
 from mjhover.core.errors import ConvergenceError
@@ -144,8 +144,9 @@ class Branch:
                                   [self.residual(self.value_of(y[n] - step), y[:n])], step)[:, 0]
             return np.vstack([np.column_stack([dz, dl]), tangent])
 
+        bounds = step_bounds(self.sim(self.value_of(y_pred[n])))
         sol = newton_broyden(G, y_pred, jacobian, ORBIT_TOLERANCE, ARCLENGTH_MAX_ITERATIONS,
-                             np.append(MAX_STEP, ARCLENGTH_MAX_PARAMETER_STEP))
+                             np.append(bounds, ARCLENGTH_MAX_PARAMETER_STEP))
         if not sol.success:
             raise ConvergenceError(f"pseudo-arclength corrector: {sol.message}",
                                    float(sol.history[-1]))

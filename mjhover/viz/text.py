@@ -24,8 +24,12 @@ def format_stability(report: dict) -> str:
     """The human-readable stability table of a
     :class:`~mjhover.analysis.stability.StabilityReport`'s ``to_dict()``."""
     name = report["insect"]
+    aero = report.get("aero_model") or {"inflow": "none", "states": []}
+    inflow = aero["inflow"] != "none"
+    model = "QS + momentum inflow" if inflow else "QS"
     lines = [f"{name}: hover stability, longitudinal, exponents per wingbeat (t+ = t/T, "
-             f"T = {report['period_ms']:.3f} ms); quasi-steady aerodynamics (not CFD)", ""]
+             f"T = {report['period_ms']:.3f} ms); quasi-steady aerodynamics"
+             + (" with a momentum inflow state" if inflow else "") + " (not CFD)", ""]
     rows = []
 
     def row(label: str, values) -> None:
@@ -33,9 +37,9 @@ def format_stability(report: dict) -> str:
         rows.append([label, _c(v[0]).replace("+ ", "± ").replace("- ", "± "), _c(v[2]),
                      _c(v[3])])
 
-    row("mjhover Floquet (QS)", report["floquet"]["exponents"])
-    row("mjhover averaged, Sun's procedure (QS)", report["averaged"]["eigenvalues"])
-    row("mjhover averaged, mean A(t) on the orbit (QS)",
+    row(f"mjhover Floquet ({model})", report["floquet"]["exponents"])
+    row(f"mjhover averaged, Sun's procedure ({model})", report["averaged"]["eigenvalues"])
+    row(f"mjhover averaged, mean A(t) on the orbit ({model})",
         report["averaged_along_orbit"]["eigenvalues"])
     ref = report.get("reference")
     wu_sun = ref is not None and ref["kind"] == "wu_sun_2012"
@@ -74,6 +78,13 @@ def format_stability(report: dict) -> str:
                          for k, v in m["shape"].items())
         mode_rows.append([m["label"], _c(m["exponent"]), ", ".join(times), shape])
     lines.append(table(mode_rows, ["mode", "rho", "time scales", "shape |.|@phase (deg)"]))
+    if aero["states"]:
+        lines += ["", f"Air-load states in the monodromy: {', '.join(aero['states'])} "
+                  "(docs/stateful-aero.md); their modes:"]
+        for m in report["floquet"].get("aero_modes", []):
+            relax = m["time_constant_wingbeats"]
+            lines.append(f"  rho {_c(m['exponent'])}, multiplier {_c(m['multiplier'])}"
+                         + (f", relaxes in {relax:.3f} wingbeats" if relax else ""))
     lat = report.get("lateral")
     if lat:
         # Wu & Sun 2012 studied only the longitudinal motion of their insects; nobody

@@ -8,6 +8,7 @@ weight, rho), independently of mjhover.insect.inflow.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -209,15 +210,122 @@ def test_the_inflow_perturbation_acts_on_the_wings(specs):
     sim.close()
 
 
-def test_the_orbit_refuses_the_inflow_state_for_now(specs):
-    from mjhover.analysis.orbit import find_orbit
-
-    sim = Simulator(momentum_spec(specs, "dronefly"), "planar")
-    with pytest.raises(SpecError, match=r"aero\.inflow"):
-        find_orbit(sim)
-    sim.close()
-
-
 def test_inflow_needs_weight(specs):
     with pytest.raises(SpecError, match=r"aero\.inflow"):
         Simulator(momentum_spec(specs, "dronefly", **{"simulation.gravity_m_s2": 0.0}))
+
+
+@pytest.fixture(scope="module")
+def reports(specs):
+    """The stability analysis of each reference insect, quasi-steady and with the inflow."""
+    from mjhover.analysis.stability import Options, analyse
+
+    options = Options(checks=False, lateral=False)
+    out = {}
+    for name in ("dronefly", "hawkmoth", "bumblebee"):
+        out[name] = {variant: analyse(spec, options) for variant, spec in (
+            ("qs", specs[name]), ("momentum", momentum_spec(specs, name)))}
+    yield out
+    for pair in out.values():
+        for report in pair.values():
+            report.orbit.sim.close()
+
+
+def momentum_factor(spec, zw_plus: float) -> float:
+    """K = k / (4 rho A v_0), k = -dT/dw the quasi-steady heave damping (from Sun's Zw+,
+    forces in 0.5 rho U^2 S_t with S_t both wings' area, velocities in U)."""
+    area, _, v0 = disc(spec)
+    u_ref = (2 * math.radians(spec.kinematics.stroke_amplitude_deg)
+             * spec.kinematics.frequency_hz * 1e-3 * spec.wing.r2_over_R * spec.wing.length_mm)
+    wings = 2 * spec.wing.length_mm * spec.wing.mean_chord_mm
+    return abs(zw_plus) * u_ref * wings / (8 * area * v0)
+
+
+@pytest.mark.parametrize("name", ["dronefly", "hawkmoth", "bumblebee"])
+def test_the_quasi_static_inflow_takes_momentum_theorys_share_of_the_heave_damping(
+        specs, reports, name):
+    """Momentum theory at hover: the blades' dT = -k (dw + dv) and the disc's
+    dT = 2 rho A v_0 (dw + 2 dv) leave the wings dw / (2 + 2K) of a heave velocity, so Zw
+    falls by 1 / (2 + 2K) (docs/stateful-aero.md#2-predictions); the budget closes."""
+    qs, momentum = reports[name]["qs"], reports[name]["momentum"]
+    zw = qs.averaged["derivatives"]["Zw"]
+    factor = 1 / (2 + 2 * momentum_factor(specs[name], zw))
+    # exact (but for rounding) where the stroke plane is level at the reference attitude;
+    # the bumblebee's is tilted by 6 deg, so its heave is not quite along the disc normal
+    level = specs[name].kinematics.stroke_plane_angle_deg == 0
+    assert momentum.averaged["derivatives"]["Zw"] / zw == pytest.approx(
+        factor, rel=1e-9 if level else 0.02)
+    budget = momentum.averaged["budget"]
+    for key, value in momentum.averaged["derivatives"].items():
+        assert sum(part[key] for part in budget.values()) == pytest.approx(value, abs=1e-10)
+    assert all(v == 0.0 for v in qs.averaged["budget"]["inflow"].values())
+
+
+@pytest.mark.parametrize("name", ["dronefly", "hawkmoth", "bumblebee"])
+def test_the_inflow_adds_one_mode_that_relaxes_as_momentum_theory_says(specs, reports, name):
+    """One more Floquet multiplier, real and positive: the inflow relaxes with tau / (1 + K)
+    (its rate 1 / tau, stiffened by the blades' thrust response), so its exponent per
+    wingbeat is -(T / tau)(1 + K); the symmetry multipliers stay 1 and the body's modes keep
+    their kinds."""
+    spec = specs[name]
+    area, rho, v0 = disc(spec)
+    tau = (8 / 3 * rho * math.sqrt(area / math.pi) ** 3) / (4 * rho * area * v0)
+    qs, momentum = reports[name]["qs"], reports[name]["momentum"]
+    k = momentum_factor(spec, qs.averaged["derivatives"]["Zw"])
+    (mode,) = momentum.floquet["aero_modes"]
+    assert abs(mode["exponent"].imag) < 1e-12 and 0 < mode["multiplier"].real < 1
+    expected = -(sim_period(spec) / tau) * (1 + k)
+    assert mode["exponent"].real == pytest.approx(expected, rel=0.05)
+    assert momentum.floquet["states"] == ["u", "w", "q", "theta", "inflow"]
+    np.testing.assert_allclose(momentum.diagnostics["symmetry_multipliers"], 1.0, atol=1e-9)
+    assert [m["label"] for m in momentum.floquet["modes"]] == [
+        m["label"] for m in qs.floquet["modes"]]
+    assert len(momentum.averaged_along_orbit["aero_eigenvalues"]) == 1
+    assert momentum.to_dict()["aero_model"] == {"inflow": "momentum", "states": ["inflow"]}
+    assert qs.to_dict()["aero_model"] == {"inflow": "none", "states": []}
+
+
+def test_the_orbit_carries_the_inflow(reports):
+    """The hover orbit with the inflow: periodic in the inflow too, and its mean inflow near
+    the hover value (mean thrust = weight on the orbit)."""
+    report = reports["hawkmoth"]["momentum"]
+    orbit = report.orbit
+    assert orbit.success and orbit.residual < 1e-10
+    names = orbit.period_run.names
+    inflow = orbit.period_run.samples[:, names.index("inflow")]
+    hover = orbit.sim.handler.inflow.hover_inflow
+    assert abs(inflow[-1] - inflow[0]) < 1e-9 * hover
+    assert np.mean(inflow) == pytest.approx(hover, rel=0.03)
+
+
+def test_the_environments_fly_the_inflow_variant(specs, tmp_path):
+    """The Gymnasium and dm_control environments run with the inflow: its state lives in
+    MuJoCo's and moves, and stays out of the observation (the body's state and the phase,
+    as without it)."""
+    import gymnasium as gym
+
+    from mjhover.rl import dmc
+
+    plain = gym.make("mjhover/DroneflyHoverPlanar-v0")
+    env = gym.make("mjhover/DroneflyHoverPlanar-v0", spec_overrides={"aero.inflow": "momentum"})
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == plain.reset(seed=0)[0].shape
+    sim = env.unwrapped.sim
+    start = float(sim.data.act[sim.handler.inflow_adr])
+    for _ in range(3):
+        obs, _, terminated, _, _ = env.step(env.action_space.sample())
+        assert np.all(np.isfinite(obs)) and not terminated
+    assert float(sim.data.act[sim.handler.inflow_adr]) != start
+    env.close()
+    plain.close()
+    path = tmp_path / "dronefly_momentum.toml"
+    lines = Path(specs["dronefly"].path).read_text().splitlines()
+    at = lines.index("[aero]") + 1
+    lines.insert(at, 'inflow = { value = "momentum", tag = "A", source = "test" }')
+    path.write_text("\n".join(lines) + "\n")
+    dm_env = dmc.load(str(path), body="planar", time_limit_wingbeats=3)
+    dm_env.reset()
+    for _ in range(3):
+        step = dm_env.step(np.zeros(dm_env.action_spec().shape))
+    assert np.isfinite(step.reward)
+    assert dm_env.physics.model.na == 1 and dm_env.physics.data.act[0] > 0
