@@ -7,8 +7,10 @@ values, the inflow mode's exponent, and a distance to CFD: the mean over the ins
 of |ln r|, with 1 added for a ratio of the wrong sign (so a sign error weighs as much as a
 factor e). Run from the repository root (about 10 s with the C backend):
 
-    python docs/stateful_aero.py           # prints the tables of section 3 (markdown)
-    python docs/stateful_aero.py --json    # the same numbers as JSON
+    python docs/stateful_aero.py                 # prints the tables of section 3 (markdown)
+    python docs/stateful_aero.py --json          # the same numbers as JSON
+    python docs/stateful_aero.py --calibration   # section 3.1: mjhover calibrate's
+                                                 # experiment with the inflow (about a minute)
 """
 
 from __future__ import annotations
@@ -97,6 +99,14 @@ def markdown(result: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
+    if "--calibration" in argv:
+        from mjhover.studies.calibration import experiment
+        from mjhover.viz.text import format_calibration
+
+        result = experiment(progress=None, inflow="momentum")
+        print(json.dumps(to_jsonable(result), indent=1) if "--json" in argv
+              else format_calibration(result))
+        return 0
     result = run()
     print(json.dumps(to_jsonable(result), indent=1) if "--json" in argv else markdown(result))
     return 0

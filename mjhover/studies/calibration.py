@@ -120,13 +120,15 @@ def _errors(ours: np.ndarray, theirs: list[complex]) -> dict[str, float]:
     return {k: abs(v - ref[k]) / abs(ref[k]) for k, v in mode_components(ours).items()}
 
 
-def held_out(values: dict[str, float]) -> dict[str, dict]:
-    """The corrected dronefly and hawkmoth beside Wu & Sun 2012: exponents and relative
-    errors per theory, or why the insect no longer hovers."""
+def held_out(values: dict[str, float], inflow: str = "none") -> dict[str, dict]:
+    """The corrected dronefly and hawkmoth (with the ``aero.inflow`` model ``inflow``) beside
+    Wu & Sun 2012: exponents and relative errors per theory, or why the insect no longer
+    hovers."""
     out = {}
     for name in HELD_OUT:
         try:
-            report = analyse(load_spec(name).with_values(values), HELD_OUT_OPTIONS)
+            report = analyse(load_spec(name).with_values({**values, "aero.inflow": inflow}),
+                             HELD_OUT_OPTIONS)
         except MjhoverError as exc:
             out[name] = {"hovers": False, "message": str(exc)}
             continue
@@ -140,17 +142,18 @@ def held_out(values: dict[str, float]) -> dict[str, dict]:
     return out
 
 
-def experiment(progress: bool | None = False) -> dict:
+def experiment(progress: bool | None = False, inflow: str = "none") -> dict:
     """The whole experiment, JSON-ready: the uncorrected model and every variant, fitted and
-    held out."""
-    base = load_spec(FIT_INSECT)
+    held out, on the air-load model ``aero.inflow = inflow`` (docs/stateful-aero.md)."""
+    base = load_spec(FIT_INSECT).with_values({"aero.inflow": inflow})
     with tqdm(total=2 * len(VARIANTS) + 1, desc="calibration", unit="step", leave=False,
               disable=None if progress is None else not progress) as bar:
         raw = residuals(base)
         out = {"fitted_to": SUN_XIONG_SOURCE, "held_out_against": WU_SUN_SOURCE,
                "fit_insect": FIT_INSECT, "shipped": SHIPPED, "shipped_set": SHIPPED_SET,
+               "inflow": inflow,
                "uncorrected": {"residual_norm": float(np.linalg.norm(raw)),
-                               "held_out": held_out({})},
+                               "held_out": held_out({}, inflow)},
                "variants": {}}
         bar.update()
         for variant in VARIANTS:
@@ -168,7 +171,7 @@ def experiment(progress: bool | None = False) -> dict:
                 "values": result.spec_values, "derivatives": result.derivatives,
                 "residual_norm": float(np.linalg.norm(result.fun)), "nfev": int(result.nfev),
                 "success": bool(result.success), "message": str(result.message),
-                "held_out": held_out(result.spec_values)}
+                "held_out": held_out(result.spec_values, inflow)}
             bar.update()
     return out
 
