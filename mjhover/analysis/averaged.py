@@ -133,11 +133,14 @@ def _nondim(mean, scales: ReferenceScales) -> np.ndarray:
         scales.force)
 
 
-def held_climb(sim: Simulator, velocity: dict[str, float]) -> float:
+def held_climb(sim: Simulator, kinematics: WingKinematics, velocity: dict[str, float]
+               ) -> float:
     """The climb velocity of the inflow's disc (mm/ms, along its normal) of the body held at
-    the reference attitude with ``velocity`` (Sun's convention, simulation units): the
-    hinges' velocity, which the wings' motion does not change."""
+    the reference attitude with ``velocity`` (Sun's convention, simulation units): that of
+    the disc's area centroid, fixed in the body for the ``kinematics``, so the wings' motion
+    does not change it."""
     with sim.scratch() as d:
+        sim.set_kinematics(kinematics, data=d)
         sim.set_body_state(velocity, d)
         mujoco.mj_forward(sim.model, d)   # no callbacks installed: kinematics only
         return sim.handler.disc_climb(sim.model, d)
@@ -177,7 +180,7 @@ def inflow_derivatives(sim: Simulator, kinematics: WingKinematics, scales: Refer
     for var in ("u", "w", "q"):
         probes = [{var: sign * delta * unit[var]} for sign in (1, -1)]
         (_, thrust_plus), (_, thrust_minus) = (loads_and_thrust(v) for v in probes)
-        climb_plus, climb_minus = (held_climb(sim, v) for v in probes)
+        climb_plus, climb_minus = (held_climb(sim, kinematics, v) for v in probes)
         dr_dx = ((thrust_plus - thrust_minus)
                  - 2 * rho_a * disc.hover_inflow * (climb_plus - climb_minus)) / (2 * delta)
         for load, value in zip("XZM", dl_dv * (-dr_dx / dr_dv), strict=True):

@@ -22,7 +22,7 @@ import numpy as np
 from mjhover.analysis.orbit import OrbitResult
 from mjhover.analysis.periods import STATE, PeriodMap, fly_rollouts
 from mjhover.core.cpus import threads
-from mjhover.core.errors import require_positive
+from mjhover.core.errors import ParameterError, require_positive
 from mjhover.numerics.differences import central_quotient
 from mjhover.numerics.floquet import monodromy_matrix
 from mjhover.physics.callbacks import REGISTRY
@@ -56,10 +56,20 @@ def _body_vector(m, qpos0: np.ndarray, qpos: np.ndarray, qvel: np.ndarray,
     return np.concatenate([dq[body_dofs], qvel[body_dofs]])
 
 
+def refuse_air_load_states(sim) -> None:
+    """The one-step Jacobians cover the body state (qpos, qvel) only: with an air-load state
+    (an activation) they would run on a stale one, so they are refused."""
+    if sim.aero_states:
+        raise ParameterError(f"sim: the one-step Jacobians cover the body state only; this "
+                             f"model has air-load states ({', '.join(sim.aero_states)}): "
+                             "allowed only with aero.inflow 'none'")
+
+
 def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:
     """Central-difference Jacobian of one timestep (:meth:`Simulator.step`: the substeps of a
     refined one included) w.r.t. the body state at ``d``."""
     h = require_positive("h", h)
+    refuse_air_load_states(sim)
     m = sim.model
     body = sim.handler.indices.body_dofs
     nb = len(body)
@@ -87,6 +97,7 @@ def product_monodromy(orbit: OrbitResult, h: float = 1e-7) -> np.ndarray:
     (central differences of step ``h`` in the generalized coordinates, simulation units)."""
     h = require_positive("h", h)
     sim = orbit.sim
+    refuse_air_load_states(sim)
     m = sim.model
     nb = len(sim.handler.indices.body_dofs)
     d = mujoco.MjData(m)

@@ -211,7 +211,12 @@ class PeriodMap:
         self.kinematics = kinematics
         self.names = names or coordinates(sim)
         self.scales = state_scales(sim.spec, self.names)
-        self.x0 = self.nondim({**dict.fromkeys(self.names, 0.0), **state})
+        self.x0 = self.nondim(self.completed(state))
+
+    def completed(self, state: dict[str, float]) -> dict[str, float]:
+        """``state`` with the coordinates it leaves out filled in: the body's at 0, the
+        air-load states' at their hover values."""
+        return {**dict.fromkeys(self.names, 0.0), **self.sim.hover_air_state(), **state}
 
     def nondim(self, state: dict[str, float]) -> np.ndarray:
         """A body-state dict (simulation units) as a non-dimensional vector over ``names``."""

@@ -160,12 +160,18 @@ def _floquet_of(orbit: OrbitResult, eps: float) -> tuple[np.ndarray, object, obj
 
 
 def _aero_modes(aero, names: tuple[str, ...], period_s: float) -> list[dict]:
-    """The air-load states' modes: exponent and multiplier per wingbeat, e-folding time."""
-    return [{"exponent": rho, "multiplier": mu, "exponent_per_s": rho / period_s,
-             "time_constant_wingbeats": float(-1 / rho.real) if rho.real < 0 else None,
-             "shape": mode_shape(vec, names)}
-            for rho, mu, vec in zip(aero.exponents, aero.multipliers, aero.vectors.T,
-                                    strict=True)]
+    """The air-load states' modes: exponent and multiplier per wingbeat, e-folding time, and
+    ``share``, the part of the eigenvector's squared norm in the air-load states (what
+    picked it: near 1 for a mode of the air alone)."""
+    rows = [i for i, name in enumerate(names) if name not in LONGITUDINAL]
+    out = []
+    for rho, mu, vec in zip(aero.exponents, aero.multipliers, aero.vectors.T, strict=True):
+        weight = np.abs(vec) ** 2
+        out.append({"exponent": rho, "multiplier": mu, "exponent_per_s": rho / period_s,
+                    "time_constant_wingbeats": float(-1 / rho.real) if rho.real < 0 else None,
+                    "share": float(weight[rows].sum() / weight.sum()),
+                    "shape": mode_shape(vec, names)})
+    return out
 
 
 @dataclass

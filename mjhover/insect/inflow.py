@@ -38,10 +38,12 @@ DISC_APPARENT_MASS = 8.0 / 3.0
 
 @dataclass(frozen=True)
 class InflowDisc:
-    """The stroke-plane disc of one insect: area (mm^2), air density (mg/mm^3), normal
-    (body frame, unit, up), hover inflow v_0 (mm/ms) and time constant tau (ms)."""
+    """The stroke-plane disc of one insect: area (mm^2), radius (the wing length, mm), air
+    density (mg/mm^3), normal (body frame, unit, up), hover inflow v_0 (mm/ms) and time
+    constant tau (ms)."""
 
     area_mm2: float
+    radius_mm: float
     air_density: float
     normal_body: tuple[float, float, float]
     hover_inflow: float
@@ -55,6 +57,16 @@ class InflowDisc:
         flux = 2.0 * self.air_density * self.area_mm2 * abs(climb + inflow) * inflow
         return inflow + (thrust - flux) / (4.0 * self.air_density * self.area_mm2
                                            * self.hover_inflow)
+
+
+def sector_centroid(stroke_amplitude: float, mean_stroke: float, radius: float,
+                    span_sign: int) -> np.ndarray:
+    """One wing's sector of the disc: its area centroid from the hinge, stroke-plane axes
+    (mm): (2/3) R sin(Phi/2) / (Phi/2) out along the wing's span direction at the mean stroke
+    angle (the stroke angle swings the span forward, +x, from the lateral +-y)."""
+    half = 0.5 * stroke_amplitude
+    d = 2.0 / 3.0 * radius * math.sin(half) / half if half > 0 else 2.0 / 3.0 * radius
+    return np.array([d * math.sin(mean_stroke), span_sign * d * math.cos(mean_stroke), 0.0])
 
 
 def disc_normal(stroke_plane_angle_rad: float) -> np.ndarray:
@@ -77,6 +89,6 @@ def inflow_disc(spec: InsectSpec) -> InflowDisc | None:
     apparent_mass = DISC_APPARENT_MASS * rho * radius ** 3
     tau = apparent_mass / (4.0 * rho * area * v0)
     normal = disc_normal(math.radians(spec.kinematics.stroke_plane_angle_deg))
-    return InflowDisc(area_mm2=area, air_density=rho,
+    return InflowDisc(area_mm2=area, radius_mm=spec.wing.length_mm, air_density=rho,
                       normal_body=(float(normal[0]), float(normal[1]), float(normal[2])),
                       hover_inflow=v0, time_constant_ms=tau)

@@ -92,7 +92,7 @@ typedef struct {
   double width, rho, ct, cd0, cd90, c_rot, lift_scale, drag_scale, eps_lift, eps_rot, period,
       beta, bandwidth;
   double stroke_plane[9];      /* rotation by beta about the body y axis */
-  double disc_area, hover_inflow, disc_normal[3];   /* the inflow's disc (registration) */
+  double disc_area, disc_radius, hover_inflow, disc_normal[3];   /* the inflow's disc */
   /* strip added mass m_a = pi/4 rho c^2 width and its moments over the half-chord points
    * (x, y) of each wing: sum m_a x, m_a y, m_a x^2, m_a x y, m_a y^2 */
   double am_x[2], am_y[2], am_xx[2], am_xy[2], am_yy[2];
@@ -258,10 +258,13 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg, unsigned long lon
         if (e.wing_act[s][j] == e.inflow_act) return MJH_REFUSED;
       }
     }
-    if (!(reg->disc_area > 0) || !(reg->hover_inflow > 0)) return MJH_REFUSED;
+    if (!(reg->disc_area > 0) || !(reg->hover_inflow > 0) || !(reg->disc_radius > 0)) {
+      return MJH_REFUSED;
+    }
     e.inflow_adr = m->actuator_actadr[e.inflow_act];
   }
-  e.disc_area = reg->disc_area; e.hover_inflow = reg->hover_inflow;
+  e.disc_area = reg->disc_area; e.disc_radius = reg->disc_radius;
+  e.hover_inflow = reg->hover_inflow;
   memcpy(e.disc_normal, reg->disc_normal, sizeof(e.disc_normal));
   e.width = reg->strip_width; e.rho = reg->air_density;
   e.ct = reg->c_t; e.cd0 = reg->c_d0; e.cd90 = reg->c_d90; e.c_rot = reg->c_rot;
@@ -687,11 +690,40 @@ static double inflow_control(const Entry* e, double inflow, double thrust, doubl
   return inflow + (thrust - flux) / (4.0 * e->rho * e->disc_area * e->hover_inflow);
 }
 
+/* One wing's sector of the disc (handler.sector_centroid): its area centroid from the hinge
+ * in stroke-plane axes, (2/3) R sin(Phi/2) / (Phi/2) out along the wing's span direction at
+ * the mean stroke angle, for the kinematics k. */
+static void sector_centroid(const double* k, int side, double radius, double out[3]) {
+  double half = 0.5 * k[0];
+  double d = half > 0 ? 2.0 / 3.0 * radius * sin(half) / half : 2.0 / 3.0 * radius;
+  out[0] = d * sin(k[1]);
+  out[1] = (side == 0 ? d : -d) * cos(k[1]);
+  out[2] = 0;
+}
+
+/* sector_centroid of the kinematics in force at t: blended as joint_state blends the angles */
+static void disc_offset(const Entry* e, const double* ud, int side, double t, double out[3]) {
+  double ts = ud[UD_SWITCH], T = e->period;
+  const double* knew = ud + UD_NEW + NPARAM * side;
+  const double* kold = ud + UD_OLD + NPARAM * side;
+  if (t >= ts + T || t < ts) {
+    sector_centroid(t < ts ? kold : knew, side, e->disc_radius, out);
+    return;
+  }
+  double tau = (t - ts) / T, s, c, o[3], n[3];
+  sin_cos(TWO_PI * tau, &s, &c);
+  double b = tau - s / TWO_PI;
+  sector_centroid(kold, side, e->disc_radius, o);
+  sector_centroid(knew, side, e->disc_radius, n);
+  for (int j = 0; j < 3; j++) out[j] = o[j] + b * (n[j] - o[j]);
+}
+
 /* per-wing force (world) and moment about the body CoM (world), out[12]; each strip's
  * velocity through the air gains inflow n (n the disc normal, world axes): the inflow's
  * perturbation from hover, or 0. With inflow_out (not NULL, a model with an inflow state),
- * inflow_out[0] is the thrust (the quasi-steady forces along n) and inflow_out[1] the climb
- * velocity of the hinges along n. */
+ * inflow_out[0] is the thrust (the quasi-steady forces along n) and inflow_out[1] the disc's
+ * climb velocity along n: that of its area centroid, the mean of the two wings' sectors'
+ * (fixed in the body for given kinematics). */
 static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, double out[12],
                           double inflow, double inflow_out[2]) {
   const double* body_rot = d->xmat + 9 * e->body_id;
@@ -704,13 +736,23 @@ static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, dou
   }
   const double* R[2];
   double vel[2][6], force[2][3], torque[2][3], normal[3] = {0, 0, 0}, climb = 0;
-  if (e->inflow_act >= 0) matvec3(body_rot, e->disc_normal, normal);
+  double body_vel[6];
+  if (e->inflow_act >= 0) {
+    matvec3(body_rot, e->disc_normal, normal);
+    mj_objectVelocity(m, d, mjOBJ_XBODY, e->body_id, body_vel, 0);
+  }
   for (int side = 0; side < 2; side++) {
     R[side] = d->xmat + 9 * e->wing_id[side];
     mj_objectVelocity(m, d, mjOBJ_XBODY, e->wing_id[side], vel[side], 0);
-    if (e->inflow_act >= 0) {   /* the wing frame's origin is its hinge */
-      climb += 0.5 * (vel[side][3] * normal[0] + vel[side][4] * normal[1] +
-                      vel[side][5] * normal[2]);
+    if (e->inflow_act >= 0) {   /* the wing frame's origin is its hinge, fixed in the body */
+      double offset[3], in_body[3], r[3], spin[3];
+      disc_offset(e, d->userdata, side, d->time, offset);
+      matvec3(e->stroke_plane, offset, in_body);
+      matvec3(body_rot, in_body, r);
+      cross3(body_vel, r, spin);
+      climb += 0.5 * ((vel[side][3] + spin[0]) * normal[0] +
+                      (vel[side][4] + spin[1]) * normal[1] +
+                      (vel[side][5] + spin[2]) * normal[2]);
       for (int j = 0; j < 3; j++) vel[side][3 + j] += inflow * normal[j];
     }
   }

@@ -60,6 +60,7 @@ typedef struct {
   double stroke_plane_angle;         /* beta, rad, about the body y axis */
   double drive_bandwidth_steps;      /* drive error time constant, in timesteps */
   double disc_area;                  /* the stroke-plane disc's area A, mm^2 */
+  double disc_radius;                /* its radius R (the wing length), mm */
   double hover_inflow;               /* v_0, mm/ms: the inflow whose change acts */
   double disc_normal[3];             /* the disc's normal n, body axes (unit, up) */
   double span_y[2][MJH_MAXSTRIP];    /* per wing, wing-frame y of each strip centre */

@@ -25,7 +25,17 @@ import mujoco
 import numpy as np
 
 from mjhover.core.errors import ParameterError
-from mjhover.insect.kinematics import SIDES, SPAN_SIGN, cross, joint_motion, joint_state
+from mjhover.insect.inflow import sector_centroid
+from mjhover.insect.kinematics import (
+    SIDES,
+    SPAN_SIGN,
+    blend_weight,
+    cross,
+    joint_motion,
+    joint_state,
+    stroke_plane_rotation,
+    unpack_userdata,
+)
 from mjhover.insect.model import INFLOW_ACTUATOR, stamp_address
 from mjhover.insect.resolved import resolve
 from mjhover.physics import native
@@ -114,18 +124,40 @@ class WingHandler:
         return float(d.act[self.inflow_adr]) - self.inflow.hover_inflow
 
     def disc_climb(self, m: mujoco.MjModel, d: mujoco.MjData) -> float:
-        """The climb velocity of the inflow's disc along its normal (mm/ms): the wing hinges'
-        velocity along it, averaged over both (needs positions and cvel; 0 without an
-        inflow state). The wing frames' origins are the hinges."""
+        """The climb velocity of the inflow's disc along its normal (mm/ms; needs positions
+        and cvel; 0 without an inflow state): the velocity of its area centroid, the mean of
+        the two wings' sectors' (each fixed in the body for given kinematics: the hinge's
+        velocity plus the body's rotation about it)."""
         if self.inflow is None:
             return 0.0
-        normal = d.xmat[self.indices.body_id].reshape(3, 3) @ np.array(self.inflow.normal_body)
-        climb, vel = 0.0, np.zeros(6)
+        ix = self.indices
+        body_rot = d.xmat[ix.body_id].reshape(3, 3)
+        normal = body_rot @ np.array(self.inflow.normal_body)
+        spin, vel = np.zeros(6), np.zeros(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, ix.body_id, spin, 0)
+        plane = stroke_plane_rotation(self.stroke_plane_angle)
+        climb = 0.0
         for side in SIDES:
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, self.indices.wing_id[side],
-                                     vel, 0)
-            climb += 0.5 * float(vel[3:] @ normal)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, ix.wing_id[side], vel, 0)
+            arm = body_rot @ (plane @ self._sector_offset(d.userdata, side, d.time))
+            climb += 0.5 * float((vel[3:] + cross(spin[:3], arm)) @ normal)
         return climb
+
+    def _sector_offset(self, userdata: np.ndarray, side: str, t: float) -> np.ndarray:
+        """:func:`~mjhover.insect.inflow.sector_centroid` of the kinematics in force at ``t``,
+        blended over a switch as :func:`~mjhover.insect.kinematics.joint_state` blends the
+        angles."""
+        old, new, t_switch = unpack_userdata(userdata)
+        i, sign, radius = SIDES.index(side), SPAN_SIGN[side], self.inflow.radius_mm
+
+        def of(k) -> np.ndarray:
+            return sector_centroid(k.stroke_amplitude, k.mean_stroke, radius, sign)
+
+        if t >= t_switch + self.period or t < t_switch:
+            return of((old if t < t_switch else new)[i])
+        b = blend_weight(t, t_switch, self.period)[0]
+        o, n = of(old[i]), of(new[i])
+        return o + b * (n - o)
 
     def numpy_wing_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData) -> dict[str, WingWrench]:
         """The numpy reference of :meth:`wing_wrenches` (whatever the backend)."""

@@ -147,6 +147,7 @@ class Registration(ctypes.Structure):
         ("stroke_plane_angle", _double),
         ("drive_bandwidth_steps", _double),
         ("disc_area", _double),
+        ("disc_radius", _double),
         ("hover_inflow", _double),
         ("disc_normal", _double * 3),
         ("span_y", (_double * MAXSTRIP) * 2),
@@ -323,6 +324,7 @@ def build_registration(handler) -> Registration:
     reg.inflow_act = int(handler.inflow_act)
     if handler.inflow is not None:
         reg.disc_area = float(handler.inflow.area_mm2)
+        reg.disc_radius = float(handler.inflow.radius_mm)
         reg.hover_inflow = float(handler.inflow.hover_inflow)
         _fill(reg.disc_normal, handler.inflow.normal_body, float)
     for i, s in enumerate(sides):

@@ -261,6 +261,13 @@ class Simulator:
         """The body state in Sun's convention, with positions (mm) and heading."""
         return bodystate.body_state(self.data if data is None else data, self.body)
 
+    def hover_air_state(self) -> dict[str, float]:
+        """The air-load states at their hover values (the inflow at v_0, mm/ms), the default
+        where a state dict leaves them out; empty without any."""
+        if not self.aero_states:
+            return {}
+        return {bodystate.INFLOW: self.handler.inflow.hover_inflow}
+
     def state(self, data: mujoco.MjData | None = None) -> dict[str, float]:
         """:meth:`body_state` and the air-load states (:attr:`aero_states`: the inflow,
         mm/ms), what a period run ends in."""

@@ -73,12 +73,12 @@ class PeriodicLQR:
 
     def action_for(self, state: dict[str, float], u_prev: np.ndarray,
                    hover_state: dict[str, float] | None = None) -> np.ndarray:
-        """The action for a body state (simulation units, phase 0) that the action ``u_prev``
+        """The action for a state (:meth:`Simulator.state`: the body's and any air-load
+        states', simulation units, phase 0) that the action ``u_prev``
         led to, as a deviation from ``hover_state`` (default: the hover state the gain was
         computed on; :meth:`__call__` gives the environment's own)."""
         pm = self.period_map
-        x0 = pm.x0 if hover_state is None else pm.nondim(
-            {**dict.fromkeys(pm.names, 0.0), **hover_state})
+        x0 = pm.x0 if hover_state is None else pm.nondim(pm.completed(hover_state))
         x = pm.nondim(state) - x0
         u = np.clip(-self.K @ np.concatenate([x, u_prev]), -1.0, 1.0)
         return u.astype(np.float32)
@@ -87,4 +87,4 @@ class PeriodicLQR:
         """The action for the environment's current state (call at the start of every
         wingbeat), around the environment's own hover state."""
         env = getattr(env, "unwrapped", env)
-        return self.action_for(env.sim.body_state(), env.last_action, env.hover.state)
+        return self.action_for(env.sim.state(), env.last_action, env.hover.state)

@@ -26,6 +26,7 @@ def _save(fig: Figure, path: Path) -> Path:
     return atomic_write(path, write)
 
 
+FLOQUET_LABEL = "mjhover Floquet (QS)"
 AVERAGED_LABEL = "mjhover averaged, Sun's procedure (QS)"
 ALONG_ORBIT_LABEL = "mjhover averaged, mean A(t) on the orbit (QS)"
 # the recorded orbit (simulation units: mm, ms, rad) in units a reader knows
@@ -33,7 +34,7 @@ ORBIT_UNITS = {"u": ("u (m/s)", 1.0), "w": ("w, down (m/s)", 1.0), "v": ("v (m/s
                "q": ("q (rad/s)", 1e3), "p": ("p (rad/s)", 1e3), "r": ("r (rad/s)", 1e3),
                "theta": ("theta (deg)", 180 / np.pi), "phi": ("phi (deg)", 180 / np.pi),
                "psi": ("psi (deg)", 180 / np.pi), "x": ("x (mm)", 1.0), "y": ("y (mm)", 1.0),
-               "z": ("z (mm)", 1.0)}
+               "z": ("z (mm)", 1.0), "inflow": ("induced inflow (m/s)", 1.0)}
 
 
 def _legend_below(fig: Figure, handles: list, ncols: int = 2) -> None:
@@ -47,9 +48,14 @@ def exponent_plane_figure(report: dict) -> Figure:
     """Exponents per wingbeat in the complex plane: both theories and the reference."""
     fig = Figure(figsize=(6.4, 4.8), layout="constrained")
     ax = fig.subplots()
-    series = [("mjhover Floquet (QS)", report["floquet"]["exponents"], "o", "C0"),
-              (AVERAGED_LABEL, report["averaged"]["eigenvalues"], "s", "C1"),
-              (ALONG_ORBIT_LABEL, report["averaged_along_orbit"]["eigenvalues"], "^", "C2")]
+    inflow = (report.get("aero_model") or {}).get("inflow", "none") != "none"
+    model = "(QS + momentum inflow)" if inflow else "(QS)"
+    series = [(label.replace("(QS)", model), values, marker, color)
+              for label, values, marker, color in (
+                  (FLOQUET_LABEL, report["floquet"]["exponents"], "o", "C0"),
+                  (AVERAGED_LABEL, report["averaged"]["eigenvalues"], "s", "C1"),
+                  (ALONG_ORBIT_LABEL, report["averaged_along_orbit"]["eigenvalues"], "^",
+                   "C2"))]
     ref = report.get("reference")
     if ref:
         series += [("Wu & Sun 2012 Floquet (CFD)", ref["floquet"], "x", "C3"),
@@ -201,7 +207,6 @@ def validation_history(report: dict, path: Path) -> Path:
     return _save(validation_figure(report), path)
 
 
-FLOQUET_LABEL = "mjhover Floquet (QS)"
 STUDY_SERIES = (("floquet", "exponents", FLOQUET_LABEL, "o", "C0"),
                 ("averaged", "eigenvalues", AVERAGED_LABEL, "s", "C1"),
                 ("averaged_along_orbit", "eigenvalues", ALONG_ORBIT_LABEL, "^", "C2"),

@@ -104,7 +104,7 @@ def format_stability(report: dict) -> str:
                                                 o["trim"]["fixed_body"].values()) + " deg"]
     if "budget" in report["averaged"]:
         lines += ["", "Averaged derivatives by ingredient (Sun's non-dimensional units):",
-                  _budget_table(report["averaged"])]
+                  _budget_table(report["averaged"], inflow)]
     d = report["diagnostics"]
     lines += ["", "Diagnostics:",
               f"  orbit residual {d['orbit_residual']:.2e}",
@@ -208,10 +208,11 @@ def _sun_xiong_block(report: dict) -> list[str]:
             f"  source: {ref['source']}; derivatives {ref['derivatives_note']}"]
 
 
-def _budget_table(averaged: dict) -> str:
+def _budget_table(averaged: dict, inflow: bool = False) -> str:
+    """The derivative budget's table; the inflow's row (0 without the state) only with it."""
     names = list(averaged["derivatives"])
     rows = [[part.replace("_", " "), *(f"{v[k]:+.4f}" for k in names)]
-            for part, v in averaged["budget"].items()]
+            for part, v in averaged["budget"].items() if inflow or part != "inflow"]
     rows.append(["total", *(f"{averaged['derivatives'][k]:+.4f}" for k in names)])
     return table(rows, ["ingredient", *names])
 

@@ -171,6 +171,59 @@ def test_compiled_and_numpy_agree_with_an_inflow_perturbation(specs, name):
         sim.close()
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_climbing_disc_takes_more_air_through_it(specs, backend):
+    """Momentum theory's mass flow: a disc climbing at V_c along its normal passes
+    rho A (V_c + v) of air, so at the same thrust the inflow's rate falls by
+    2 rho A V_c v / m_a. The disc's climb is that of its area centroid: a body rising at V
+    (w = -V, Sun's w is down) climbs at V cos(beta); a pitch rate q about the centre of mass
+    moves the centroid, which lies at (2/3) R sin(Phi/2)/(Phi/2) sin(phi_bar) ahead of the
+    hinges (stroke-plane axes), with the velocity q x r."""
+    spec = momentum_spec(specs, "bumblebee", **{"aero.added_mass": "none"})
+    area, rho, _ = disc(spec)
+    apparent_mass = 8 / 3 * rho * math.sqrt(area / math.pi) ** 3
+    beta = math.radians(spec.kinematics.stroke_plane_angle_deg)
+    normal = np.array([math.sin(beta), 0.0, math.cos(beta)])
+    sim = Simulator(spec, "planar", backend=backend)
+    kin = sim.kinematics()["left"]
+    half = 0.5 * kin.stroke_amplitude
+    reach = 2 / 3 * spec.wing.length_mm * math.sin(half) / half
+    hinge = np.array(sim.insect.wing_roots_mm["left"]) * np.array([1.0, 0.0, 1.0])
+    along = np.array([math.cos(beta), 0.0, -math.sin(beta)])   # stroke-plane x in the body
+    centroid = hinge + reach * math.sin(kin.mean_stroke) * along
+    d, adr = sim.data, sim.handler.inflow_adr
+    for velocity, climb in (({"w": -0.5}, 0.5 * normal[2]),
+                            # q nose-up is about -y: q x r = (-q r_z, 0, q r_x)
+                            ({"q": 0.01}, 0.01 * (centroid[0] * normal[2]
+                                                  - centroid[2] * normal[0]))):
+        sim.reset(velocity, time=0.3 * sim.period)
+        v = float(d.act[adr])
+        thrust = thrust_along_normal(sim, beta)
+        flux = 2 * rho * area * abs(climb + v) * v
+        assert d.act_dot[adr] == pytest.approx((thrust - flux) / apparent_mass, rel=1e-9)
+        assert abs(climb) > 1e-3
+    sim.close()
+
+
+@pytest.mark.skipif(native.library() is None, reason="compiled backend not built")
+def test_the_backends_cycle_means_agree_with_a_perturbed_inflow(specs):
+    """The held-body cycle means, compiled and numpy, with the inflow held off its hover
+    value, and the inflow's change lowers the mean vertical force."""
+    from mjhover.analysis.trim import cycle_mean
+
+    spec = momentum_spec(specs, "hawkmoth")
+    sims = {b: Simulator(spec, "planar", backend=b) for b in ("c", "numpy")}
+    kin = {b: sim.kinematics()["left"] for b, sim in sims.items()}
+    means = {b: cycle_mean(sim, kin[b], {"u": 0.05}, inflow=0.1) for b, sim in sims.items()}
+    np.testing.assert_allclose(means["c"].aero_force, means["numpy"].aero_force, rtol=1e-10)
+    np.testing.assert_allclose(means["c"].aero_moment, means["numpy"].aero_moment, rtol=1e-10,
+                               atol=1e-12)
+    hover = cycle_mean(sims["c"], kin["c"], {"u": 0.05})
+    assert means["c"].aero_force[2] < hover.aero_force[2]
+    for sim in sims.values():
+        sim.close()
+
+
 @pytest.mark.skipif(native.library() is None, reason="compiled backend not built")
 def test_registration_refuses_a_bad_inflow_state(specs):
     """mjh_register refuses an inflow actuator that is a wing motor, out of range, or no
@@ -258,7 +311,6 @@ def test_the_quasi_static_inflow_takes_momentum_theorys_share_of_the_heave_dampi
     budget = momentum.averaged["budget"]
     for key, value in momentum.averaged["derivatives"].items():
         assert sum(part[key] for part in budget.values()) == pytest.approx(value, abs=1e-10)
-    assert all(v == 0.0 for v in qs.averaged["budget"]["inflow"].values())
 
 
 @pytest.mark.parametrize("name", ["dronefly", "hawkmoth", "bumblebee"])
@@ -274,6 +326,7 @@ def test_the_inflow_adds_one_mode_that_relaxes_as_momentum_theory_says(specs, re
     k = momentum_factor(spec, qs.averaged["derivatives"]["Zw"])
     (mode,) = momentum.floquet["aero_modes"]
     assert abs(mode["exponent"].imag) < 1e-12 and 0 < mode["multiplier"].real < 1
+    assert mode["share"] > 0.9   # a mode of the air: the body hardly moves in it
     expected = -(sim_period(spec) / tau) * (1 + k)
     assert mode["exponent"].real == pytest.approx(expected, rel=0.05)
     assert momentum.floquet["states"] == ["u", "w", "q", "theta", "inflow"]
