@@ -369,6 +369,12 @@ def test_the_environments_fly_the_inflow_variant(specs, tmp_path):
         obs, _, terminated, _, _ = env.step(env.action_space.sample())
         assert np.all(np.isfinite(obs)) and not terminated
     assert float(sim.data.act[sim.handler.inflow_adr]) != start
+    from mjhover.rl.control import PeriodicLQR
+
+    policy = PeriodicLQR(env)   # its period map holds the inflow, at hover where left out
+    assert policy.A.shape == (7, 7)   # u, w, q, theta, inflow, x, z
+    assert np.max(np.abs(policy.closed_loop_multipliers)) < 1
+    assert np.all(np.isfinite(policy(env)))
     env.close()
     plain.close()
     path = tmp_path / "dronefly_momentum.toml"
