@@ -239,10 +239,10 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
     count = unknown_count(sim)
     if guess is None:   # at rest, the air-load states at hover
         aero = sim.aero_states
-        hover = [sim.handler.inflow.hover_inflow] if aero else []
         z0 = np.concatenate([[0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up,
                               base.mean_stroke],
-                             np.asarray(hover) / state_scales(sim.spec, aero)])
+                             nondimensional(sim.hover_air_state(), aero,
+                                            state_scales(sim.spec, aero))])
     else:
         z0 = np.array(guess.unknowns, dtype=float)
         if z0.shape != (count,):

@@ -166,8 +166,9 @@ class WingHandler:
     def _numpy_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData
                         ) -> tuple[dict[str, WingWrench], float, float]:
         """The wrenches, the thrust along the disc normal (the quasi-steady forces, mN) and the
-        hinges' climb velocity along it (mm/ms); each strip's velocity through the air gains
-        the inflow's perturbation along the normal (the last two are 0 without an inflow)."""
+        disc's climb velocity along it (:meth:`disc_climb`, mm/ms); each strip's velocity
+        through the air gains the inflow's perturbation along the normal (the last two are 0
+        without an inflow)."""
         ix = self.indices
         body_rot = d.xmat[ix.body_id].reshape(3, 3)
         centre = d.xpos[ix.body_id]
@@ -184,7 +185,8 @@ class WingHandler:
             if self.inflow is not None:
                 vel[3:] = vel[3:] + inflow * normal
             force, torque = quasi_steady_wrench(self.aero[side], rot, vel[3:], vel[:3])
-            thrust += float(force @ normal)
+            if self.inflow is not None:
+                thrust += float(force @ normal)
             if self.aero[side].added_mass:
                 r_rel, w_rel, wd_rel = joint_motion(
                     *joint_state(d.userdata, side, d.time, self.period), side,
