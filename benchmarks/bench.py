@@ -147,7 +147,7 @@ def stability_seconds(name: str, repeats: int) -> float:
 
 
 #: the richest air-load model: every stateful ingredient on (docs/stateful-aero.md)
-RICHEST_AERO = {"aero.inflow": "momentum"}
+RICHEST_AERO = {"aero.inflow": "momentum", "aero.circulation": "wagner"}
 
 
 def stateful_aero_cost(name: str, repeats: int) -> dict[str, float]:

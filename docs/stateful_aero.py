@@ -1,16 +1,20 @@
-"""Ours over CFD for every reference insect and air-load model: docs/stateful-aero.md section 3.
+"""Ours over CFD for every reference insect and air-load model: docs/stateful-aero.md
+sections 3 and 9.
 
 For the dronefly and the hawkmoth (Wu & Sun 2012, Table 1: the Floquet and the averaged
 exponents per wingbeat) and the bumblebee (Sun & Xiong 2005: nine derivatives and four mode
-times), with each ``aero.inflow`` model, the stability analysis' ratios to the published
-values, the inflow mode's exponent, and a distance to CFD: the mean over the insect's ratios
-of |ln r|, with 1 added for a ratio of the wrong sign (so a sign error weighs as much as a
-factor e). Run from the repository root (about 10 s with the C backend):
+times), with each air-load model (quasi-steady, the momentum inflow, the Wagner lag, both),
+the stability analysis' ratios to the published values, the air-load modes' exponents, and a
+distance to CFD: the mean over the insect's ratios of |ln r|, with 1 added for a ratio of the
+wrong sign (so a sign error weighs as much as a factor e). Run from the repository root
+(about 20 s with the C backend):
 
-    python docs/stateful_aero.py                 # prints the tables of section 3 (markdown)
+    python docs/stateful_aero.py                 # prints the tables (markdown)
     python docs/stateful_aero.py --json          # the same numbers as JSON
     python docs/stateful_aero.py --calibration   # section 3.1: mjhover calibrate's
                                                  # experiment with the inflow (about a minute)
+    python docs/stateful_aero.py --calibration --circulation wagner [--inflow none]
+                                                 # section 9.1: the same on the lag
 """
 
 from __future__ import annotations
@@ -22,9 +26,12 @@ import sys
 from mjhover import load_spec
 from mjhover.analysis.stability import Options, analyse
 from mjhover.core.io import to_jsonable
-from mjhover.spec import INFLOW_MODELS
+from mjhover.spec import air_load_label
 
 INSECTS = ("dronefly", "hawkmoth", "bumblebee")
+#: the air-load models compared: (aero.inflow, aero.circulation)
+MODELS = (("none", "quasi_steady"), ("momentum", "quasi_steady"), ("none", "wagner"),
+          ("momentum", "wagner"))
 TABLE1 = ("re_rho_1_2", "im_rho_1_2", "rho_3_fast", "rho_4_slow")
 TIMES = ("oscillatory_doubling_time_s", "oscillatory_period_s", "fast_subsidence_half_life_s",
          "slow_subsidence_half_life_s")
@@ -54,12 +61,14 @@ def run() -> dict:
     options = Options(checks=False, lateral=False)
     out: dict = {}
     for name in INSECTS:
-        for inflow in INFLOW_MODELS:
-            report = analyse(load_spec(name).with_values({"aero.inflow": inflow}), options)
+        for inflow, circulation in MODELS:
+            spec = load_spec(name).with_values({"aero.inflow": inflow,
+                                                "aero.circulation": circulation})
+            report = analyse(spec, options)
             try:
                 ratios = ratios_of(report)
                 aero = [m["exponent"] for m in report.floquet["aero_modes"]]
-                out.setdefault(name, {})[inflow] = {
+                out.setdefault(name, {})[air_load_label(inflow, circulation)] = {
                     "ratios": ratios, "distance": distance(list(ratios.values())),
                     "aero_exponents": aero}
             finally:
@@ -88,8 +97,8 @@ def markdown(result: dict) -> str:
         for theory in ("floquet", "averaged"):
             values = " | ".join(f"{entry['ratios'][f'{theory}.{k}']:.2f}" for k in TIMES)
             lines.append(f"| {inflow} | {theory} | {values} |")
-    lines += ["", "Distance to CFD (mean |ln ratio|, +1 per wrong sign) and the inflow mode:",
-              "", "| insect | model | distance | inflow exponent per wingbeat |",
+    lines += ["", "Distance to CFD (mean |ln ratio|, +1 per wrong sign) and the air-load modes:",
+              "", "| insect | model | distance | air-load exponents per wingbeat |",
               "|---|---|---|---|"]
     for name in INSECTS:
         for inflow, entry in result[name].items():
@@ -103,7 +112,13 @@ def main(argv: list[str]) -> int:
         from mjhover.studies.calibration import experiment
         from mjhover.viz.text import format_calibration
 
-        result = experiment(progress=None, inflow="momentum")
+        def flag(name: str, default: str) -> str:
+            return argv[argv.index(name) + 1] if name in argv else default
+
+        circulation = flag("--circulation", "quasi_steady")
+        result = experiment(progress=None, circulation=circulation,
+                            inflow=flag("--inflow", "momentum" if circulation == "quasi_steady"
+                                        else "none"))
         print(json.dumps(to_jsonable(result), indent=1) if "--json" in argv
               else format_calibration(result))
         return 0

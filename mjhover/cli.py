@@ -52,6 +52,7 @@ from mjhover.core.io import (
 )
 from mjhover.spec import (
     BUILTIN_INSECTS,
+    CIRCULATION_MODELS,
     CORRECTION_SETS,
     INFLOW_MODELS,
     InsectSpec,
@@ -297,13 +298,15 @@ def _inputs(args: argparse.Namespace, *specs: InsectSpec) -> tuple[Path, ...]:
 
 
 def _load(args: argparse.Namespace) -> InsectSpec:
-    """The command's insect, with ``--corrections`` and ``--inflow`` applied where the
-    command has them."""
+    """The command's insect, with ``--corrections``, ``--inflow`` and ``--circulation``
+    applied where the command has them."""
     spec = load_spec(args.insect)
     corrections = getattr(args, "corrections", None)
     spec = spec if corrections is None else spec.with_corrections(corrections)
-    inflow = getattr(args, "inflow", None)
-    return spec if inflow is None else spec.with_values({"aero.inflow": inflow})
+    models = {key: getattr(args, flag, None)
+              for key, flag in (("aero.inflow", "inflow"), ("aero.circulation", "circulation"))}
+    models = {key: value for key, value in models.items() if value is not None}
+    return spec.with_values(models) if models else spec
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -680,6 +683,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the induced-inflow model, aero.inflow (default: the spec's, none "
                         "for the built-ins): momentum adds a Pitt-Peters inflow state "
                         "(docs/stateful-aero.md)")
+    p.add_argument("--circulation", choices=CIRCULATION_MODELS, default=None,
+                   help="the bound circulation's model, aero.circulation (default: the "
+                        "spec's, quasi_steady for the built-ins): wagner adds Jones' two-state "
+                        "Wagner lag per wing (docs/stateful-aero.md)")
     p.set_defaults(func=_cmd_stability)
 
     p = command("continue", help="follow the hover orbit as one spec value changes, "

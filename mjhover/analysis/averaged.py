@@ -289,12 +289,15 @@ def sun_derivatives(sim: Simulator, kinematics: WingKinematics, scales: Referenc
 #: The quasi-steady ingredients of the air loads, each alone: the spec values that switch the
 #: others off (aero.py: the terms add, so the parts sum to the whole).
 AIR_INGREDIENTS = {
-    "translational": {"aero.rotational_force": False, "aero.added_mass": "none"},
+    "translational": {"aero.rotational_force": False, "aero.added_mass": "none",
+                      "aero.circulation": "quasi_steady"},
     "rotational": {"aero.lift_scale": 0.0, "aero.drag_scale": 0.0, "aero.added_mass": "none"},
     "added_mass": {"aero.lift_scale": 0.0, "aero.drag_scale": 0.0,
                    "aero.rotational_force": False},
 }
-BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity", "inflow")
+BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity", "inflow", "lag")
+#: the translational forces with the Wagner lag: less the quasi-steady ones, the lag's part
+LAGGED_TRANSLATIONAL = {"aero.rotational_force": False, "aero.added_mass": "none"}
 
 
 def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,
@@ -302,10 +305,12 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
                       inflow: dict[str, float] | None = None
                       ) -> dict[str, dict[str, float]]:
     """Each of the nine derivatives of :func:`sun_derivatives`, split by the ingredient
-    that makes it: translational lift and drag, rotational force, added mass (each computed
-    alone, on the same kinematics and scales, the inflow at hover), the wings' inertia and
-    gravity, and the quasi-static inflow's response (:func:`inflow_derivatives`: 0 without an
-    inflow state; ``inflow``: computed already).
+    that makes it: translational lift and drag (quasi-steady), rotational force, added mass
+    (each computed alone, on the same kinematics and scales, the inflow at hover), the
+    wings' inertia and gravity, the quasi-static inflow's response (:func:`inflow_derivatives`:
+    0 without an inflow state; ``inflow``: computed already) and the Wagner lag's part (0
+    without the lag: the translational forces with the lag's periodic response, less
+    without, docs/stateful-aero.md section 7).
 
     Returns ``{ingredient: {"Xu": ..., ...}}``; the ingredients sum to the derivatives
     (to rounding). Two ingredients vanish, and the budget measures how closely: the
@@ -316,18 +321,24 @@ def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: Refere
     of the same sim, kinematics and scales, computed already.
     """
     delta = require_positive("delta", delta)
-    out = {}
-    for ingredient, switches in AIR_INGREDIENTS.items():
+
+    def alone(switches: dict) -> dict[str, float]:
         part = Simulator(sim.spec.with_values(switches), "planar", backend=sim.backend)
         try:
-            out[ingredient] = _central_differences(_air_loads(part, kinematics, scales),
-                                                   scales, delta)
+            return _central_differences(_air_loads(part, kinematics, scales), scales, delta)
         finally:
             part.close()
+
+    out = {ingredient: alone(switches) for ingredient, switches in AIR_INGREDIENTS.items()}
     out["wing_inertia_and_gravity"] = dict(
         inertial_derivatives(sim, kinematics, scales) if inertia is None else inertia)
     out["inflow"] = dict(inflow_derivatives(sim, kinematics, scales, delta) if inflow is None
                          else inflow)
+    if sim.handler.circulation is None:
+        out["lag"] = dict.fromkeys(DERIVATIVE_NAMES, 0.0)
+    else:
+        lagged = alone(LAGGED_TRANSLATIONAL)
+        out["lag"] = {k: lagged[k] - out["translational"][k] for k in DERIVATIVE_NAMES}
     return out
 
 
@@ -410,19 +421,20 @@ def _refined_nodes(orbit: OrbitResult, d: mujoco.MjData) -> tuple[np.ndarray, np
 
 
 def _body_accelerations(sim: Simulator, d: mujoco.MjData, times, qpos: np.ndarray,
-                        qvel: np.ndarray, act: np.ndarray | None = None
+                        qvel: np.ndarray, air: np.ndarray | None = None
                         ) -> tuple[np.ndarray, np.ndarray | None]:
     """The planar body's (x, z, pitch) accelerations (simulation units) of ``mj_forward`` at
     each phase ``times[k]`` (ms) and probe ``p``: the wings placed on the kinematics in ``d``
-    at that time, the body at ``qpos[k, p]``, ``qvel[k, p]`` (x, z, pitch), and with an
-    inflow state (``act``: its value per phase and probe) that state's rate too (else None).
-    One threaded ``mujoco.batch`` forward where the callbacks dispatch natively (each probe's
-    state is the whole of what mj_forward reads: the model has no constraints and at most
-    the inflow's activation, a test checks it against the loop), else a loop on ``d``."""
+    at that time, the body at ``qpos[k, p]``, ``qvel[k, p]`` (x, z, pitch), and with
+    air-load states (``air``: their values per phase and probe, the order of
+    ``sim.aero_states``) their rates too (else None). One threaded ``mujoco.batch`` forward
+    where the callbacks dispatch natively (each probe's state is the whole of what mj_forward
+    reads: the model has no constraints and no activations but the air-load states', a test
+    checks it against the loop), else a loop on ``d``."""
     m = sim.model
     n, probes = qpos.shape[:2]
-    adr = sim.handler.inflow_adr
-    act_dot = None if act is None else np.empty(act.shape)
+    reading, writing = sim.air_reading, sim.air_writing
+    air_dot = None if air is None else np.empty(air.shape)
     placed_qpos, placed_qvel = np.empty((n, m.nq)), np.empty((n, m.nv))
     for k, t in enumerate(times):   # once per phase: the body's state moves the body only
         sim.place_wings(t, data=d)
@@ -436,17 +448,17 @@ def _body_accelerations(sim: Simulator, d: mujoco.MjData, times, qpos: np.ndarra
                 for p in range(probes):
                     d.qpos[:3] = qpos[k, p]
                     d.qvel[:3] = qvel[k, p]
-                    if act is not None:
-                        d.act[adr] = act[k, p]
+                    if air is not None:
+                        d.act[:] = writing @ air[k, p]
                     mujoco.mj_forward(m, d)
                     qacc[k, p] = d.qacc[:3]
-                    if act_dot is not None:
-                        act_dot[k, p] = d.act_dot[adr]
-            return qacc, act_dot
+                    if air_dot is not None:
+                        air_dot[k, p] = reading @ d.act_dot
+            return qacc, air_dot
         batch = mujoco.batch.Batch(m, nsim=n * probes, nthread=threads())
         batch.set_models(m)   # the registered model: the compiled callbacks key on it
         accelerations = batch.bind("qacc")   # outputs are copied only into bound fields
-        rates = None if act is None else batch.bind("act_dot")
+        rates = None if air is None else batch.bind("act_dot")
         full_qpos = np.repeat(placed_qpos[:, None], probes, axis=1)
         full_qvel = np.repeat(placed_qvel[:, None], probes, axis=1)
         full_qpos[..., :3], full_qvel[..., :3] = qpos, qvel
@@ -454,15 +466,13 @@ def _body_accelerations(sim: Simulator, d: mujoco.MjData, times, qpos: np.ndarra
         batch.bind("qvel")[:] = full_qvel.reshape(n * probes, m.nv)
         batch.bind("time")[:] = np.repeat(np.asarray(times, dtype=float), probes)
         batch.bind("userdata")[:] = d.userdata
-        if act is not None:
-            full_act = np.zeros((n * probes, m.na))
-            full_act[:, adr] = act.reshape(n * probes)
-            batch.bind("act")[:] = full_act
+        if air is not None:
+            batch.bind("act")[:] = air.reshape(n * probes, -1) @ writing.T
         batch.forward()
         qacc[:] = np.asarray(accelerations)[:, :3].reshape(n, probes, 3)
-        if act_dot is not None:
-            act_dot[:] = np.asarray(rates)[:, adr].reshape(n, probes)
-    return qacc, act_dot
+        if air_dot is not None:
+            air_dot[:] = (np.asarray(rates) @ reading.T).reshape(air.shape)
+    return qacc, air_dot
 
 
 def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndarray:
@@ -478,11 +488,11 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
         times, rows = _refined_nodes(orbit, d)
         n = len(times)
         weights = sectioned_trapezoid_weights(np.asarray(times), sim.period)
-    variables = LONGITUDINAL + sim.aero_states   # the inflow, with aero.inflow, after theta
+    variables = LONGITUDINAL + sim.aero_states   # the air-load states after theta
     scales = state_scales(sim.spec, variables)
     nvar = len(variables)
     # the probes of phase k, in the order they are flown: u+, u-, w+, w-, q+, q-, th+, th-
-    # (then inflow+, inflow-)
+    # (then each air-load state's + and -)
     base = rows[:, [names.index(v) for v in variables]]
     state = np.repeat(base[:, None, :], 2 * nvar, axis=1)   # (phase, probe, u w q theta ..)
     for j in range(nvar):
@@ -490,7 +500,7 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
         state[:, 2 * j, j] = base[:, j] + offset
         state[:, 2 * j + 1, j] = base[:, j] - offset
     u, w, q, th = (state[..., i] for i in range(len(LONGITUDINAL)))
-    inflow = state[..., len(LONGITUDINAL)] if sim.aero_states else None
+    air = state[..., len(LONGITUDINAL):] if sim.aero_states else None
     cos, sin = np.empty_like(th), np.empty_like(th)
     turned = 2 * LONGITUDINAL.index("theta")   # the probes th+ and th-; the others: the orbit's
     for k in range(n):   # scalar np.cos and np.sin, as bodystate.set_body_state takes them
@@ -502,12 +512,13 @@ def _along_orbit_on(orbit: OrbitResult, d: mujoco.MjData, eps: float) -> np.ndar
     xz = rows[:, [names.index("x"), names.index("z")]]
     qpos = np.concatenate([np.repeat(xz[:, None, :], 2 * nvar, axis=1), th[..., None]], axis=2)
     qvel = np.stack([vx, vz, q], axis=2)
-    qacc, inflow_rate = _body_accelerations(sim, d, times, qpos, qvel, inflow)
+    qacc, air_rates = _body_accelerations(sim, d, times, qpos, qvel, air)
     ax, az, aq = qacc[..., 0], qacc[..., 1], qacc[..., 2]
     ub, wb = planar_frame_change(vx, vz, cos, sin)   # bodystate.body_state's u and w
     a_forward, a_down = planar_frame_change(ax, az, cos, sin)
-    rates = np.stack([a_forward - q * wb, a_down + q * ub, aq, q]
-                     + ([] if inflow_rate is None else [inflow_rate]), axis=2)
+    rates = np.stack([a_forward - q * wb, a_down + q * ub, aq, q], axis=2)
+    if air_rates is not None:
+        rates = np.concatenate([rates, air_rates], axis=2)
     vectors = rates * sim.period / scales   # (phase, probe, d(u+ w+ q+ theta ..)/dt+)
     two_h = 2 * np.broadcast_to(np.asarray(eps, dtype=float), (nvar,))[:, None]
     total = np.zeros((nvar, nvar))

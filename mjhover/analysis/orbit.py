@@ -3,8 +3,9 @@
 See docs/equations.md#42-free-flight-orbit and docs/checks.md#21-periodic-orbit.
 
 Unknowns: the reduced body state at phase 0 (velocities and attitude; position dropped), the
-trim variables (alpha_d, alpha_u, phi_bar) and, with ``aero.inflow``, the inflow state at
-phase 0. Conditions: periodicity of the reduced state (and of the inflow),
+trim variables (alpha_d, alpha_u, phi_bar) and, with air-load states (``aero.inflow``,
+``aero.circulation``), their symmetric ones at phase 0. Conditions: periodicity of the
+reduced state (and of those air-load states),
 zero mean horizontal and vertical velocity over the cycle, and mean pitch equal to the
 reference body angle. Solved by :func:`mjhover.numerics.shooting.newton_broyden` with a central
 finite-difference Jacobian, each Jacobian's columns flown as one batch of period runs.
@@ -12,7 +13,8 @@ finite-difference Jacobian, each Jacobian's columns flown as one batch of period
 States are handled non-dimensionally in Sun's units (velocities / U, rates * T, angles in
 rad, positions / (U T)), so one tolerance and one finite-difference step fit every component.
 The symmetric (longitudinal) orbit has zero lateral state in 6 DoF as well; the 6-DoF shooting
-keeps the lateral state at zero and checks it stays there.
+keeps the lateral state (and the Wagner lag's antisymmetric states) at zero and checks it
+stays there.
 """
 
 from __future__ import annotations
@@ -136,20 +138,21 @@ AERO_START = 7
 
 
 def unknown_count(sim: Simulator) -> int:
-    """How many shooting unknowns ``sim``'s orbit has: 7, plus one per air-load state."""
-    return AERO_START + len(sim.aero_states)
+    """How many shooting unknowns ``sim``'s orbit has: 7, plus one per symmetric air-load
+    state."""
+    return AERO_START + len(sim.symmetric_air_states)
 
 
 def step_bounds(sim: Simulator) -> np.ndarray:
     """The Newton step bound of each shooting unknown."""
-    return np.append(MAX_STEP, np.full(len(sim.aero_states), AERO_MAX_STEP))
+    return np.append(MAX_STEP, np.full(len(sim.symmetric_air_states), AERO_MAX_STEP))
 
 
 def _unknowns_to_start(sim: Simulator, z: np.ndarray, base: WingKinematics
                        ) -> tuple[dict[str, float], WingKinematics]:
     start = dict(zip(LONGITUDINAL, z[STATE_SLICE] * state_scales(sim.spec, LONGITUDINAL),
                      strict=True))
-    aero = sim.aero_states
+    aero = sim.symmetric_air_states
     if aero:
         start.update(zip(aero, z[AERO_START:] * state_scales(sim.spec, aero), strict=True))
     return start, base.with_changes(**dict(zip(TRIM_NAMES, z[TRIM_SLICE], strict=True)))
@@ -157,12 +160,12 @@ def _unknowns_to_start(sim: Simulator, z: np.ndarray, base: WingKinematics
 
 def orbit_unknowns(orbit: OrbitResult) -> np.ndarray:
     """The shooting unknowns of an orbit: its non-dimensional longitudinal state at phase 0,
-    its trim variables (rad) and its air-load states at phase 0 (non-dimensional; none
-    without ``aero.inflow``), the vector :func:`find_orbit` solves for."""
+    its trim variables (rad) and its symmetric air-load states at phase 0 (non-dimensional;
+    none with quasi-steady air loads), the vector :func:`find_orbit` solves for."""
     k = orbit.kinematics
     spec = orbit.sim.spec
     state = nondimensional(orbit.state, LONGITUDINAL, state_scales(spec, LONGITUDINAL))
-    aero = orbit.sim.aero_states
+    aero = orbit.sim.symmetric_air_states
     return np.concatenate([state, [getattr(k, name) for name in TRIM_NAMES],
                            nondimensional(orbit.state, aero, state_scales(spec, aero))])
 
@@ -185,12 +188,13 @@ def _residuals(sim: Simulator, zs: list[np.ndarray], base: WingKinematics,
 def _residual_of(sim: Simulator, z: np.ndarray, run: PeriodRun, lateral: bool) -> np.ndarray:
     end = nondimensional(run.end, LONGITUDINAL, state_scales(sim.spec, LONGITUDINAL))
     drift = nondimensional(run.end, ("x", "z"), state_scales(sim.spec, ("x", "z")))
-    aero = sim.aero_states
+    aero = sim.symmetric_air_states
     aero_end = nondimensional(run.end, aero, state_scales(sim.spec, aero))
     res = np.concatenate([end - z[STATE_SLICE], drift, [run.mean_theta],
                           aero_end - z[AERO_START:]])
     if lateral:   # 6 DoF: the symmetric orbit must not leave the sagittal plane
-        lat = np.array([run.end[n] for n in LATERAL]) / state_scales(sim.spec, LATERAL)
+        names = LATERAL + tuple(n for n in sim.aero_states if n not in aero)
+        lat = np.array([run.end[n] for n in names]) / state_scales(sim.spec, names)
         if np.max(np.abs(lat)) > 1e-9:
             raise ConvergenceError("the symmetric orbit left the sagittal plane",
                                    float(np.max(np.abs(lat))))
@@ -225,8 +229,8 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
     """Shoot for the hover limit cycle.
 
     The shooting starts from rest with the fixed-body trim's kinematics, or from ``guess``.
-    With an inflow state (``aero.inflow``) its value at phase 0 is an unknown too, and its
-    periodicity a condition.
+    With air-load states (``aero.inflow``, ``aero.circulation``) the symmetric ones' values
+    at phase 0 are unknowns too, and their periodicity conditions.
     Raises :class:`~mjhover.core.errors.ConvergenceError` if there is none; the failed
     :class:`OrbitResult` rides on the error as ``result``.
     """
@@ -238,7 +242,7 @@ def find_orbit(sim: Simulator, fixed_body: TrimResult | None = None,
     lateral = sim.body == "free"
     count = unknown_count(sim)
     if guess is None:   # at rest, the air-load states at hover
-        aero = sim.aero_states
+        aero = sim.symmetric_air_states
         z0 = np.concatenate([[0.0, 0.0, 0.0, 0.0, base.alpha_down, base.alpha_up,
                               base.mean_stroke],
                              nondimensional(sim.hover_air_state(), aero,

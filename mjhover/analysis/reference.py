@@ -73,6 +73,7 @@ MODEL_KEYS = frozenset({
     "aero.coefficients", "aero.centre_of_pressure_chord", "aero.rotational_force",
     "aero.lift_scale", "aero.drag_scale", "aero.rotational_scale", "aero.added_mass",
     "aero.lift_sign_eps", "aero.rotation_sign_eps_over_U", "aero.inflow",
+    "aero.circulation",
     "simulation.steps_per_wingbeat", "simulation.flip_substeps",
     "simulation.flip_window_wingbeats",
 })

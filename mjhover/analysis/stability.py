@@ -150,7 +150,7 @@ def mode_table(rho: np.ndarray, vectors: np.ndarray, names: tuple[str, ...],
 
 def _floquet_of(orbit: OrbitResult, eps: float) -> tuple[np.ndarray, object, object]:
     """The monodromy (:func:`~mjhover.analysis.periods.coordinates`), the body's modes and the
-    air-load states' modes (none without ``aero.inflow``): of the dynamic block (reduced
+    air-load states' modes (none with quasi-steady air loads): of the dynamic block (reduced
     state and air-load states), the modes that lie most in the air-load states are theirs."""
     M = finite_difference_monodromy(orbit, eps)
     n_body = len(REDUCED[orbit.sim.body])
@@ -159,11 +159,12 @@ def _floquet_of(orbit: OrbitResult, eps: float) -> tuple[np.ndarray, object, obj
     return M, body, aero
 
 
-def _aero_modes(aero, names: tuple[str, ...], period_s: float) -> list[dict]:
+def _aero_modes(aero, names: tuple[str, ...], period_s: float,
+                body: tuple[str, ...] = LONGITUDINAL) -> list[dict]:
     """The air-load states' modes: exponent and multiplier per wingbeat, e-folding time, and
-    ``share``, the part of the eigenvector's squared norm in the air-load states (what
-    picked it: near 1 for a mode of the air alone)."""
-    rows = [i for i, name in enumerate(names) if name not in LONGITUDINAL]
+    ``share``, the part of the eigenvector's squared norm in the air-load states (those of
+    ``names`` not in ``body``; what picked it: near 1 for a mode of the air alone)."""
+    rows = [i for i, name in enumerate(names) if name not in body]
     out = []
     for rho, mu, vec in zip(aero.exponents, aero.multipliers, aero.vectors.T, strict=True):
         weight = np.abs(vec) ** 2
@@ -201,10 +202,12 @@ class StabilityReport:
     validation: dict | None = None
 
     def aero_model(self) -> dict:
-        """The air-load model: ``inflow`` (``aero.inflow``) and ``states``, the air-load
-        states the monodromy holds beside the body's (docs/stateful-aero.md)."""
+        """The air-load model: ``inflow`` (``aero.inflow``), ``circulation``
+        (``aero.circulation``) and ``states``, the air-load states the monodromy holds beside
+        the body's (docs/stateful-aero.md)."""
         sim = self.orbit.sim
-        return {"inflow": sim.spec.aero.inflow, "states": list(sim.aero_states)}
+        return {"inflow": sim.spec.aero.inflow, "circulation": sim.spec.aero.circulation,
+                "states": list(sim.aero_states)}
 
     def to_dict(self) -> dict:
         """The stability JSON: plain dicts, lists, str, int, float, bool and None (complex
@@ -371,20 +374,27 @@ def _lateral(spec: InsectSpec, planar: OrbitResult, longitudinal: np.ndarray,
                            guess=OrbitGuess(orbit_unknowns(planar)))
         M = _floquet_of(orbit, options.eps)[0]
         aero = sim.aero_states
+        symmetric = sim.symmetric_air_states
     finally:
         sim.close()
     names = REDUCED["free"] + aero
-    lon = [names.index(x) for x in LONGITUDINAL + aero]   # the symmetric inflow is longitudinal
-    lat = [names.index(x) for x in LATERAL]
-    lat_result = exponents(M[np.ix_(lat, lat)])
+    antisymmetric = tuple(x for x in aero if x not in symmetric)
+    # the symmetric air-load states are longitudinal, the lag's antisymmetric ones lateral
+    lon = [names.index(x) for x in LONGITUDINAL + symmetric]
+    lat = [names.index(x) for x in LATERAL + antisymmetric]
+    lat_result, lat_aero = split_modes(exponents(M[np.ix_(lat, lat)]),
+                                       list(range(len(LATERAL), len(lat))), len(antisymmetric))
     lon_rho = split_modes(exponents(M[np.ix_(lon, lon)]),
-                          list(range(len(LONGITUDINAL), len(lon))), len(aero))[0].exponents
+                          list(range(len(LONGITUDINAL), len(lon))), len(symmetric))[0].exponents
     k = len(names)
     return {
         "exponents": lat_result.exponents,
         "multipliers": lat_result.multipliers,
-        "modes": mode_table(lat_result.exponents, lat_result.vectors, LATERAL, period_s),
+        "modes": mode_table(lat_result.exponents, lat_result.vectors, LATERAL + antisymmetric,
+                            period_s),
         "state_order": list(LATERAL),
+        **({"aero_modes": _aero_modes(lat_aero, LATERAL + antisymmetric, period_s,
+                                      LATERAL)} if antisymmetric else {}),
         "orbit_residual": orbit.residual,
         "symmetry_multipliers": sorted_values(np.linalg.eigvals(M[k:, k:])),
         "longitudinal_lateral_coupling": float(max(np.max(np.abs(M[np.ix_(lon, lat)])),

@@ -69,7 +69,8 @@ def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinema
                inflow: float = 0.0) -> CycleMean:
     """Cycle-mean wrench on the body held at the reference with constant ``body_velocity``
     (and the inflow state, if the model has one, held at its hover value plus ``inflow``,
-    mm/ms).
+    mm/ms). With a Wagner lag (``aero.circulation``) its states take their periodic response
+    to the held body's motion (:func:`lag_deficit_means`).
 
     Works on a scratch MjData: the simulator's own state is left as it was.
     """
@@ -79,23 +80,47 @@ def cycle_mean(sim: Simulator, kinematics: WingKinematics | dict[str, WingKinema
         else:
             sim.set_kinematics(kinematics["left"], kinematics["right"], data=d)
         sim.set_body_state(body_velocity or {}, d)
-        sim.set_hover_inflow(d, inflow)
+        sim.set_hover_air_state(d, inflow)
         n = sim.grid.finest_steps
         if sim.handler.native:
-            out = _compiled_cycle_mean(sim, d, n)
-            return CycleMean(aero_force=out[0:3], aero_moment=out[3:6],
-                             wing_weight_moment=out[6:9],
-                             per_wing_force={"left": out[9:12], "right": out[12:15]})
-        return _numpy_cycle_mean(sim, d, n)
+            out, lag = _compiled_cycle_mean(sim, d, n)
+        else:
+            out, lag = _numpy_cycle_mean(sim, d, n)
+    if lag is not None:
+        out = out + lag_deficit_means(sim, lag)
+    return CycleMean(aero_force=out[0:3], aero_moment=out[3:6], wing_weight_moment=out[6:9],
+                     per_wing_force={"left": out[9:12], "right": out[12:15]})
 
 
-def _compiled_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> np.ndarray:
-    """The compiled cycle mean of the body state and kinematics in ``d``, its phases shared
-    among the cores (scratch datas given ``d``'s state; the sum runs in phase order, so the
-    bits do not depend on the threads)."""
+def lag_deficit_means(sim: Simulator, lag: np.ndarray) -> np.ndarray:
+    """The cycle means (the 15 of :func:`cycle_mean`'s layout) that the Wagner lag's deficit
+    adds, from each phase's lag terms ``lag`` (n, 2, 8; :func:`mjhover.physics.native.cycle_mean`):
+    per wing, the states' periodic response to the change of its reference circulation on
+    its section's clock (:meth:`~mjhover.insect.circulation.CirculationLag.periodic_states`),
+    their deficit D, and the mean of D times the unit deficit's force and moment."""
+    out = np.zeros(15)
+    lag_model = sim.handler.circulation
+    for i in range(len(SIDES)):
+        change, speed = lag[:, i, 0], lag[:, i, 1]
+        states = lag_model.periodic_states(change, speed, sim.period)
+        deficit = lag_model.deficit(states, change)
+        force = (deficit[:, None] * lag[:, i, 2:5]).mean(axis=0)
+        out[0:3] += force
+        out[3:6] += (deficit[:, None] * lag[:, i, 5:8]).mean(axis=0)
+        out[9 + 3 * i:12 + 3 * i] += force
+    return out
+
+
+def _compiled_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int
+                         ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The compiled cycle mean of the body state and kinematics in ``d`` and, with a lag, the
+    phases' lag terms (:func:`mjhover.physics.native.cycle_mean`), its phases shared among
+    the cores (scratch datas given ``d``'s state; the sum runs in phase order, so the bits do
+    not depend on the threads)."""
+    lag = sim.handler.circulation is not None
     helpers = min(threads(), max(1, n // PHASES_PER_THREAD)) - 1
     if not helpers:
-        return native.cycle_mean(sim.model, [d], n)
+        return native.cycle_mean(sim.model, [d], n, lag)
     m = sim.model
     what = mujoco.mjtState.mjSTATE_INTEGRATION
     state = np.empty(mujoco.mj_stateSize(m, what))
@@ -104,32 +129,38 @@ def _compiled_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> np.ndarray
         datas = [d, *(stack.enter_context(sim.scratch()) for _ in range(helpers))]
         for other in datas[1:]:
             mujoco.mj_setState(m, other, state, what)
-        return native.cycle_mean(m, datas, n)
+        return native.cycle_mean(m, datas, n, lag)
 
 
-def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int) -> CycleMean:
-    """The numpy reference of the compiled cycle mean (same phases, same sums)."""
-    force = np.zeros(3)
-    moment = np.zeros(3)
-    weight_moment = np.zeros(3)
-    per_wing = {s: np.zeros(3) for s in SIDES}
+def _numpy_cycle_mean(sim: Simulator, d: mujoco.MjData, n: int
+                      ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The numpy reference of the compiled cycle mean (same phases, same sums, the same lag
+    terms)."""
+    out = np.zeros(15)
+    handler = sim.handler
+    lag = None if handler.circulation is None else np.zeros((n, 2, 8))
     g = sim.model.opt.gravity
-    body = sim.handler.indices.body_id
+    body = handler.indices.body_id
     for k in range(n):
         t = k * sim.period / n
         d.time = t
         sim.place_wings(t, data=d)
-        wrenches = sim.aero_wrenches(d)
-        for side, wr in wrenches.items():
-            force += wr.force
-            moment += wr.moment
-            per_wing[side] += wr.force
-            wid = sim.handler.indices.wing_id[side]
+        if lag is None:
+            wrenches = sim.aero_wrenches(d)
+        else:
+            sim.forward_velocities(d)
+            wrenches, terms = handler.lag_terms(sim.model, d)
+            for i, side in enumerate(SIDES):
+                lag[k, i] = [terms[side].change, terms[side].speed, *terms[side].force,
+                             *terms[side].moment]
+        for i, (side, wr) in enumerate(wrenches.items()):
+            out[0:3] += wr.force
+            out[3:6] += wr.moment
+            out[9 + 3 * i:12 + 3 * i] += wr.force
+            wid = handler.indices.wing_id[side]
             arm = d.xipos[wid] - d.xpos[body]
-            weight_moment += np.cross(arm, sim.model.body_mass[wid] * g)
-    return CycleMean(aero_force=force / n, aero_moment=moment / n,
-                     wing_weight_moment=weight_moment / n,
-                     per_wing_force={s: f / n for s, f in per_wing.items()})
+            out[6:9] += np.cross(arm, sim.model.body_mass[wid] * g)
+    return out / n, lag
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,8 @@ angle ``phi`` and heading ``psi`` (aerospace Z-Y-X angles, z down); positions ``
 ``z`` in the world (mm).
 
 Non-dimensional units (Sun's): velocities in the reference velocity U = 2 Phi n r2, rates
-times the wingbeat period T, angles in rad, positions in U T.
+times the wingbeat period T, angles in rad, positions in U T; the air-load states: the
+inflow in U, the Wagner lag's circulations in c_bar U (c_bar the mean chord).
 
 The body's joints come first in every mjhover model: planar ``x``, ``z`` slides and a
 ``pitch`` hinge (qpos[:3]), or a free joint (qpos[:7]).
@@ -36,6 +37,13 @@ INFLOW = "inflow"
 """The momentum inflow's state (``aero.inflow``, docs/stateful-aero.md): the mean induced
 velocity through the stroke-plane disc, mm/ms, non-dimensional in U like the velocities. An
 air-load state, not the body's: the Floquet coordinates hold it after the reduced state."""
+LAG_SYMMETRIC = ("lag_slow", "lag_fast")
+"""The Wagner lag's states (``aero.circulation``, docs/stateful-aero.md section 7), mm^2/ms,
+non-dimensional in c_bar U: the mean of the two wings' slow and fast term. The planar model
+carries these; in 6 DoF :data:`LAG_ANTISYMMETRIC` joins them."""
+LAG_ANTISYMMETRIC = ("lag_slow_asym", "lag_fast_asym")
+"""Half the left wing's term less the right's (0 in symmetric flight): lateral states."""
+LAG_STATES = {"planar": LAG_SYMMETRIC, "free": LAG_SYMMETRIC + LAG_ANTISYMMETRIC}
 VELOCITIES = ("u", "w", "v", INFLOW)
 RATES = ("q", "p", "r")
 LENGTHS = ("x", "y", "z")
@@ -47,8 +55,9 @@ def state_scales(spec: InsectSpec, names: tuple[str, ...]) -> np.ndarray:
     """Simulation-unit size of one non-dimensional unit of each named state."""
     insect = resolve(spec)
     U, T = insect.reference_velocity, insect.period_ms
+    circulation = spec.wing.mean_chord_mm * U
     return np.array([U if n in VELOCITIES else 1 / T if n in RATES else U * T if n in LENGTHS
-                     else 1.0 for n in names])
+                     else circulation if n in LAG_STATES["free"] else 1.0 for n in names])
 
 
 def nondimensional(state: dict[str, float], names: tuple[str, ...],

@@ -37,6 +37,7 @@ from mjhover.core.errors import ParameterError
 from mjhover.core.gl import import_dm_control
 from mjhover.core.io import assets_folder, write_text_atomic
 from mjhover.core.units import M_PER_S2_TO_MM_PER_MS2
+from mjhover.insect.circulation import LAG_TERMS
 from mjhover.insect.kinematics import JOINT_AXES, SIDES, SPAN_SIGN, USERDATA_SIZE
 from mjhover.insect.planform import WING_THICKNESS_OVER_R, Planform
 from mjhover.insect.resolved import resolve
@@ -51,6 +52,12 @@ WING_JOINTS = ("stroke", "deviation", "pitch")
 MARKER = "mjhover"     # the custom numeric field: (MARKER_VERSION, attachment stamp)
 MARKER_VERSION = 1
 INFLOW_ACTUATOR = "inflow"   # the inflow state's actuator (aero.inflow = "momentum")
+
+
+def lag_actuator(side: str, term: str) -> str:
+    """The name of the actuator of one wing's Wagner-lag term (aero.circulation = "wagner";
+    ``term``: "slow" or "fast", mjhover.insect.circulation.LAG_TERMS)."""
+    return f"lag_{side}_{term}"
 
 # -- what the model looks like: visual only ---------------------------------------------------
 # Every geom is massless and collision-free (MASSLESS; contacts are disabled besides, and the
@@ -184,6 +191,16 @@ def build_mjcf(spec: InsectSpec, body: BodyJoints,
                           gainprm=[0.0], biasprm=[0.0, 0.0, 0.0], dyntype="filter",
                           dynprm=[insect.inflow.time_constant_ms], ctrllimited=False,
                           actlimited=False)
+    if insect.circulation is not None:
+        # the Wagner lag's states (docs/stateful-aero.md section 7): per wing and term an
+        # activation with first-order dynamics and no force; the passive callback sets its
+        # control so that it follows Jones' rate on the reference section's clock
+        for side in SIDES:
+            for term, tau in zip(LAG_TERMS, insect.circulation.time_constants_ms, strict=True):
+                root.actuator.add("general", name=lag_actuator(side, term),
+                                  joint=f"{SIDES[0]}_{WING_JOINTS[0]}", gainprm=[0.0],
+                                  biasprm=[0.0, 0.0, 0.0], dyntype="filter", dynprm=[tau],
+                                  ctrllimited=False, actlimited=False)
     return root
 
 
@@ -450,12 +467,13 @@ def model_xml(spec: InsectSpec, body: BodyJoints, integrator: str = "RK4") -> st
     """MJCF text of the insect, loadable with ``mujoco.MjModel.from_xml_string``.
 
     The text does not depend on the aerodynamics (``spec.aero`` lives in the handler) but
-    for ``aero.inflow``, which adds the inflow state's actuator, so the last few texts are
+    for ``aero.inflow`` and ``aero.circulation``, which add the air-load states' actuators,
+    so the last few texts are
     kept by everything else: the derivative budget's variants, which differ in their
     aerodynamics only, share one (a test checks the independence).
     """
     key = (spec.insect, spec.body, spec.wing, spec.kinematics, spec.simulation,
-           spec.aero.inflow, body, integrator)
+           spec.aero.inflow, spec.aero.circulation, body, integrator)
     with _XML_LOCK:
         if key in _XML_CACHE:
             _XML_CACHE.move_to_end(key)

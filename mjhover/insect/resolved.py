@@ -26,6 +26,7 @@ import numpy as np
 
 from mjhover.core.errors import ParameterError
 from mjhover.core.units import HZ_TO_PER_MS, period_ms
+from mjhover.insect.circulation import CirculationLag, circulation_lag
 from mjhover.insect.inflow import InflowDisc, inflow_disc
 from mjhover.insect.kinematics import SIDES, SPAN_SIGN
 from mjhover.insect.planform import Planform, WingInertia, wing_inertia, wing_planform
@@ -49,6 +50,8 @@ class ResolvedInsect:
     body_mass_mg: float                   #: the body without its wings, mg
     body_principal_inertia: np.ndarray    #: the body ellipsoid's, long axis first, mg mm^2
     inflow: InflowDisc | None = None      #: the momentum inflow's disc (aero.inflow), or None
+    #: the Wagner lag's reference section (aero.circulation), or None
+    circulation: CirculationLag | None = None
 
     @property
     def name(self) -> str:
@@ -102,7 +105,8 @@ def _resolve(spec: InsectSpec) -> ResolvedInsect:
         wing_roots_mm=MappingProxyType({side: _read_only(wing_root_position(spec, side))
                                         for side in SIDES}),
         body_mass_mg=mass, body_principal_inertia=_read_only(principal),
-        inflow=inflow_disc(spec))
+        inflow=inflow_disc(spec),
+        circulation=circulation_lag(spec, reference_velocity(spec)))
 
 
 _cache: OrderedDict[int, ResolvedInsect] = OrderedDict()

@@ -82,6 +82,8 @@ typedef struct {
   int nbody, body_dofs[MJH_MAXBODYDOF], nwing, wing_dofs[MJH_NWINGDOF];
   int nstrip, coeff, rotational, added_mass, aero_on;
   int inflow_act, inflow_adr;   /* the inflow state's actuator and activation address, or -1 */
+  int lag;                      /* whether the Wagner lag's states exist */
+  int lag_act[2][2], lag_adr[2][2];   /* per wing and term, their actuators and activations */
   int root_body;   /* the body is a child of the world and its dofs are body_dofs */
   /* The drive's view of the sparse inertia d->M (lower triangle by rows, as mj_mulM reads
    * it): each body dof's row starts with the body columns, in body_dofs order (bb_row: its
@@ -93,6 +95,10 @@ typedef struct {
       beta, bandwidth;
   double stroke_plane[9];      /* rotation by beta about the body y axis */
   double disc_area, disc_radius, hover_inflow, disc_normal[3];   /* the inflow's disc */
+  /* the Wagner lag's reference section (r_2, c_bar, U) and the moments of the strips' shares
+   * of its deficit, w = c / c_bar, per wing: sum w, w y, w y^2, w x_cp, w x_cp y */
+  double lag_y, lag_chord, lag_U;
+  double lag_s0, lag_s1[2], lag_s2, lag_x0, lag_x1[2];
   /* strip added mass m_a = pi/4 rho c^2 width and its moments over the half-chord points
    * (x, y) of each wing: sum m_a x, m_a y, m_a x^2, m_a x y, m_a y^2 */
   double am_x[2], am_y[2], am_xx[2], am_xy[2], am_yy[2];
@@ -263,6 +269,36 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg, unsigned long lon
     }
     e.inflow_adr = m->actuator_actadr[e.inflow_act];
   }
+  e.lag = 0;
+  for (int s = 0; s < 2; s++) {
+    for (int t = 0; t < 2; t++) {
+      e.lag_act[s][t] = reg->lag_act[s][t];
+      e.lag_adr[s][t] = -1;
+      e.lag += reg->lag_act[s][t] >= 0;
+    }
+  }
+  if (e.lag != 0 && e.lag != 4) return MJH_REFUSED;   /* all four or none */
+  e.lag = e.lag == 4;
+  if (e.lag) {   /* four distinct filter actuators with one activation each, no motor's */
+    for (int s = 0; s < 2; s++) {
+      for (int t = 0; t < 2; t++) {
+        int a = e.lag_act[s][t];
+        if (a >= m->nu || m->actuator_dyntype[a] != mjDYN_FILTER ||
+            m->actuator_actnum[a] != 1 || a == e.inflow_act) return MJH_REFUSED;
+        for (int j = 0; j < 6; j++) {
+          if (e.wing_act[j / 3][j % 3] == a) return MJH_REFUSED;
+        }
+        for (int o = 0; o < 4; o++) {
+          if (o != 2 * s + t && e.lag_act[o / 2][o % 2] == a) return MJH_REFUSED;
+        }
+        e.lag_adr[s][t] = m->actuator_actadr[a];
+      }
+    }
+    if (!(reg->lag_mean_chord > 0) || !(reg->lag_reference_velocity > 0) ||
+        !(reg->lag_reference_radius > 0)) return MJH_REFUSED;
+  }
+  e.lag_y = reg->lag_reference_radius; e.lag_chord = reg->lag_mean_chord;
+  e.lag_U = reg->lag_reference_velocity;
   e.disc_area = reg->disc_area; e.disc_radius = reg->disc_radius;
   e.hover_inflow = reg->hover_inflow;
   memcpy(e.disc_normal, reg->disc_normal, sizeof(e.disc_normal));
@@ -290,6 +326,12 @@ int mjh_register(const mjModel* m, const mjhRegistration* reg, unsigned long lon
       e.strip_x_cp[j] = x_cp[i];
       e.q_coeff[j] = 0.5 * e.rho * c * e.width;
       e.rot_coeff[j] = e.c_rot * e.rho * c * c * e.width;
+      if (e.lag) {
+        double w = c / e.lag_chord;
+        if (side == 0) { e.lag_s0 += w; e.lag_s2 += w * y * y; e.lag_x0 += w * x_cp[i]; }
+        e.lag_s1[side] += w * y;
+        e.lag_x1[side] += w * x_cp[i] * y;
+      }
     }
   }
 
@@ -718,6 +760,64 @@ static void disc_offset(const Entry* e, const double* ud, int side, double t, do
   for (int j = 0; j < 3; j++) out[j] = o[j] + b * (n[j] - o[j]);
 }
 
+/* The Wagner lag (docs/stateful-aero.md section 7; aero.section_circulation): the
+ * quasi-steady circulation of a wing's reference section (y = +-r_2 on the pitch axis, chord
+ * c_bar) for its root velocity v and angular velocity w in wing axes, 1/2 c_bar |V| C_L
+ * times the lift's direction switch; *speed: |V|. */
+static double section_circulation(const Entry* e, int side, const double v[3],
+                                  const double w[3], double* speed) {
+  double y = side == 0 ? e->lag_y : -e->lag_y;
+  double v_c = v[0] - w[2] * y, v_n = v[2] + w[0] * y, s2 = v_c * v_c + v_n * v_n;
+  if (!(s2 > 0)) {
+    *speed = 0;
+    return 0;
+  }
+  double sp = sqrt(s2), av = fabs(v_n), ac = fabs(v_c), c_lift;
+  if (e->coeff == 0) {   /* Dickinson et al. 1999 */
+    double sin_l, cos_l;
+    sincos_moderate(2.13 * atan2_first_quadrant(av, ac) - 7.20 * M_PI / 180.0, &sin_l, &cos_l);
+    c_lift = 0.225 + 1.58 * sin_l;
+  } else {               /* Berman & Wang 2007: C_T sin 2 alpha */
+    c_lift = 2.0 * e->ct * ac * av / s2;
+  }
+  double sign = tanh_branchless(v_c / (sp * e->eps_lift)) *
+                tanh_branchless(v_n / (sp * e->eps_lift));
+  *speed = sp;
+  return 0.5 * e->lag_chord * sp * c_lift * e->lift_scale * sign;
+}
+
+/* One wing's lag terms: out[0] the change dGamma of its reference circulation (through the
+ * air, root velocity and angular velocity vel_air = (w, v) in world axes, less that of its
+ * motion relative to the body, vel_wing), out[1] the section's speed through the air, and the
+ * force (out[2..4]) and moment about the wing root (out[5..7]) of a unit deficit, world axes
+ * (aero.deficit_wrench: each strip gains rho dr (c / c_bar) (v_n, -v_c), summed in closed
+ * form over the strip moments). */
+static void lag_terms(const Entry* e, int side, const double R[9], const double vel_air[6],
+                      const double vel_wing[6], double out[8]) {
+  double v[3], w[3], vw[3], ww[3], speed, unused;
+  mattvec3(R, vel_air + 3, v);
+  mattvec3(R, vel_air, w);
+  mattvec3(R, vel_wing + 3, vw);
+  mattvec3(R, vel_wing, ww);
+  out[0] = section_circulation(e, side, v, w, &speed) -
+           section_circulation(e, side, vw, ww, &unused);
+  out[1] = speed;
+  double k = e->rho * e->width, s0 = e->lag_s0, s1 = e->lag_s1[side], s2 = e->lag_s2;
+  double fx = k * (v[2] * s0 + w[0] * s1), fz = -k * (v[0] * s0 - w[2] * s1);
+  double fw[3] = {fx, 0, fz};
+  double tw[3] = {-k * (v[0] * s1 - w[2] * s2),                          /* sum y f_z */
+                  k * (v[0] * e->lag_x0 - w[2] * e->lag_x1[side]),       /* -sum x f_z */
+                  -k * (v[2] * s1 + w[0] * s2)};                         /* -sum y f_x */
+  matvec3(R, fw, out + 2);
+  matvec3(R, tw, out + 5);
+}
+
+/* The lag's circulation deficit of one wing, D = sum_i A_i (z_i - dGamma), from its states z
+ * (slow, fast) and the change dGamma (circulation.CirculationLag.deficit). */
+static double lag_deficit(const double z[2], double change) {
+  return 0.165 * (z[0] - change) + 0.335 * (z[1] - change);
+}
+
 /* per-wing force (world) and moment about the body CoM (world), out[12]; each strip's
  * velocity through the air gains inflow n (n the disc normal, world axes): the inflow's
  * perturbation from hover, or 0. With inflow_out (not NULL, a model with an inflow state),
@@ -725,7 +825,8 @@ static void disc_offset(const Entry* e, const double* ud, int side, double t, do
  * climb velocity along n: that of its area centroid, the mean of the two wings' sectors'
  * (fixed in the body for given kinematics). */
 static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, double out[12],
-                          double inflow, double inflow_out[2]) {
+                          double inflow, double inflow_out[2], const double lag_state[4],
+                          double lag_out[16]) {
   const double* body_rot = d->xmat + 9 * e->body_id;
   const double* centre = d->xpos + 3 * e->body_id;
   const PrescribedMotion* motion = NULL;
@@ -736,14 +837,21 @@ static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, dou
   }
   const double* R[2];
   double vel[2][6], force[2][3], torque[2][3], normal[3] = {0, 0, 0}, climb = 0;
-  double body_vel[6];
-  if (e->inflow_act >= 0) {
-    matvec3(body_rot, e->disc_normal, normal);
-    mj_objectVelocity(m, d, mjOBJ_XBODY, e->body_id, body_vel, 0);
-  }
+  double body_vel[6], wing_vel[2][6];   /* wing_vel: each wing's motion relative to the body */
+  if (e->inflow_act >= 0) matvec3(body_rot, e->disc_normal, normal);
+  if (e->inflow_act >= 0 || e->lag) mj_objectVelocity(m, d, mjOBJ_XBODY, e->body_id, body_vel, 0);
   for (int side = 0; side < 2; side++) {
     R[side] = d->xmat + 9 * e->wing_id[side];
     mj_objectVelocity(m, d, mjOBJ_XBODY, e->wing_id[side], vel[side], 0);
+    if (e->lag) {
+      double arm[3], spin[3];
+      for (int j = 0; j < 3; j++) arm[j] = d->xpos[3 * e->wing_id[side] + j] - centre[j];
+      cross3(body_vel, arm, spin);
+      for (int j = 0; j < 3; j++) {
+        wing_vel[side][j] = vel[side][j] - body_vel[j];
+        wing_vel[side][3 + j] = vel[side][3 + j] - body_vel[3 + j] - spin[j];
+      }
+    }
     if (e->inflow_act >= 0) {   /* the wing frame's origin is its hinge, fixed in the body */
       double offset[3], in_body[3], r[3], spin[3];
       disc_offset(e, d->userdata, side, d->time, offset);
@@ -757,6 +865,29 @@ static void wing_wrenches(const Entry* e, const mjModel* m, const mjData* d, dou
     }
   }
   quasi_steady_wrenches(e, R, (const double (*)[6])vel, force, torque);
+  for (int side = 0; e->lag && side < 2; side++) {
+    double terms[8];
+    lag_terms(e, side, R[side], vel[side], wing_vel[side], terms);
+    if (lag_state) {
+      double deficit = lag_deficit(lag_state + 2 * side, terms[0]);
+      for (int j = 0; j < 3; j++) {
+        force[side][j] += deficit * terms[2 + j];
+        torque[side][j] += deficit * terms[5 + j];
+      }
+    }
+    if (lag_out) {   /* the unit deficit's moment about the body CoM */
+      double arm[3], axf[3];
+      for (int j = 0; j < 3; j++) arm[j] = d->xpos[3 * e->wing_id[side] + j] - centre[j];
+      cross3(arm, terms + 2, axf);
+      double* o = lag_out + 8 * side;
+      o[0] = terms[0];
+      o[1] = terms[1];
+      for (int j = 0; j < 3; j++) {
+        o[2 + j] = terms[2 + j];
+        o[5 + j] = terms[5 + j] + axf[j];
+      }
+    }
+  }
   if (inflow_out) {
     inflow_out[0] = 0;
     for (int j = 0; j < 3; j++) inflow_out[0] += (force[0][j] + force[1][j]) * normal[j];
@@ -789,11 +920,20 @@ static double inflow_perturbation(const Entry* e, const mjData* d) {
   return e->inflow_act >= 0 ? d->act[e->inflow_adr] - e->hover_inflow : 0.0;
 }
 
+/* The lag's four states as d holds them (left slow, left fast, right slow, right fast). */
+static void lag_states(const Entry* e, const mjData* d, double z[4]) {
+  for (int s = 0; s < 2; s++) {
+    for (int t = 0; t < 2; t++) z[2 * s + t] = d->act[e->lag_adr[s][t]];
+  }
+}
+
 /* For the Python side: the wrenches at the current state (positions and cvel computed). */
 int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]) {
   const Entry* e = lookup(m);
   if (!e) return -1;
-  wing_wrenches(e, m, d, out, inflow_perturbation(e, d), NULL);
+  double z[4];
+  if (e->lag) lag_states(e, d, z);
+  wing_wrenches(e, m, d, out, inflow_perturbation(e, d), NULL, e->lag ? z : NULL, NULL);
   return 0;
 }
 
@@ -809,12 +949,21 @@ void mjh_passive(const mjModel* m, mjData* d) {
     return;
   }
   if (!e->aero_on) return;
-  double w[12], force[3], torque[3], inflow[2];
+  double w[12], force[3], torque[3], inflow[2], z[4], lag[16];
+  if (e->lag) lag_states(e, d, z);
   if (e->inflow_act >= 0) {
-    wing_wrenches(e, m, d, w, inflow_perturbation(e, d), inflow);
+    wing_wrenches(e, m, d, w, inflow_perturbation(e, d), inflow, e->lag ? z : NULL,
+                  e->lag ? lag : NULL);
     d->ctrl[e->inflow_act] = inflow_control(e, d->act[e->inflow_adr], inflow[0], inflow[1]);
   } else {
-    wing_wrenches(e, m, d, w, 0.0, NULL);
+    wing_wrenches(e, m, d, w, 0.0, NULL, e->lag ? z : NULL, e->lag ? lag : NULL);
+  }
+  for (int s = 0; e->lag && s < 2; s++) {   /* Jones' rates on the section's clock */
+    double change = lag[8 * s], ratio = lag[8 * s + 1] / e->lag_U;
+    for (int t = 0; t < 2; t++) {
+      double state = z[2 * s + t];
+      d->ctrl[e->lag_act[s][t]] = state + ratio * (change - state);
+    }
   }
   for (int j = 0; j < 3; j++) {
     force[j] = w[j] + w[6 + j];
@@ -986,6 +1135,7 @@ void mjh_control(const mjModel* m, mjData* d) {
 typedef struct {
   double w[12];
   double weight_moment[2][3];
+  double lag[16];   /* the lag terms (wing_wrenches' lag_out), with a lag */
 } PhaseTerms;
 
 /* The terms of phase k of n: the wings placed on the analytic kinematics at t = k T / n, the
@@ -1004,7 +1154,9 @@ static void phase_terms(const Entry* e, const mjModel* m, mjData* d, int k, int 
   mj_kinematics(m, d);
   mj_comPos(m, d);
   mj_comVel(m, d);
-  wing_wrenches(e, m, d, terms->w, inflow_perturbation(e, d), NULL);   /* as d holds it */
+  /* the inflow as d holds it; no lag deficit, its terms for the caller */
+  wing_wrenches(e, m, d, terms->w, inflow_perturbation(e, d), NULL, NULL,
+                e->lag ? terms->lag : NULL);
   for (int side = 0; side < 2; side++) {
     int wid = e->wing_id[side];
     double arm[3], weight[3];
@@ -1037,9 +1189,11 @@ static void* phase_range(void* arg) {
  * the phases in a thread of its own (d[0] in the caller's). The wings are placed on the
  * analytic kinematics at n uniform phases. out[15]: aero force (3), aero moment about the
  * body CoM (3), wing-weight moment (3), left and right wing force (6), all cycle means in
- * world axes, summed phase by phase in order whatever ndata (so bitwise the same). The datas'
- * wing state and time are overwritten. */
-int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15]) {
+ * world axes, summed phase by phase in order whatever ndata (so bitwise the same), with no
+ * Wagner-lag deficit; with lag (not NULL) and a lag, each phase's lag terms (_qsaero.h). The
+ * datas' wing state and time are overwritten. */
+int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15],
+                   double* lag) {
   const Entry* e = lookup(m);
   if (!e || n < 1 || ndata < 1) return -1;
   if (ndata > MJH_MAXTHREAD) ndata = MJH_MAXTHREAD;
@@ -1072,6 +1226,9 @@ int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15
       }
       for (int j = 0; j < 3; j++) out[6 + j] += p->weight_moment[side][j];
     }
+  }
+  if (lag && e->lag) {
+    for (int k = 0; k < n; k++) memcpy(lag + 16 * (size_t)k, terms[k].lag, sizeof(terms[k].lag));
   }
   free(terms);
   for (int i = 0; i < 15; i++) out[i] /= n;

@@ -13,11 +13,12 @@
 
 #include <mujoco/mujoco.h>
 
-#define MJH_INTERFACE_VERSION 6   /* 1: mjh_register took two positional arrays (ints, reals);
+#define MJH_INTERFACE_VERSION 7   /* 1: mjh_register took two positional arrays (ints, reals);
                                    * 2: no registration ids, no model signature, no table queries;
                                    * 3: no lift_scale, drag_scale;
                                    * 4: mjh_cycle_mean took one mjData;
-                                   * 5: no inflow state */
+                                   * 5: no inflow state;
+                                   * 6: no Wagner lag states */
 #define MJH_NPARAM 6              /* kinematic parameters per wing (kinematics.N_PARAMS) */
 #define MJH_MAXSTRIP 200          /* strips per wing (the spec's limit) */
 #define MJH_MAXBODYDOF 6          /* body dofs (a free joint's) */
@@ -49,6 +50,8 @@ typedef struct {
   int added_mass;                    /* boolean: the body-fixed added mass */
   int aerodynamics;                  /* boolean: mjh_passive applies the air loads */
   int inflow_act;                    /* the inflow state's actuator (a filter), -1: none */
+  int lag_act[2][2];                 /* per wing, the Wagner lag's slow and fast term's
+                                      * actuators (filters), all -1: none */
   double strip_width;                /* dr of every strip */
   double air_density;                /* rho, mg/mm^3 */
   double c_t, c_d0, c_d90;           /* the Berman & Wang set (0 for Dickinson) */
@@ -63,6 +66,9 @@ typedef struct {
   double disc_radius;                /* its radius R (the wing length), mm */
   double hover_inflow;               /* v_0, mm/ms: the inflow whose change acts */
   double disc_normal[3];             /* the disc's normal n, body axes (unit, up) */
+  double lag_reference_radius;       /* the lag's reference section: r_2, mm */
+  double lag_mean_chord;             /* its chord c_bar, mm */
+  double lag_reference_velocity;     /* U, mm/ms: tau_i = c_bar / (2 b_i U) */
   double span_y[2][MJH_MAXSTRIP];    /* per wing, wing-frame y of each strip centre */
   double chord[MJH_MAXSTRIP];        /* strip chord (both wings) */
   double x_cp[MJH_MAXSTRIP];         /* wing-frame x of the centre of pressure */
@@ -89,17 +95,24 @@ int mjh_registered(const mjModel* m);
  * model carrying a nonzero attachment stamp (a copy of an attached model, or one detached by
  * env.close()) is refused with mju_error (mujoco.FatalError in Python). With an inflow state,
  * mjh_passive also sets its actuator's control, so that its filter follows Pitt-Peters'
- * momentum inflow (docs/stateful-aero.md) */
+ * momentum inflow, and with a Wagner lag its four actuators' controls, so that they follow
+ * Jones' rates (docs/stateful-aero.md) */
 void mjh_passive(const mjModel* m, mjData* d);
 void mjh_control(const mjModel* m, mjData* d);
 
 /* per-wing force and moment about the body CoM, world axes (with the inflow state's
- * perturbation, where the model has one); -1 if m is not registered */
+ * perturbation and the Wagner lag's deficit, where the model has them); -1 if m is not
+ * registered */
 int mjh_wrenches(const mjModel* m, const mjData* d, double out[12]);
-/* body-fixed cycle means over n phases (the inflow state, if any, as d[0] holds it), shared among the ndata datas d (each in a thread of
- * its own, the first in the caller's; all with the same body state and userdata), summed in
- * phase order; -1 if m is not registered, n < 1 or ndata < 1 */
-int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15]);
+/* body-fixed cycle means over n phases (the inflow state, if any, as d[0] holds it), shared
+ * among the ndata datas d (each in a thread of its own, the first in the caller's; all with
+ * the same body state and userdata), summed in phase order; -1 if m is not registered, n < 1
+ * or ndata < 1. The wrenches hold no Wagner-lag deficit; with lag (not NULL, a model with a
+ * lag) lag[16 k ..] receives phase k's lag terms, per wing (left, then right): the change of
+ * its reference circulation, the section's speed, and the force (3) and moment about the CoM
+ * (3) of a unit deficit, world axes (the caller adds the periodic deficit) */
+int mjh_cycle_mean(const mjModel* m, mjData** d, int ndata, int n, double out[15],
+                   double* lag);
 
 const char* mjh_instruction_set(void);
 

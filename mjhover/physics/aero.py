@@ -80,7 +80,10 @@ class AeroModel:
     eps_lift: float             # tanh width on cos/sin of alpha
     eps_rot_velocity: float     # tanh width on v_c, mm/ms
     added_mass: bool
-
+    # the Wagner lag's reference section (aero.circulation, docs/stateful-aero.md section 7)
+    reference_y: float          # wing-frame y of the reference section (r_2, signed; 0: none)
+    mean_chord: float           # its chord c_bar
+    chord_weights: np.ndarray   # (N,) each strip's share of the circulation deficit, c / c_bar
 
 
 def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroModel:
@@ -88,6 +91,8 @@ def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroMod
     a = spec.aero
     x0 = spec.wing.pitch_axis_chord
     c = planform_.chord_mm
+    lag = resolve(spec).circulation
+    c_bar = spec.wing.mean_chord_mm if lag is None else lag.mean_chord_mm
     return AeroModel(
         span_y=span_sign * planform_.radius_mm,
         chord=c,
@@ -103,6 +108,9 @@ def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroMod
         eps_lift=a.lift_sign_eps,
         eps_rot_velocity=a.rotation_sign_eps_over_U * resolve(spec).reference_velocity,
         added_mass=a.added_mass == "body_fixed",
+        reference_y=0.0 if lag is None else span_sign * lag.reference_radius_mm,
+        mean_chord=c_bar,
+        chord_weights=c / c_bar,
     )
 
 
@@ -143,6 +151,54 @@ def quasi_steady_wrench(model: AeroModel, rotation: np.ndarray, v_origin: np.nda
     """
     fx, fz = strip_forces(model, rotation.T @ v_origin, rotation.T @ omega)
     y, x = model.span_y, model.x_cp
+    force_w = np.array([fx.sum(), 0.0, fz.sum()])
+    torque_w = np.array([np.dot(y, fz), -np.dot(x, fz), -np.dot(y, fx)])
+    return rotation @ force_w, rotation @ torque_w
+
+
+def section_circulation(model: AeroModel, v_origin: np.ndarray,
+                        omega: np.ndarray) -> tuple[float, float]:
+    """The quasi-steady bound circulation (mm^2/ms) of the wing's reference section and its
+    speed (mm/ms), for the root velocity and angular velocity in wing-frame components: the
+    strips' formulas at y = r_2 with the chord c_bar, 1/2 c |v| C_L(alpha) times the lift's
+    direction switch, signed so that the lift is rho Gamma (v_n, -v_c) per unit span."""
+    y = model.reference_y
+    v_c = float(v_origin[0] - omega[2] * y)
+    v_n = float(v_origin[2] + omega[0] * y)
+    speed = float(np.hypot(v_c, v_n))
+    if speed == 0:
+        return 0.0, 0.0
+    alpha = np.arctan2(abs(v_n), abs(v_c))
+    c_lift = float(force_coefficients(model.coefficients, alpha)[0]) * model.lift_scale
+    sign = np.tanh(v_c / (speed * model.eps_lift)) * np.tanh(v_n / (speed * model.eps_lift))
+    return 0.5 * model.mean_chord * speed * c_lift * float(sign), speed
+
+
+def lag_inputs(model: AeroModel, rotation: np.ndarray, v_air: np.ndarray,
+               omega_air: np.ndarray, v_wing: np.ndarray,
+               omega_wing: np.ndarray) -> tuple[float, float]:
+    """(dGamma, |V|) of the Wagner lag (docs/stateful-aero.md section 7): the reference
+    section's circulation through the air (root velocity ``v_air``, angular velocity
+    ``omega_air``) less that of the wing's motion relative to the body alone (``v_wing``,
+    ``omega_wing``), mm^2/ms, and the section's speed through the air, mm/ms. ``rotation``
+    maps wing-frame vectors to the frame F of the four vectors."""
+    gamma_air, speed = section_circulation(model, rotation.T @ v_air, rotation.T @ omega_air)
+    gamma_wing, _ = section_circulation(model, rotation.T @ v_wing, rotation.T @ omega_wing)
+    return gamma_air - gamma_wing, speed
+
+
+def deficit_wrench(model: AeroModel, rotation: np.ndarray, v_origin: np.ndarray,
+                   omega: np.ndarray, deficit: float) -> tuple[np.ndarray, np.ndarray]:
+    """The Kutta-Joukowski force and moment about the root of a circulation deficit D
+    (mm^2/ms) spread over the strips in proportion to their chords: each strip gains
+    rho dr (D c / c_bar) (v_n, -v_c) in the wing's x-z plane, at its centre of pressure.
+    Frames as :func:`quasi_steady_wrench`."""
+    v, w = rotation.T @ v_origin, rotation.T @ omega
+    y, x = model.span_y, model.x_cp
+    v_c = v[0] - w[2] * y
+    v_n = v[2] + w[0] * y
+    k = model.rho * model.width * deficit * model.chord_weights
+    fx, fz = k * v_n, -k * v_c
     force_w = np.array([fx.sum(), 0.0, fz.sum()])
     torque_w = np.array([np.dot(y, fz), -np.dot(x, fz), -np.dot(y, fx)])
     return rotation @ force_w, rotation @ torque_w

@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 from mjhover.core.errors import ParameterError
+from mjhover.insect.circulation import LAG_TERMS, CirculationLag
 from mjhover.insect.inflow import sector_centroid
 from mjhover.insect.kinematics import (
     SIDES,
@@ -36,10 +37,17 @@ from mjhover.insect.kinematics import (
     stroke_plane_rotation,
     unpack_userdata,
 )
-from mjhover.insect.model import INFLOW_ACTUATOR, stamp_address
+from mjhover.insect.model import INFLOW_ACTUATOR, lag_actuator, stamp_address
 from mjhover.insect.resolved import resolve
 from mjhover.physics import native
-from mjhover.physics.aero import AeroModel, added_mass_wrench, aero_model, quasi_steady_wrench
+from mjhover.physics.aero import (
+    AeroModel,
+    added_mass_wrench,
+    aero_model,
+    deficit_wrench,
+    lag_inputs,
+    quasi_steady_wrench,
+)
 from mjhover.physics.callbacks import REGISTRY
 from mjhover.physics.drive import ModelIndices, apply_drive
 from mjhover.spec import InsectSpec
@@ -51,6 +59,19 @@ BACKENDS = ("auto", "c", "numpy")
 class WingWrench:
     """Aerodynamic force (mN) and moment about the body CoM (mN mm) of one wing, world axes."""
 
+    force: np.ndarray
+    moment: np.ndarray
+
+
+@dataclass(frozen=True)
+class LagTerms:
+    """One wing's Wagner-lag inputs at one instant: the change dGamma of its reference
+    section's circulation (mm^2/ms), the section's speed through the air (mm/ms), and the
+    force (mN) and moment about the body CoM (mN mm, world axes) of a unit circulation deficit
+    (D = 1 mm^2/ms); the wing's wrench is linear in D."""
+
+    change: float
+    speed: float
     force: np.ndarray
     moment: np.ndarray
 
@@ -83,6 +104,20 @@ class WingHandler:
                 "actuator; build the model from the same spec")
         self.inflow_adr = (-1 if self.inflow_act < 0
                            else int(model.actuator_actadr[self.inflow_act]))
+        # the Wagner lag's states (docs/stateful-aero.md section 7): per wing, the actuators
+        # and activation addresses of its slow and fast term
+        self.circulation: CirculationLag | None = insect.circulation
+        self.lag_act = {side: [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR,
+                                                 lag_actuator(side, term))
+                               for term in LAG_TERMS] for side in SIDES}
+        found = [a >= 0 for ids in self.lag_act.values() for a in ids]
+        if any(found) != (self.circulation is not None) or any(found) != all(found):
+            raise ParameterError(
+                f"model: aero.circulation is {spec.aero.circulation!r} but the model's "
+                "Wagner-lag actuators (lag_<side>_<term>) do not match it; build the model "
+                "from the same spec")
+        self.lag_adr = {side: [int(model.actuator_actadr[a]) if a >= 0 else -1 for a in ids]
+                        for side, ids in self.lag_act.items()}
         self.native = False   # set by attach once the compiled backend has the model
         self.attached = False   # set by attach, cleared by detach
         self._native_entry: native.NativeEntry | None = None
@@ -163,28 +198,49 @@ class WingHandler:
         """The numpy reference of :meth:`wing_wrenches` (whatever the backend)."""
         return self._numpy_wrenches(m, d)[0]
 
-    def _numpy_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData
-                        ) -> tuple[dict[str, WingWrench], float, float]:
-        """The wrenches, the thrust along the disc normal (the quasi-steady forces, mN) and the
-        disc's climb velocity along it (:meth:`disc_climb`, mm/ms); each strip's velocity
-        through the air gains the inflow's perturbation along the normal (the last two are 0
-        without an inflow)."""
+    def _numpy_wrenches(self, m: mujoco.MjModel, d: mujoco.MjData, deficit: bool = True
+                        ) -> tuple[dict[str, WingWrench], float, float, dict[str, LagTerms]]:
+        """The wrenches, the thrust along the disc normal (the quasi-steady forces, mN), the
+        disc's climb velocity along it (:meth:`disc_climb`, mm/ms) and, with a Wagner lag,
+        each wing's :class:`LagTerms`; each strip's velocity through the air gains the
+        inflow's perturbation along the normal (the thrust and climb are 0 without an
+        inflow). With ``deficit`` the wrenches (and the thrust) hold the lag's circulation
+        deficit of the states in ``d.act``; without it, none (for the cycle means, which
+        add their periodic deficit from the :class:`LagTerms`)."""
         ix = self.indices
         body_rot = d.xmat[ix.body_id].reshape(3, 3)
         centre = d.xpos[ix.body_id]
-        out = {}
+        out, lag = {}, {}
         vel = np.zeros(6)
         normal = (np.zeros(3) if self.inflow is None
                   else body_rot @ np.array(self.inflow.normal_body))
         inflow = self.inflow_perturbation(d)
         thrust = 0.0
+        body_vel = np.zeros(6)
+        if self.circulation is not None:
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, ix.body_id, body_vel, 0)
         for side in SIDES:
             wid = ix.wing_id[side]
             rot = d.xmat[wid].reshape(3, 3)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, wid, vel, 0)
+            arm = d.xpos[wid] - centre
+            if self.circulation is not None:
+                # the wing's motion relative to the body: its own flapping, which does not lag
+                omega_wing = vel[:3] - body_vel[:3]
+                v_wing = vel[3:] - body_vel[3:] - cross(body_vel[:3], arm)
             if self.inflow is not None:
                 vel[3:] = vel[3:] + inflow * normal
             force, torque = quasi_steady_wrench(self.aero[side], rot, vel[3:], vel[:3])
+            if self.circulation is not None:
+                change, speed = lag_inputs(self.aero[side], rot, vel[3:], vel[:3], v_wing,
+                                           omega_wing)
+                f_unit, t_unit = deficit_wrench(self.aero[side], rot, vel[3:], vel[:3], 1.0)
+                lag[side] = LagTerms(change=change, speed=speed, force=f_unit,
+                                     moment=t_unit + cross(arm, f_unit))
+                if deficit:
+                    states = d.act[self.lag_adr[side]]
+                    scale = float(CirculationLag.deficit(states, change))
+                    force, torque = force + scale * f_unit, torque + scale * t_unit
             if self.inflow is not None:
                 thrust += float(force @ normal)
             if self.aero[side].added_mass:
@@ -194,9 +250,15 @@ class WingHandler:
                 f_am, t_am = added_mass_wrench(self.aero[side], r_rel, w_rel, wd_rel)
                 force = force + body_rot @ f_am
                 torque = torque + body_rot @ t_am
-            arm = d.xpos[wid] - centre
             out[side] = WingWrench(force=force, moment=torque + cross(arm, force))
-        return out, thrust, self.disc_climb(m, d)
+        return out, thrust, self.disc_climb(m, d), lag
+
+    def lag_terms(self, m: mujoco.MjModel, d: mujoco.MjData
+                  ) -> tuple[dict[str, WingWrench], dict[str, LagTerms]]:
+        """The wrenches without the lag's deficit and each wing's :class:`LagTerms` (empty
+        without a lag), from the numpy maths (positions and cvel computed)."""
+        wrenches, _, _, lag = self._numpy_wrenches(m, d, deficit=False)
+        return wrenches, lag
 
     def passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """mjcb_passive: add the aerodynamic wrenches to ``qfrc_passive``."""
@@ -206,10 +268,14 @@ class WingHandler:
         if not self.aerodynamics:
             return
         body = self.indices.body_id
-        wrenches, thrust, climb = self._numpy_wrenches(m, d)
+        wrenches, thrust, climb, lag = self._numpy_wrenches(m, d)
         if self.inflow is not None:
             d.ctrl[self.inflow_act] = self.inflow.control(float(d.act[self.inflow_adr]),
                                                           thrust, climb)
+        for side, terms in lag.items():
+            for act, adr in zip(self.lag_act[side], self.lag_adr[side], strict=True):
+                d.ctrl[act] = self.circulation.control(float(d.act[adr]), terms.change,
+                                                       terms.speed)
         for wrench in wrenches.values():
             mujoco.mj_applyFT(m, d, wrench.force, wrench.moment, d.xpos[body], body,
                               d.qfrc_passive)

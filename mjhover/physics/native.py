@@ -102,7 +102,7 @@ COEFFICIENT_KIND = {"dickinson1999": 0}   # Berman & Wang sets: 1
 
 # _qsaero.h's MJH_INTERFACE_VERSION: raised in both with any change to Registration or to an
 # exported function's signature, so that a library built from other sources is refused
-INTERFACE_VERSION = 6
+INTERFACE_VERSION = 7
 MAXSTRIP = 200     # MJH_MAXSTRIP: strips per wing
 MAXBODYDOF = 6     # MJH_MAXBODYDOF
 NWINGDOF = 6       # MJH_NWINGDOF
@@ -133,6 +133,7 @@ class Registration(ctypes.Structure):
         ("added_mass", _int),
         ("aerodynamics", _int),
         ("inflow_act", _int),
+        ("lag_act", (_int * 2) * 2),
         ("strip_width", _double),
         ("air_density", _double),
         ("c_t", _double),
@@ -150,6 +151,9 @@ class Registration(ctypes.Structure):
         ("disc_radius", _double),
         ("hover_inflow", _double),
         ("disc_normal", _double * 3),
+        ("lag_reference_radius", _double),
+        ("lag_mean_chord", _double),
+        ("lag_reference_velocity", _double),
         ("span_y", (_double * MAXSTRIP) * 2),
         ("chord", _double * MAXSTRIP),
         ("x_cp", _double * MAXSTRIP),
@@ -227,6 +231,7 @@ def _load() -> ctypes.CDLL:
     lib.mjh_wrenches.argtypes = [ptr, ptr, ctypes.POINTER(ctypes.c_double)]
     lib.mjh_wrenches.restype = ctypes.c_int
     lib.mjh_cycle_mean.argtypes = [ptr, ctypes.POINTER(ptr), ctypes.c_int, ctypes.c_int,
+                                   ctypes.POINTER(ctypes.c_double),
                                    ctypes.POINTER(ctypes.c_double)]
     lib.mjh_cycle_mean.restype = ctypes.c_int
     lib.mjh_instruction_set.argtypes = []
@@ -288,7 +293,8 @@ def build_registration(handler) -> Registration:
     Reads the handler's model, indices (a :class:`mjhover.physics.drive.ModelIndices`: body_id,
     wing_id, wing_qpos, wing_dof, wing_act, body_dofs, wing_dofs), aero (side -> AeroModel),
     aerodynamics, period, stroke_plane_angle, inflow_act and inflow (an
-    :class:`~mjhover.insect.inflow.InflowDisc` or None) only.
+    :class:`~mjhover.insect.inflow.InflowDisc` or None), lag_act and circulation (a
+    :class:`~mjhover.insect.circulation.CirculationLag` or None) only.
     """
     sides = ("left", "right")
     ix = handler.indices
@@ -327,6 +333,12 @@ def build_registration(handler) -> Registration:
         reg.disc_radius = float(handler.inflow.radius_mm)
         reg.hover_inflow = float(handler.inflow.hover_inflow)
         _fill(reg.disc_normal, handler.inflow.normal_body, float)
+    for i, s in enumerate(sides):
+        _fill(reg.lag_act[i], handler.lag_act[s], int)
+    if handler.circulation is not None:
+        reg.lag_reference_radius = float(handler.circulation.reference_radius_mm)
+        reg.lag_mean_chord = float(handler.circulation.mean_chord_mm)
+        reg.lag_reference_velocity = float(handler.circulation.reference_velocity)
     for i, s in enumerate(sides):
         _fill(reg.span_y[i], aero[s].span_y, float)
     _fill(reg.chord, left.chord, float)
@@ -441,19 +453,25 @@ def wrenches(model, data) -> np.ndarray:
     return out.reshape(2, 2, 3)
 
 
-def cycle_mean(model, datas: list, n: int) -> np.ndarray:
-    """Body-fixed cycle means over n phases (see trim.cycle_mean), 15 values. ``datas``: the
-    MjData to place the wings on, all holding the same body state and userdata; each takes a
-    share of the phases in a thread of its own (the first in the calling one, with the GIL
-    released), and the phases' terms are summed in order, so any number of datas gives the
-    same bits."""
+def cycle_mean(model, datas: list, n: int, lag: bool = False
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Body-fixed cycle means over n phases (see trim.cycle_mean), 15 values, with no
+    Wagner-lag deficit, and with ``lag`` (a model with a lag) each phase's lag terms, (n, 2, 8):
+    per wing the change of its reference circulation, the section's speed, and the force and
+    moment about the CoM of a unit deficit (else None). ``datas``: the MjData to place the
+    wings on, all holding the same body state and userdata; each takes a share of the phases
+    in a thread of its own (the first in the calling one, with the GIL released), and the
+    phases' terms are summed in order, so any number of datas gives the same bits."""
     out = np.zeros(15)
+    terms = np.zeros((n, 2, 8)) if lag else None
     pointers = (ctypes.c_void_p * len(datas))(*(address(d) for d in datas))
+    double_p = ctypes.POINTER(ctypes.c_double)
     status = library().mjh_cycle_mean(ctypes.c_void_p(address(model)), pointers, len(datas),
-                                      n, out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+                                      n, out.ctypes.data_as(double_p),
+                                      None if terms is None else terms.ctypes.data_as(double_p))
     if status != 0:
         raise RuntimeError("model is not registered with the compiled backend")
-    return out
+    return out, terms
 
 
 def passive(model, data) -> None:

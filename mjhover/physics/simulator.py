@@ -111,10 +111,17 @@ class Simulator:
                 self.handler.detach()
                 raise
         self.backend = self.handler.backend
-        #: the air-load states among the simulator's (``aero.inflow``): beside the body state
-        #: in :meth:`state`, :meth:`reset` and the Floquet coordinates
+        #: the air-load states among the simulator's (``aero.inflow``, ``aero.circulation``):
+        #: beside the body state in :meth:`state`, :meth:`reset` and the Floquet coordinates
         self.aero_states: tuple[str, ...] = (
-            () if self.handler.inflow is None else (bodystate.INFLOW,))
+            (() if self.handler.inflow is None else (bodystate.INFLOW,))
+            + (() if self.handler.circulation is None else bodystate.LAG_STATES[body]))
+        #: the air-load states of symmetric flight (all but the lag's antisymmetric ones):
+        #: the orbit's unknowns beside the longitudinal state
+        self.symmetric_air_states: tuple[str, ...] = tuple(
+            n for n in self.aero_states if n not in bodystate.LAG_ANTISYMMETRIC)
+        #: the air-load states from MuJoCo's activations and back (:meth:`air_state`)
+        self.air_reading, self.air_writing = self._air_maps()
         self.weight = self.model.body_subtreemass[self.handler.indices.body_id] * (
             spec.simulation.gravity_m_s2 * M_PER_S2_TO_MM_PER_MS2)
         self._settled: OrderedDict[tuple[bytes, float, float | None],
@@ -262,26 +269,66 @@ class Simulator:
         return bodystate.body_state(self.data if data is None else data, self.body)
 
     def hover_air_state(self) -> dict[str, float]:
-        """The air-load states at their hover values (the inflow at v_0, mm/ms), the default
-        where a state dict leaves them out; empty without any."""
+        """The air-load states at their hover values (the inflow at v_0, mm/ms; the Wagner
+        lag's at 0), the default where a state dict leaves them out; empty without any."""
+        out = {}
+        if self.handler.inflow is not None:
+            out[bodystate.INFLOW] = self.handler.inflow.hover_inflow
+        for name in self.aero_states:
+            out.setdefault(name, 0.0)
+        return out
+
+    def air_state(self, data: mujoco.MjData | None = None) -> dict[str, float]:
+        """The air-load states (:attr:`aero_states`) as ``data`` holds them: the inflow
+        (mm/ms) and the Wagner lag's terms (mm^2/ms: each the mean of the two wings', and in
+        6 DoF half their difference, left less right; :attr:`air_reading`)."""
+        d = self.data if data is None else data
+        return dict(zip(self.aero_states, (float(x) for x in self.air_reading @ d.act),
+                        strict=True))
+
+    def set_air_state(self, values: dict[str, float], data: mujoco.MjData | None = None
+                      ) -> None:
+        """Put the air-load states at ``values`` (the names of :attr:`aero_states`, units of
+        :meth:`air_state`), those left out at their hover values (:attr:`air_writing`)."""
         if not self.aero_states:
-            return {}
-        return {bodystate.INFLOW: self.handler.inflow.hover_inflow}
+            return
+        d = self.data if data is None else data
+        values = {**self.hover_air_state(), **values}
+        d.act[:] = self.air_writing @ np.array([require_finite(name, values[name])
+                                                for name in self.aero_states])
+
+    def _air_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """(reading, writing): the air-load states from the activations, states = reading @
+        act, and back, act = writing @ states (every activation is an air-load state's)."""
+        names, na = self.aero_states, self.model.na
+        reading, writing = np.zeros((len(names), na)), np.zeros((na, len(names)))
+        h = self.handler
+        if h.inflow is not None:
+            i = names.index(bodystate.INFLOW)
+            reading[i, h.inflow_adr] = writing[h.inflow_adr, i] = 1.0
+        if h.circulation is not None:
+            left, right = h.lag_adr[SIDES[0]], h.lag_adr[SIDES[1]]
+            for term in range(len(bodystate.LAG_SYMMETRIC)):
+                i = names.index(bodystate.LAG_SYMMETRIC[term])
+                reading[i, [left[term], right[term]]] = 0.5
+                writing[[left[term], right[term]], i] = 1.0
+                if bodystate.LAG_ANTISYMMETRIC[term] in names:
+                    j = names.index(bodystate.LAG_ANTISYMMETRIC[term])
+                    reading[j, left[term]], reading[j, right[term]] = 0.5, -0.5
+                    writing[left[term], j], writing[right[term], j] = 1.0, -1.0
+        return reading, writing
 
     def state(self, data: mujoco.MjData | None = None) -> dict[str, float]:
-        """:meth:`body_state` and the air-load states (:attr:`aero_states`: the inflow,
-        mm/ms), what a period run ends in."""
+        """:meth:`body_state` and the air-load states (:meth:`air_state`), what a period run
+        ends in."""
         d = self.data if data is None else data
-        out = bodystate.body_state(d, self.body)
-        if self.aero_states:
-            out[bodystate.INFLOW] = float(d.act[self.handler.inflow_adr])
-        return out
+        return {**bodystate.body_state(d, self.body), **self.air_state(d)}
 
     def reset(self, body: dict[str, float] | None = None, time: float = 0.0,
               data: mujoco.MjData | None = None) -> None:
         """Body at the given state (default: reference attitude at rest), wings on the drive's
-        settled motion at ``time`` (ms), the inflow state (if any) at ``body["inflow"]``
-        (mm/ms; default its hover value), then ``mj_forward``."""
+        settled motion at ``time`` (ms), the air-load states (if any) at their values in
+        ``body`` (default their hover values, :meth:`set_air_state`), then ``mj_forward``."""
         self._check_open()
         time = require_finite("time", time)
         body = dict(body or {})
@@ -290,7 +337,7 @@ class Simulator:
         if unknown:
             raise ParameterError(f"body: unknown state {', '.join(map(repr, unknown))}; "
                                  f"allowed {', '.join(allowed)}")
-        inflow = body.pop(bodystate.INFLOW, None)
+        air = {name: body.pop(name) for name in self.aero_states if name in body}
         d = self.data if data is None else data
         kin = d.userdata.copy()
         mujoco.mj_resetData(self.model, d)
@@ -298,22 +345,21 @@ class Simulator:
         d.time = time
         self.set_body_state(body, d)
         self.settle_wings(time, d)
-        self.set_hover_inflow(d)
-        if inflow is not None:
-            d.act[self.handler.inflow_adr] = require_finite(bodystate.INFLOW, inflow)
+        self.set_air_state(air, d)
         with REGISTRY.installed():
             mujoco.mj_forward(self.model, d)
 
-    def set_hover_inflow(self, data: mujoco.MjData | None = None,
-                         perturbation: float = 0.0) -> None:
-        """Put the inflow state (``aero.inflow``; nothing without one) at its hover value v_0
-        plus ``perturbation`` (mm/ms), the part that acts on the wings."""
-        if self.handler.inflow is not None:
-            d = self.data if data is None else data
-            d.act[self.handler.inflow_adr] = self.handler.inflow.hover_inflow + perturbation
-        elif perturbation:
-            raise ParameterError("perturbation: this model has no inflow state "
+    def set_hover_air_state(self, data: mujoco.MjData | None = None,
+                            inflow_perturbation: float = 0.0) -> None:
+        """Put the air-load states at their hover values (:meth:`hover_air_state`), the
+        inflow plus ``inflow_perturbation`` (mm/ms; the part that acts on the wings; only 0
+        without an inflow state)."""
+        if self.handler.inflow is None and inflow_perturbation:
+            raise ParameterError("inflow_perturbation: this model has no inflow state "
                                  "(aero.inflow is 'none'); allowed: 0")
+        values = ({} if self.handler.inflow is None else
+                  {bodystate.INFLOW: self.handler.inflow.hover_inflow + inflow_perturbation})
+        self.set_air_state(values, data)
 
     def step(self, n: int = 1, data: mujoco.MjData | None = None) -> None:
         """Advance ``n`` timesteps (outer steps of the step grid) with the aerodynamics and
@@ -371,11 +417,15 @@ class Simulator:
         the passive callback applies.
         """
         d = self.data if data is None else data
-        m = self.model
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_comVel(m, d)
-        return self.handler.wing_wrenches(m, d)
+        self.forward_velocities(d)
+        return self.handler.wing_wrenches(self.model, d)
+
+    def forward_velocities(self, data: mujoco.MjData | None = None) -> None:
+        """MuJoCo's position and velocity stages (no callbacks): what the air loads read."""
+        d = self.data if data is None else data
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        mujoco.mj_comVel(self.model, d)
 
     def wing_angles(self, data: mujoco.MjData | None = None) -> np.ndarray:
         """(stroke, deviation, pitch) of left then right wing, rad."""

@@ -26,6 +26,7 @@ from mjhover.spec.corrections import correction_path, correction_set
 from mjhover.spec.fields import (
     ASSUMPTION_TAGS,
     BUILTIN_INSECTS,
+    CIRCULATION_MODELS,
     CORRECTION_KEYS,
     CORRECTION_SETS,
     INFLOW_MODELS,
@@ -33,6 +34,7 @@ from mjhover.spec.fields import (
     TAGS,
     WING_THICKNESS_OVER_R,
     Source,
+    air_load_label,
 )
 from mjhover.spec.files import builtin_spec, load_spec, resolve_insect
 from mjhover.spec.sections import (
@@ -56,6 +58,7 @@ from mjhover.spec.sections import (
 __all__ = [
     "ASSUMPTION_TAGS",
     "BUILTIN_INSECTS",
+    "CIRCULATION_MODELS",
     "CORRECTION_KEYS",
     "CORRECTION_SETS",
     "INFLOW_MODELS",
@@ -71,6 +74,7 @@ __all__ = [
     "SimulationSpec",
     "Source",
     "WingSpec",
+    "air_load_label",
     "beta_shape",
     "builtin_spec",
     "check_numeric_key",

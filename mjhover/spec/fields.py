@@ -47,6 +47,19 @@ ADDED_MASS_MODELS = ("body_fixed", "none")
 INFLOW_MODELS = ("none", "momentum")
 
 
+#: Circulation models (docs/stateful-aero.md, section 7):
+#: quasi_steady, or Jones' two-state Wagner lag on the change of each wing's circulation.
+CIRCULATION_MODELS = ("quasi_steady", "wagner")
+
+
+def air_load_label(inflow: str = "none", circulation: str = "quasi_steady") -> str:
+    """The air-load model's short name in tables and plots: "QS", "QS + momentum inflow",
+    "QS + Wagner lag" or "QS + momentum inflow + Wagner lag"."""
+    parts = ["QS"] + (["momentum inflow"] if inflow != "none" else []) + (
+        ["Wagner lag"] if circulation != "quasi_steady" else [])
+    return " + ".join(parts)
+
+
 #: Named sets of quasi-steady corrections (``assets/corrections_<name>.toml``), fitted by
 #: ``mjhover calibrate`` (docs/checks.md#4-calibration-against-cfd); never applied by default.
 CORRECTION_SETS = ("sun_xiong2005_rotational",)

@@ -22,6 +22,7 @@ from mjhover.spec.fields import (
     ASSUMPTION_TAGS,
     BETA_SHAPE_RANGE,
     CHORD_OVER_LENGTH_RANGE,
+    CIRCULATION_MODELS,
     COEFFICIENT_SETS,
     INFLOW_MODELS,
     MIN_WING_INERTIA_MG_MM2,
@@ -184,6 +185,11 @@ class AeroSpec:
         doc="induced inflow: none (quasi-steady) or momentum (a momentum-theory inflow state "
             "over the stroke-plane disc whose change from hover acts on the wings, "
             "docs/stateful-aero.md)",
+        why="the models mjhover implements")
+    circulation: str = spec_field(
+        kind=str, choices=CIRCULATION_MODELS, default="quasi_steady",
+        doc="bound circulation: quasi_steady, or wagner (Jones' two-state Wagner lag on the "
+            "change of each wing's circulation from its flapping's own, docs/stateful-aero.md)",
         why="the models mjhover implements")
     lift_sign_eps: float = spec_field(
         1e-6, 1, unit="", doc="tanh width on cos/sin of the angle of attack",

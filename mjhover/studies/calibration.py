@@ -120,14 +120,16 @@ def _errors(ours: np.ndarray, theirs: list[complex]) -> dict[str, float]:
     return {k: abs(v - ref[k]) / abs(ref[k]) for k, v in mode_components(ours).items()}
 
 
-def held_out(values: dict[str, float], inflow: str = "none") -> dict[str, dict]:
-    """The corrected dronefly and hawkmoth (with the ``aero.inflow`` model ``inflow``) beside
-    Wu & Sun 2012: exponents and relative errors per theory, or why the insect no longer
-    hovers."""
+def held_out(values: dict[str, float], inflow: str = "none",
+             circulation: str = "quasi_steady") -> dict[str, dict]:
+    """The corrected dronefly and hawkmoth (with the air-load models ``aero.inflow = inflow``
+    and ``aero.circulation = circulation``) beside Wu & Sun 2012: exponents and relative
+    errors per theory, or why the insect no longer hovers."""
     out = {}
+    models = {"aero.inflow": inflow, "aero.circulation": circulation}
     for name in HELD_OUT:
         try:
-            report = analyse(load_spec(name).with_values({**values, "aero.inflow": inflow}),
+            report = analyse(load_spec(name).with_values({**values, **models}),
                              HELD_OUT_OPTIONS)
         except MjhoverError as exc:
             out[name] = {"hovers": False, "message": str(exc)}
@@ -142,18 +144,21 @@ def held_out(values: dict[str, float], inflow: str = "none") -> dict[str, dict]:
     return out
 
 
-def experiment(progress: bool | None = False, inflow: str = "none") -> dict:
+def experiment(progress: bool | None = False, inflow: str = "none",
+               circulation: str = "quasi_steady") -> dict:
     """The whole experiment, JSON-ready: the uncorrected model and every variant, fitted and
-    held out, on the air-load model ``aero.inflow = inflow`` (docs/stateful-aero.md)."""
-    base = load_spec(FIT_INSECT).with_values({"aero.inflow": inflow})
+    held out, on the air-load models ``aero.inflow = inflow`` and ``aero.circulation =
+    circulation`` (docs/stateful-aero.md)."""
+    base = load_spec(FIT_INSECT).with_values({"aero.inflow": inflow,
+                                              "aero.circulation": circulation})
     with tqdm(total=2 * len(VARIANTS) + 1, desc="calibration", unit="step", leave=False,
               disable=None if progress is None else not progress) as bar:
         raw = residuals(base)
         out = {"fitted_to": SUN_XIONG_SOURCE, "held_out_against": WU_SUN_SOURCE,
                "fit_insect": FIT_INSECT, "shipped": SHIPPED, "shipped_set": SHIPPED_SET,
-               "inflow": inflow,
+               "inflow": inflow, "circulation": circulation,
                "uncorrected": {"residual_norm": float(np.linalg.norm(raw)),
-                               "held_out": held_out({}, inflow)},
+                               "held_out": held_out({}, inflow, circulation)},
                "variants": {}}
         bar.update()
         for variant in VARIANTS:
@@ -171,7 +176,7 @@ def experiment(progress: bool | None = False, inflow: str = "none") -> dict:
                 "values": result.spec_values, "derivatives": result.derivatives,
                 "residual_norm": float(np.linalg.norm(result.fun)), "nfev": int(result.nfev),
                 "success": bool(result.success), "message": str(result.message),
-                "held_out": held_out(result.spec_values, inflow)}
+                "held_out": held_out(result.spec_values, inflow, circulation)}
             bar.update()
     return out
 

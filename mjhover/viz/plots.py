@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from mjhover.core.io import atomic_write, complex_value, complex_values
+from mjhover.spec import air_load_label
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -34,7 +35,9 @@ ORBIT_UNITS = {"u": ("u (m/s)", 1.0), "w": ("w, down (m/s)", 1.0), "v": ("v (m/s
                "q": ("q (rad/s)", 1e3), "p": ("p (rad/s)", 1e3), "r": ("r (rad/s)", 1e3),
                "theta": ("theta (deg)", 180 / np.pi), "phi": ("phi (deg)", 180 / np.pi),
                "psi": ("psi (deg)", 180 / np.pi), "x": ("x (mm)", 1.0), "y": ("y (mm)", 1.0),
-               "z": ("z (mm)", 1.0), "inflow": ("induced inflow (m/s)", 1.0)}
+               "z": ("z (mm)", 1.0), "inflow": ("induced inflow (m/s)", 1.0),
+               "lag_slow": ("Wagner lag, slow term (mm^2/ms)", 1.0),
+               "lag_fast": ("Wagner lag, fast term (mm^2/ms)", 1.0)}
 
 
 def _legend_below(fig: Figure, handles: list, ncols: int = 2) -> None:
@@ -48,8 +51,9 @@ def exponent_plane_figure(report: dict) -> Figure:
     """Exponents per wingbeat in the complex plane: both theories and the reference."""
     fig = Figure(figsize=(6.4, 4.8), layout="constrained")
     ax = fig.subplots()
-    inflow = (report.get("aero_model") or {}).get("inflow", "none") != "none"
-    model = "(QS + momentum inflow)" if inflow else "(QS)"
+    aero = report.get("aero_model") or {}
+    label = air_load_label(aero.get("inflow", "none"), aero.get("circulation", "quasi_steady"))
+    model = f"({label})"
     series = [(label.replace("(QS)", model), values, marker, color)
               for label, values, marker, color in (
                   (FLOQUET_LABEL, report["floquet"]["exponents"], "o", "C0"),

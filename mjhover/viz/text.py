@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from mjhover.core.io import complex_value, complex_values
 from mjhover.numerics.floquet import display_order
+from mjhover.spec import air_load_label
 
 
 def table(rows: list[list[str]], header: list[str]) -> str:
@@ -26,10 +27,13 @@ def format_stability(report: dict) -> str:
     name = report["insect"]
     aero = report.get("aero_model") or {"inflow": "none", "states": []}
     inflow = aero["inflow"] != "none"
-    model = "QS + momentum inflow" if inflow else "QS"
+    lag = aero.get("circulation", "quasi_steady") != "quasi_steady"
+    model = air_load_label(aero["inflow"], aero.get("circulation", "quasi_steady"))
+    extras = [what for on, what in ((inflow, "a momentum inflow state"),
+                                    (lag, "a Wagner lag of the circulation")) if on]
     lines = [f"{name}: hover stability, longitudinal, exponents per wingbeat (t+ = t/T, "
              f"T = {report['period_ms']:.3f} ms); quasi-steady aerodynamics"
-             + (" with a momentum inflow state" if inflow else "") + " (not CFD)", ""]
+             + (" with " + " and ".join(extras) if extras else "") + " (not CFD)", ""]
     rows = []
 
     def row(label: str, values) -> None:
@@ -104,7 +108,7 @@ def format_stability(report: dict) -> str:
                                                 o["trim"]["fixed_body"].values()) + " deg"]
     if "budget" in report["averaged"]:
         lines += ["", "Averaged derivatives by ingredient (Sun's non-dimensional units):",
-                  _budget_table(report["averaged"], inflow)]
+                  _budget_table(report["averaged"], {"inflow": inflow, "lag": lag})]
     d = report["diagnostics"]
     lines += ["", "Diagnostics:",
               f"  orbit residual {d['orbit_residual']:.2e}",
@@ -187,7 +191,9 @@ def _sun_xiong_block(report: dict) -> list[str]:
     ref, ratios = report["reference"], report["ratios_to_reference"]
     ours = report["averaged"]["derivatives"]
     names = list(ref["derivatives"])
-    rows = [["mjhover (QS)", *(f"{ours[k]:+.3f}" for k in names)],
+    aero = report.get("aero_model") or {}
+    model = air_load_label(aero.get("inflow", "none"), aero.get("circulation", "quasi_steady"))
+    rows = [[f"mjhover ({model})", *(f"{ours[k]:+.3f}" for k in names)],
             [f"Sun & Xiong 2005 (CFD) [{ref['derivatives_tag']}]",
              *(f"{ref['derivatives'][k]:+.3f}" for k in names)],
             ["ratio", *(f"{ratios['derivatives'][k]:.2f}" for k in names)]]
@@ -208,11 +214,14 @@ def _sun_xiong_block(report: dict) -> list[str]:
             f"  source: {ref['source']}; derivatives {ref['derivatives_note']}"]
 
 
-def _budget_table(averaged: dict, inflow: bool = False) -> str:
-    """The derivative budget's table; the inflow's row (0 without the state) only with it."""
+def _budget_table(averaged: dict, states: dict[str, bool] | None = None) -> str:
+    """The derivative budget's table; the rows of the air-load states (``inflow``, ``lag``:
+    0 without them) only where ``states`` says the model has them."""
     names = list(averaged["derivatives"])
+    states = states or {}
     rows = [[part.replace("_", " "), *(f"{v[k]:+.4f}" for k in names)]
-            for part, v in averaged["budget"].items() if inflow or part != "inflow"]
+            for part, v in averaged["budget"].items() if states.get(part, part not in
+                                                                     ("inflow", "lag"))]
     rows.append(["total", *(f"{averaged['derivatives'][k]:+.4f}" for k in names)])
     return table(rows, ["ingredient", *names])
 

@@ -219,7 +219,8 @@ def test_calibrate_writes_no_correction_set_from_a_failed_fit(tmp_path, monkeypa
         raise ConvergenceError("bumblebee: body-fixed trim did not converge", 0.1)
 
     monkeypatch.setattr(calibration, "fit", fails)
-    monkeypatch.setattr(calibration, "held_out", lambda values, inflow="none": {})
+    monkeypatch.setattr(calibration, "held_out",
+                        lambda values, inflow="none", circulation="quasi_steady": {})
     assert main(["calibrate", "--out", str(tmp_path)]) == 1
     assert (tmp_path / "calibration.json").is_file()
     assert not list(tmp_path.glob("corrections_*.toml"))

@@ -334,8 +334,11 @@ def test_the_inflow_adds_one_mode_that_relaxes_as_momentum_theory_says(specs, re
     assert [m["label"] for m in momentum.floquet["modes"]] == [
         m["label"] for m in qs.floquet["modes"]]
     assert len(momentum.averaged_along_orbit["aero_eigenvalues"]) == 1
-    assert momentum.to_dict()["aero_model"] == {"inflow": "momentum", "states": ["inflow"]}
-    assert qs.to_dict()["aero_model"] == {"inflow": "none", "states": []}
+    assert momentum.to_dict()["aero_model"] == {"inflow": "momentum",
+                                                "circulation": "quasi_steady",
+                                                "states": ["inflow"]}
+    assert qs.to_dict()["aero_model"] == {"inflow": "none", "circulation": "quasi_steady",
+                                          "states": []}
 
 
 def test_the_orbit_carries_the_inflow(reports):

@@ -252,7 +252,7 @@ def test_registration_reads_only_the_handlers_documented_attributes(specs):
     sim = Simulator(specs["dronefly"], "free", backend="c")
     h = sim.handler
     names = ("model", "indices", "aero", "aerodynamics", "period", "stroke_plane_angle",
-             "inflow_act", "inflow")
+             "inflow_act", "inflow", "lag_act", "circulation")
     bare = types.SimpleNamespace(**{name: getattr(h, name) for name in names})
     assert bytes(native.build_registration(bare)) == bytes(native.build_registration(h))
     assert native.register(bare)
@@ -355,7 +355,7 @@ def test_the_cycle_mean_is_the_same_bits_on_any_number_of_threads(specs, trims, 
         datas = [mujoco.MjData(m) for _ in range(count)]
         for d in datas:
             mujoco.mj_setState(m, d, state, what)
-        means.append(native.cycle_mean(m, datas, sim.grid.finest_steps))
+        means.append(native.cycle_mean(m, datas, sim.grid.finest_steps)[0])
     assert all(mean.tobytes() == means[0].tobytes() for mean in means[1:])
     assert cycle_mean(sim, trims[name].kinematics, velocity).aero_force.tobytes() == \
         means[0][:3].tobytes()   # the library's call, its threads as it chooses
