@@ -154,13 +154,16 @@ def stateful_aero_cost(name: str, repeats: int) -> dict[str, float]:
     """The stability analysis of :func:`stability_seconds` with the richest air-load model
     over the quasi-steady one, both timed alternately in this run (fastest of ``repeats``
     each): as run (``ratio``; the product-of-Jacobians cross-check covers the body state
-    only, so it is left out with the air-load states), and with that cross-check left out of
-    both (``ratio_same_checks``)."""
+    only, so it is left out with the air-load states), with that cross-check left out of
+    both (``ratio_same_checks``), and of the whole of ``mjhover stability`` (``ratio_full``:
+    the eps sweep, the timestep-halved rerun and the 6-DoF lateral analysis included, as
+    :func:`full_stability_seconds`)."""
     qs, rich = load_spec(name), load_spec(name).with_values(RICHEST_AERO)
     out = {}
     for key, options in (("ratio", Options(validate=False, checks=False, lateral=False)),
                          ("ratio_same_checks", Options(validate=False, checks=False,
-                                                       lateral=False, cross_check=False))):
+                                                       lateral=False, cross_check=False)),
+                         ("ratio_full", Options())):
         analyse(qs, options), analyse(rich, options)   # warm-up
         first, second = interleaved_minimum(lambda o=options: analyse(qs, o),
                                             lambda o=options: analyse(rich, o), repeats)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
+import numpy as np
 import pytest
 
 from mjhover.analysis.trim import body_fixed_trim
@@ -31,3 +34,25 @@ def specs():
 def trims(specs):
     """Body-fixed trims of the built-in insects (computed once per session)."""
     return {name: body_fixed_trim(Simulator(spec)) for name, spec in specs.items()}
+
+
+@pytest.fixture
+def dm_control_flown(tmp_path):
+    """A function (spec, key, value) -> (dm_control environment, its last time step): the
+    planar dm_control environment of ``spec``'s file with ``[aero] key = value`` added (an
+    assumption tag), reset and stepped three times with zero actions."""
+    from mjhover.rl import dmc
+
+    def fly(spec, key: str, value: str):
+        path = tmp_path / f"{spec.name}_{key}_{value}.toml"
+        lines = Path(spec.path).read_text().splitlines()
+        lines.insert(lines.index("[aero]") + 1,
+                     f'{key} = {{ value = "{value}", tag = "A", source = "test" }}')
+        path.write_text("\n".join(lines) + "\n")
+        env = dmc.load(str(path), body="planar", time_limit_wingbeats=3)
+        env.reset()
+        for _ in range(3):
+            step = env.step(np.zeros(env.action_spec().shape))
+        return env, step
+
+    return fly

@@ -62,7 +62,8 @@ def refuse_air_load_states(sim) -> None:
     if sim.aero_states:
         raise ParameterError(f"sim: the one-step Jacobians cover the body state only; this "
                              f"model has air-load states ({', '.join(sim.aero_states)}): "
-                             "allowed only with aero.inflow 'none'")
+                             "allowed only with aero.inflow 'none' and aero.circulation "
+                             "'quasi_steady'")
 
 
 def step_jacobian(sim, d: mujoco.MjData, h: float = 1e-7) -> np.ndarray:

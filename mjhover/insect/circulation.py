@@ -78,15 +78,16 @@ class CirculationLag:
         out = np.empty((2, n))
         for i, tau in enumerate(self.time_constants_ms):
             kappa = speed / (self.reference_velocity * tau)
-            decay = np.exp(-0.5 * h * (kappa + np.roll(kappa, -1)))   # phase k -> k + 1
-            source = (1.0 - decay) * 0.5 * (change + np.roll(change, -1))
-            z, carry = np.empty(n), 0.0
-            for k in range(n):   # from z_0 = 0: the particular part, and the decay so far
-                z[k] = carry
-                carry = decay[k] * carry + source[k]
-            through = np.concatenate(([1.0], np.cumprod(decay[:-1])))
-            z0 = carry / (1.0 - through[-1] * decay[-1])
-            out[i] = z + z0 * through
+            rate = 0.5 * h * (kappa + np.roll(kappa, -1))   # the exponent of step k -> k + 1
+            source = -np.expm1(-rate) * 0.5 * (change + np.roll(change, -1))
+            # z_k = P_k sum_{j<k} source_j / P_{j+1}, P_k = prod_{j<k} e^{-rate_j}: from z_0 = 0
+            # (over one period P falls at most to e^-(T / tau_i), so no under- or overflow)
+            exponent = np.concatenate(([0.0], np.cumsum(rate)))
+            decayed = np.exp(-exponent)
+            particular = decayed[:n] * np.concatenate(
+                ([0.0], np.cumsum(source[:-1] / decayed[1:n])))
+            end = decayed[n] * np.sum(source / decayed[1:])   # z_n from z_0 = 0
+            out[i] = particular + end / (1.0 - decayed[n]) * decayed[:n]
         return out
 
 

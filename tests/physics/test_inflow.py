@@ -8,7 +8,6 @@ weight, rho), independently of mjhover.insect.inflow.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -354,13 +353,11 @@ def test_the_orbit_carries_the_inflow(reports):
     assert np.mean(inflow) == pytest.approx(hover, rel=0.03)
 
 
-def test_the_environments_fly_the_inflow_variant(specs, tmp_path):
+def test_the_environments_fly_the_inflow_variant(specs, dm_control_flown):
     """The Gymnasium and dm_control environments run with the inflow: its state lives in
     MuJoCo's and moves, and stays out of the observation (the body's state and the phase,
     as without it)."""
     import gymnasium as gym
-
-    from mjhover.rl import dmc
 
     plain = gym.make("mjhover/DroneflyHoverPlanar-v0")
     env = gym.make("mjhover/DroneflyHoverPlanar-v0", spec_overrides={"aero.inflow": "momentum"})
@@ -380,14 +377,6 @@ def test_the_environments_fly_the_inflow_variant(specs, tmp_path):
     assert np.all(np.isfinite(policy(env)))
     env.close()
     plain.close()
-    path = tmp_path / "dronefly_momentum.toml"
-    lines = Path(specs["dronefly"].path).read_text().splitlines()
-    at = lines.index("[aero]") + 1
-    lines.insert(at, 'inflow = { value = "momentum", tag = "A", source = "test" }')
-    path.write_text("\n".join(lines) + "\n")
-    dm_env = dmc.load(str(path), body="planar", time_limit_wingbeats=3)
-    dm_env.reset()
-    for _ in range(3):
-        step = dm_env.step(np.zeros(dm_env.action_spec().shape))
+    dm_env, step = dm_control_flown(specs["dronefly"], "inflow", "momentum")
     assert np.isfinite(step.reward)
     assert dm_env.physics.model.na == 1 and dm_env.physics.data.act[0] > 0

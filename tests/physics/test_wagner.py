@@ -11,7 +11,6 @@ and from Jones' published constants, not from mjhover.insect.circulation.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -298,13 +297,11 @@ def test_the_six_dof_orbit_keeps_the_antisymmetric_lag_at_zero(specs, reports):
     np.testing.assert_allclose(lateral["symmetry_multipliers"], 1.0, atol=1e-8)
 
 
-def test_the_environments_fly_the_lag(specs, tmp_path):
+def test_the_environments_fly_the_lag(specs, dm_control_flown):
     """The Gymnasium and dm_control environments run with the lag: its states live in
     MuJoCo's and move, and stay out of the observation (an insect senses its body, not its
     wake's vorticity)."""
     import gymnasium as gym
-
-    from mjhover.rl import dmc
 
     plain = gym.make("mjhover/DroneflyHover-v0")
     env = gym.make("mjhover/DroneflyHover-v0", spec_overrides={"aero.circulation": "wagner"})
@@ -317,14 +314,6 @@ def test_the_environments_fly_the_lag(specs, tmp_path):
     assert np.any(sim.data.act != 0)
     env.close()
     plain.close()
-    path = tmp_path / "dronefly_wagner.toml"
-    lines = Path(specs["dronefly"].path).read_text().splitlines()
-    lines.insert(lines.index("[aero]") + 1,
-                 'circulation = { value = "wagner", tag = "A", source = "test" }')
-    path.write_text("\n".join(lines) + "\n")
-    dm_env = dmc.load(str(path), body="planar", time_limit_wingbeats=3)
-    dm_env.reset()
-    for _ in range(3):
-        step = dm_env.step(np.zeros(dm_env.action_spec().shape))
+    dm_env, step = dm_control_flown(specs["dronefly"], "circulation", "wagner")
     assert np.isfinite(step.reward)
     assert dm_env.physics.model.na == 4 and np.any(dm_env.physics.data.act != 0)
