@@ -600,6 +600,19 @@ def _cmd_build_assets(args: argparse.Namespace) -> int:
     return 0
 
 
+def _air_load_flags(p: argparse.ArgumentParser) -> None:
+    """``--inflow`` and ``--circulation``: the air-load models of a command that loads its
+    insect with :func:`_load`."""
+    p.add_argument("--inflow", choices=INFLOW_MODELS, default=None,
+                   help="the induced-inflow model, aero.inflow (default: the spec's, none "
+                        "for the built-ins): momentum adds a Pitt-Peters inflow state "
+                        "(docs/stateful-aero.md)")
+    p.add_argument("--circulation", choices=CIRCULATION_MODELS, default=None,
+                   help="the bound circulation's model, aero.circulation (default: the "
+                        "spec's, quasi_steady for the built-ins): wagner adds Jones' two-state "
+                        "Wagner lag per wing (docs/stateful-aero.md)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``mjhover`` argument parser, one subcommand per job."""
     parser = _Parser(prog="mjhover",
@@ -632,6 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
+    _air_load_flags(p)
     p.set_defaults(func=_cmd_trim)
 
     p = command("simulate", help="headless free flight from the hover limit cycle")
@@ -679,14 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--corrections", choices=CORRECTION_SETS, default=None,
                    help="apply a named set of quasi-steady corrections fitted to CFD "
                         "(mjhover calibrate; never the default)")
-    p.add_argument("--inflow", choices=INFLOW_MODELS, default=None,
-                   help="the induced-inflow model, aero.inflow (default: the spec's, none "
-                        "for the built-ins): momentum adds a Pitt-Peters inflow state "
-                        "(docs/stateful-aero.md)")
-    p.add_argument("--circulation", choices=CIRCULATION_MODELS, default=None,
-                   help="the bound circulation's model, aero.circulation (default: the "
-                        "spec's, quasi_steady for the built-ins): wagner adds Jones' two-state "
-                        "Wagner lag per wing (docs/stateful-aero.md)")
+    _air_load_flags(p)
     p.set_defaults(func=_cmd_stability)
 
     p = command("continue", help="follow the hover orbit as one spec value changes, "
@@ -710,6 +717,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"cores for the batched rollouts, {JOBS.allowed} (default: all); the "
                         "points of a branch follow each other")
     p.alias(interval="param", start="param", stop="param")
+    _air_load_flags(p)
     p.set_defaults(func=_cmd_continue)
 
     p = command("sweep", help="a parameter sweep: the stability of each point of a grid or "

@@ -86,13 +86,21 @@ def split_modes(result: FloquetResult, rows: list[int], count: int
                 ) -> tuple[FloquetResult, FloquetResult]:
     """The ``count`` modes whose eigenvectors lie most in the coordinates ``rows`` (largest
     share of the vector's squared norm there), apart from the others; each part keeps
-    ``result``'s order. A conjugate pair has equal shares, so it stays together unless it
-    straddles the cut. ``count = 0`` leaves every mode in the first part."""
+    ``result``'s order. A conjugate pair is never split: where the cut falls between its
+    two halves (equal shares), the pair stays in the first part, which then holds one mode
+    more than ``len - count`` (a mode that mixes both kinds of coordinates into an
+    oscillation is reported with the first kind's). ``count = 0`` leaves every mode in the
+    first part."""
     vectors = np.asarray(result.vectors)
     total = np.sum(np.abs(vectors) ** 2, axis=0)
     share = np.sum(np.abs(vectors[rows]) ** 2, axis=0) / np.where(total > 0, total, 1.0)
     picked = np.zeros(vectors.shape[1], dtype=bool)
     picked[np.argsort(-share, kind="stable")[:count]] = True
+    rho = np.asarray(result.exponents, dtype=complex)
+    for j in np.flatnonzero(picked & (np.abs(rho.imag) > 1e-12)):
+        partner = int(np.argmin(np.abs(rho - np.conj(rho[j]))))
+        if partner != j and not picked[partner]:
+            picked[j] = False   # its conjugate was left out: the pair stays together
 
     def part(mask: np.ndarray) -> FloquetResult:
         return FloquetResult(multipliers=result.multipliers[mask],

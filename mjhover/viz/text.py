@@ -96,6 +96,9 @@ def format_stability(report: dict) -> str:
         where = "not given by Wu & Sun" if wu_sun else "no published lateral reference"
         lines += ["", f"Lateral exponents (6-DoF model; {where}): "
                   + ", ".join(_c(x) for x in lat["exponents"])]
+        if lat.get("aero_modes"):
+            lines.append("  and the lateral air-load states' modes: "
+                         + ", ".join(_c(m["exponent"]) for m in lat["aero_modes"]))
     o = report["orbit"]
     a = o["amplitudes"]
     lines += ["", f"Orbit: residual {o['residual']:.2e} after {o['iterations']} Newton "

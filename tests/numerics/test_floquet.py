@@ -68,3 +68,21 @@ def test_labels_and_sorting():
                                           "slow subsidence", "fast subsidence"]
     with pytest.raises(ValueError):
         monodromy_matrix(lambda x: x, np.zeros(2), eps=0.0)
+
+
+def test_split_modes_never_splits_a_conjugate_pair():
+    """Block-diagonal M: a real mode of the first coordinates (body), a real mode of the last
+    (air), and an oscillation that mixes both equally. Asked for two air modes, the split
+    gives the real air mode alone: the pair, whose halves share their share, stays whole with
+    the body's, never half on each side."""
+    from mjhover.numerics.floquet import split_modes
+
+    rotation = 0.6 * np.array([[np.cos(0.4), -np.sin(0.4)], [np.sin(0.4), np.cos(0.4)]])
+    M = np.zeros((4, 4))
+    M[0, 0] = 0.9                      # body
+    M[3, 3] = 0.2                      # air
+    M[np.ix_([1, 2], [1, 2])] = rotation   # coordinate 1 body, 2 air: the mixed pair
+    body, air = split_modes(exponents(M), rows=[2, 3], count=2)
+    assert np.allclose(air.multipliers, [0.2])
+    assert len(body.exponents) == 3
+    assert np.sum(np.abs(body.exponents.imag) > 1e-12) == 2   # both halves of the pair

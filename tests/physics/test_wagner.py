@@ -92,7 +92,7 @@ def test_an_impulsive_start_follows_wagners_function(specs, backend):
     sim = frozen_wings_at_speed(spec, backend, speed, pitch=0.6)
     m, d, h = sim.model, sim.data, sim.handler
     start = d.time
-    worst, ratios = 0.0, []
+    worst, worst_jones, ratios = 0.0, 0.0, []
     while 2 * speed * (d.time - start) / c_bar < 25:
         lagged = sum(w.force for w in h.wing_wrenches(m, d).values())
         steady = sum(w.force for w in h.lag_terms(m, d)[0].values())
@@ -100,13 +100,49 @@ def test_an_impulsive_start_follows_wagners_function(specs, backend):
         assert lagged[0] == pytest.approx(steady[0], rel=1e-6)   # the drag does not lag
         s = 2 * speed * (d.time - start) / c_bar
         ratios.append(lagged[2] / steady[2])
+        worst_jones = max(worst_jones, abs(ratios[-1] - jones(s)))   # the model as built
         if s > 0 and len(ratios) % 25 == 0:
-            worst = max(worst, abs(ratios[-1] - wagner(s)))
+            worst = max(worst, abs(ratios[-1] - wagner(s)))   # the physics it stands for
         sim.step()
         sim.forward_velocities()
     assert ratios[0] == pytest.approx(0.5, abs=1e-12)
     assert np.all(np.diff(ratios) > 0)
+    assert worst_jones < 1e-6
     assert worst < 0.01
+
+
+@pytest.mark.parametrize("body", ["planar", "free"])
+def test_the_lags_change_is_the_circulation_of_the_bodys_motion(specs, body):
+    """dGamma, the change of a wing's reference circulation from its flapping's own, against
+    the same section's circulation computed from MuJoCo's wing velocities twice: with the
+    body moving (translating and rotating about every axis it has), and in a copy of the state
+    with the body at rest and the wings' joint rates unchanged."""
+    from mjhover.physics.aero import section_circulation
+
+    spec = wagner_spec(specs, "hawkmoth")
+    sim = Simulator(spec, body, backend="numpy")
+    state = {"u": 0.5, "w": -0.3, "q": 0.02, "theta": 0.1}
+    if body == "free":
+        state.update({"v": 0.2, "p": -0.03, "r": 0.015, "phi": 0.05})
+    sim.reset(state, time=2.1)
+    m, d, h = sim.model, sim.data, sim.handler
+    at_rest = mujoco.MjData(m)
+    at_rest.qpos[:], at_rest.qvel[:], at_rest.time = d.qpos, d.qvel, d.time
+    at_rest.qvel[h.indices.body_dofs] = 0.0
+    sim.forward_velocities(at_rest)
+    terms = h.lag_terms(m, d)[1]
+
+    def circulation(data, side):
+        vel = np.zeros(6)
+        wid = h.indices.wing_id[side]
+        mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_XBODY, wid, vel, 0)
+        rot = data.xmat[wid].reshape(3, 3)
+        return section_circulation(h.aero[side], rot.T @ vel[3:], rot.T @ vel[:3])[0]
+
+    for side in ("left", "right"):
+        expected = circulation(d, side) - circulation(at_rest, side)
+        assert abs(expected) > 0.05 * abs(circulation(d, side))   # the body's motion counts
+        assert terms[side].change == pytest.approx(expected, rel=1e-12, abs=1e-14)
 
 
 def perturbed(sim: Simulator) -> None:
@@ -187,7 +223,7 @@ def test_a_body_held_at_rest_sees_no_lag(specs, trims, backend):
     np.testing.assert_allclose(b.aero_force, a.aero_force, rtol=0,
                                atol=1e-13 * np.max(np.abs(a.aero_force)))
     np.testing.assert_allclose(b.aero_moment, a.aero_moment, rtol=0,
-                               atol=1e-13 * np.max(np.abs(a.aero_force)) * 10)
+                               atol=1e-13 * np.max(np.abs(a.aero_moment)))
 
 
 def test_the_cycle_means_lag_is_the_held_bodys_settled_one(specs, trims):
@@ -291,6 +327,9 @@ def test_the_six_dof_orbit_keeps_the_antisymmetric_lag_at_zero(specs, reports):
     lateral = _lateral(wagner_spec(specs, "dronefly"), planar.orbit,
                        planar.floquet["exponents"], Options(checks=False), 1e-3 * 6.1)
     assert lateral["longitudinal_rel_diff_vs_planar"] < 1e-6
+    rho = np.asarray(lateral["exponents"], dtype=complex)
+    for z in rho[np.abs(rho.imag) > 1e-12]:   # every oscillation whole, its conjugate beside
+        assert np.min(np.abs(rho - np.conj(z))) < 1e-12
     rates = sorted(m["exponent"].real for m in lateral["aero_modes"])
     planar_rates = sorted(m["exponent"].real for m in planar.floquet["aero_modes"])
     np.testing.assert_allclose(rates, planar_rates, rtol=0.05)
