@@ -389,7 +389,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from mjhover.analysis.flight import simulate
     from mjhover.physics.simulator import Simulator
 
-    spec = load_spec(args.insect)
+    spec = _load(args)
     if args.out is not None:
         check_output_file("out", args.out, (".npz", ".csv"), _inputs(args, spec))
     picture = None if args.plot is None else check_output_file(
@@ -654,7 +654,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"wingbeats to fly, {WINGBEATS.allowed}")
     p.add_argument("--perturb", type=parse_assignments, default={},
                    help="initial perturbation, e.g. u=0.01,theta=0.02 (velocities in U, "
-                        "rates in 1/T, angles in rad)")
+                        "rates in 1/T, angles in rad; with air-load states also inflow, in U, "
+                        "and lag_slow, lag_fast, in c_bar U)")
     p.add_argument("--body", choices=("planar", "free"), default="planar",
                    help="planar sagittal joints or a 6-DoF free body (default planar)")
     p.add_argument("--out", help="write the recording to FILE.npz or FILE.csv")
@@ -671,6 +672,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-attitude-deg", type=POSITIVE, default=90.0,
                    help="stop as diverged when |pitch| or |roll| exceeds this (default 90)")
     p.alias(wingbeats="cycles", path="out")
+    _air_load_flags(p)
     p.set_defaults(func=_cmd_simulate)
 
     p = command("stability", help="hover limit cycle, Floquet and averaged-model "

@@ -127,7 +127,8 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
         kinematics = body_fixed_trim(sim).kinematics
     sim.set_kinematics(kinematics)
     start = dict(initial or {})
-    for key, value in perturbation(sim.spec, sim.body, perturb or {}).items():
+    start = {**sim.hover_air_state(), **start}
+    for key, value in perturbation(sim.spec, sim.body, perturb or {}, sim.aero_states).items():
         start[key] = start.get(key, 0.0) + value
     sim.reset(start)
     d = sim.data
@@ -167,6 +168,10 @@ def _centre_of_mass_velocity(sim: Simulator) -> np.ndarray:
     return sim.data.subtree_linvel[sim.handler.indices.body_id].copy()
 
 
+#: the recorded air-load states' units (column suffixes); the Wagner lag's are mm^2/ms
+AIR_STATE_UNITS = {"inflow": "m_s"}
+
+
 def _column_names(sim: Simulator) -> list[str]:
     names = ["t_ms", "u_m_s", "w_m_s", "q_rad_s", "theta_rad", "x_mm", "z_mm"]
     if sim.body == "free":
@@ -174,6 +179,7 @@ def _column_names(sim: Simulator) -> list[str]:
     names += [f"{s}_{j}_rad" for s in SIDES for j in WING_JOINTS]
     names += ["aero_fx_world_mN", "aero_fy_world_mN", "aero_fz_world_mN",
               "aero_pitch_moment_mN_mm"]
+    names += [f"{n}_{AIR_STATE_UNITS.get(n, 'mm2_ms')}" for n in sim.aero_states]
     return names
 
 
@@ -189,5 +195,6 @@ def _record(sim: Simulator) -> np.ndarray:
     moment = sum(w.moment for w in wrenches.values())
     rot = d.xmat[sim.handler.indices.body_id].reshape(3, 3)
     row += [*force, -(rot.T @ moment)[1]]
+    row += list(sim.air_state(d).values())
     return np.array(row, dtype=float)
 

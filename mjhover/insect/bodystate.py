@@ -66,14 +66,15 @@ def nondimensional(state: dict[str, float], names: tuple[str, ...],
     return np.array([state[n] for n in names]) / scales
 
 
-def perturbation(spec: InsectSpec, body: BodyJoints,
-                 nondim: dict[str, float]) -> dict[str, float]:
-    """A perturbation of the reduced state in Sun's non-dimensional units, in simulation units.
+def perturbation(spec: InsectSpec, body: BodyJoints, nondim: dict[str, float],
+                 air_states: tuple[str, ...] = ()) -> dict[str, float]:
+    """A perturbation of the reduced state (and of the model's ``air_states``, if given) in
+    Sun's non-dimensional units, in simulation units.
 
     Raises :class:`~mjhover.core.errors.ParameterError` for a state the body does not have, or a
     value that is not finite.
     """
-    allowed = REDUCED[body]
+    allowed = REDUCED[body] + tuple(air_states)
     out = {}
     for key, value in nondim.items():
         if key not in allowed:

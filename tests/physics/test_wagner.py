@@ -356,3 +356,28 @@ def test_the_environments_fly_the_lag(specs, dm_control_flown):
     dm_env, step = dm_control_flown(specs["dronefly"], "circulation", "wagner")
     assert np.isfinite(step.reward)
     assert dm_env.physics.model.na == 4 and np.any(dm_env.physics.data.act != 0)
+
+
+def test_simulate_flies_and_records_the_lag(specs, tmp_path):
+    """``mjhover simulate --circulation wagner --perturb lag_slow=...``: the lag's states are
+    recorded (mm^2/ms), the perturbation lands on them in c_bar U, and the slow term relaxes
+    towards the orbit's as it flies."""
+    import csv
+
+    from mjhover.cli import main
+
+    spec = specs["bumblebee"]
+    u_ref = (2 * math.radians(spec.kinematics.stroke_amplitude_deg)
+             * spec.kinematics.frequency_hz * 1e-3 * spec.wing.r2_over_R * spec.wing.length_mm)
+    path = tmp_path / "flight.csv"
+    assert main(["simulate", "bumblebee", "--cycles", "3", "--circulation", "wagner",
+                 "--perturb", "lag_slow=0.1", "--out", str(path)]) == 0
+    rows = list(csv.DictReader(path.open()))
+    plain = tmp_path / "plain.csv"
+    assert main(["simulate", "bumblebee", "--cycles", "3", "--circulation", "wagner",
+                 "--out", str(plain)]) == 0
+    orbit = list(csv.DictReader(plain.open()))
+    kick = float(rows[0]["lag_slow_mm2_ms"]) - float(orbit[0]["lag_slow_mm2_ms"])
+    assert kick == pytest.approx(0.1 * spec.wing.mean_chord_mm * u_ref, rel=1e-9)   # CSV digits
+    late = float(rows[-1]["lag_slow_mm2_ms"]) - float(orbit[-1]["lag_slow_mm2_ms"])
+    assert 0 < late < kick
