@@ -126,8 +126,7 @@ def simulate(sim: Simulator, wingbeats: float, kinematics: WingKinematics | None
     elif start == "trim":
         kinematics = body_fixed_trim(sim).kinematics
     sim.set_kinematics(kinematics)
-    start = dict(initial or {})
-    start = {**sim.hover_air_state(), **start}
+    start = {**sim.hover_air_state(), **(initial or {})}
     for key, value in perturbation(sim.spec, sim.body, perturb or {}, sim.aero_states).items():
         start[key] = start.get(key, 0.0) + value
     sim.reset(start)

@@ -31,12 +31,6 @@ JONES_TERMS = ((0.165, 0.0455), (0.335, 0.3))
 LAG_TERMS = ("slow", "fast")
 
 
-def jones_step_response(s: float | np.ndarray) -> float | np.ndarray:
-    """Jones' approximation of Wagner's function at ``s`` semichords travelled: the lift of a
-    wing started impulsively, over its steady lift."""
-    return 1.0 - sum(a * np.exp(-b * np.asarray(s)) for a, b in JONES_TERMS)
-
-
 @dataclass(frozen=True)
 class CirculationLag:
     """The reference section of one insect's wings: radius r_2 (mm), mean chord c_bar (mm),
@@ -60,10 +54,6 @@ class CirculationLag:
         """The circulation deficit D = sum_i A_i (z_i - dGamma), mm^2/ms (``states`` along
         the first axis, slow then fast)."""
         return sum(a * (states[i] - change) for i, (a, _) in enumerate(JONES_TERMS))
-
-    def chord_weights(self, chord_mm: np.ndarray) -> np.ndarray:
-        """Each strip's share of the deficit, c / c_bar, for the strips' chords (mm)."""
-        return np.asarray(chord_mm) / self.mean_chord_mm
 
     def periodic_states(self, change: np.ndarray, speed: np.ndarray,
                         period: float) -> np.ndarray:

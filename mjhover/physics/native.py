@@ -21,7 +21,9 @@ Each exported C function and its numpy twin:
 * ``mjh_control``, the ``mjcb_control``: the numpy drive, ``drive.apply_drive`` with
   ``drive.drive_accelerations`` (``kinematics.joint_state``, DRIVE_BANDWIDTH_STEPS).
 * ``mjh_wrenches`` (:func:`wrenches`): ``WingHandler.numpy_wing_wrenches``.
-* ``mjh_cycle_mean`` (:func:`cycle_mean`): ``trim._numpy_cycle_mean``.
+* ``mjh_cycle_mean`` (:func:`cycle_mean`): ``trim._numpy_cycle_mean``; with a Wagner lag
+  each phase's lag terms, ``WingHandler.lag_terms`` (both leave the periodic deficit to
+  ``trim.lag_deficit_means``).
 * ``mjh_kernels`` / ``mjh_kernels_baseline`` (tests only): the branch-free kernels of
   _qsaero_kernels.h against ``np.tanh``, ``np.arctan2``, ``np.sin``/``np.cos`` and
   ``1 / np.sqrt``.
@@ -33,7 +35,7 @@ Each exported C function and its numpy twin:
 
 Inside, ``joint_state``, ``joint_motion``, ``strip_forces``, ``quasi_steady_wrenches`` (both
 wings' strips in one loop) and ``added_mass_wrench`` follow their namesakes in kinematics.py
-and aero.py. Four differences are deliberate (each is the same maths, rounded differently,
+and aero.py. Five differences are deliberate (each is the same maths, rounded differently,
 and the tests hold the two backends to 1e-12 in the wrenches, 1e-10 over a period):
 
 1. **Closed-form added mass.** ``V_n = w_x y - w_y x`` is linear in the strip's half-chord
@@ -59,6 +61,12 @@ and the tests hold the two backends to 1e-12 in the wrenches, 1e-10 over a perio
    by the branch-free kernel, ``0.225 + 1.58 sin(2.13 a - 7.20 pi/180)`` and
    ``1.92 - 1.55 cos(2.04 a - 9.82 pi/180)`` with the degree offsets converted once (numpy
    converts a to degrees and the argument back to radians), times ``v_c^2 + v_n^2``.
+
+5. **Closed-form lag deficit.** The Wagner lag's unit-deficit force ``rho dr (c / c_bar)
+   (v_n, -v_c)`` per strip is linear in the strip's span position, so its sums are those of
+   the strip moments ``sum w``, ``sum w y``, ``sum w y^2``, ``sum w x_cp``, ``sum w x_cp y``
+   (``w = c / c_bar``), computed once at registration; numpy
+   (``aero.deficit_wrench``) sums the strips.
 
 Elsewhere the C uses the branch-free kernels of _qsaero_kernels.h where numpy calls libm (the
 two tanh sign switches share one division), and counts a speed with ``|v|^2 <= 1e-280``
