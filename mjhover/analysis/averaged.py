@@ -297,7 +297,8 @@ AIR_INGREDIENTS = {
 }
 BUDGET_INGREDIENTS = (*AIR_INGREDIENTS, "wing_inertia_and_gravity", "inflow", "lag")
 #: the translational forces with the Wagner lag: less the quasi-steady ones, the lag's part
-LAGGED_TRANSLATIONAL = {"aero.rotational_force": False, "aero.added_mass": "none"}
+LAGGED_TRANSLATIONAL = {key: value for key, value in AIR_INGREDIENTS["translational"].items()
+                        if key != "aero.circulation"}
 
 
 def derivative_budget(sim: Simulator, kinematics: WingKinematics, scales: ReferenceScales,

@@ -82,8 +82,7 @@ class AeroModel:
     added_mass: bool
     # the Wagner lag's reference section (aero.circulation, docs/stateful-aero.md section 7)
     reference_y: float          # wing-frame y of the reference section (r_2, signed; 0: none)
-    mean_chord: float           # its chord c_bar
-    chord_weights: np.ndarray   # (N,) each strip's share of the circulation deficit, c / c_bar
+    mean_chord: float           # its chord c_bar (a strip's share of the deficit: c / c_bar)
 
 
 def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroModel:
@@ -92,7 +91,6 @@ def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroMod
     x0 = spec.wing.pitch_axis_chord
     c = planform_.chord_mm
     lag = resolve(spec).circulation
-    c_bar = spec.wing.mean_chord_mm if lag is None else lag.mean_chord_mm
     return AeroModel(
         span_y=span_sign * planform_.radius_mm,
         chord=c,
@@ -109,8 +107,7 @@ def aero_model(spec: InsectSpec, planform_: Planform, span_sign: int) -> AeroMod
         eps_rot_velocity=a.rotation_sign_eps_over_U * resolve(spec).reference_velocity,
         added_mass=a.added_mass == "body_fixed",
         reference_y=0.0 if lag is None else span_sign * lag.reference_radius_mm,
-        mean_chord=c_bar,
-        chord_weights=c / c_bar,
+        mean_chord=spec.wing.mean_chord_mm,
     )
 
 
@@ -197,7 +194,7 @@ def deficit_wrench(model: AeroModel, rotation: np.ndarray, v_origin: np.ndarray,
     y, x = model.span_y, model.x_cp
     v_c = v[0] - w[2] * y
     v_n = v[2] + w[0] * y
-    k = model.rho * model.width * deficit * model.chord_weights
+    k = model.rho * model.width * deficit * (model.chord / model.mean_chord)
     fx, fz = k * v_n, -k * v_c
     force_w = np.array([fx.sum(), 0.0, fz.sum()])
     torque_w = np.array([np.dot(y, fz), -np.dot(x, fz), -np.dot(y, fx)])

@@ -28,7 +28,7 @@ def format_stability(report: dict) -> str:
     aero = report.get("aero_model") or {"inflow": "none", "states": []}
     inflow = aero["inflow"] != "none"
     lag = aero.get("circulation", "quasi_steady") != "quasi_steady"
-    model = air_load_label(aero["inflow"], aero.get("circulation", "quasi_steady"))
+    model = _model_label(report)
     extras = [what for on, what in ((inflow, "a momentum inflow state"),
                                     (lag, "a Wagner lag of the circulation")) if on]
     lines = [f"{name}: hover stability, longitudinal, exponents per wingbeat (t+ = t/T, "
@@ -189,14 +189,19 @@ def _format_number(x: float | None, digits: int = 3) -> str:
     return "-" if x is None else f"{x:.{digits}g}"
 
 
+def _model_label(report: dict) -> str:
+    """The report's air-load model, as :func:`~mjhover.spec.air_load_label` names it (a
+    report without ``aero_model``, from before it existed, is quasi-steady)."""
+    aero = report.get("aero_model") or {}
+    return air_load_label(aero.get("inflow", "none"), aero.get("circulation", "quasi_steady"))
+
+
 def _sun_xiong_block(report: dict) -> list[str]:
     """The bumblebee's comparison with Sun & Xiong 2005: derivatives and mode times."""
     ref, ratios = report["reference"], report["ratios_to_reference"]
     ours = report["averaged"]["derivatives"]
     names = list(ref["derivatives"])
-    aero = report.get("aero_model") or {}
-    model = air_load_label(aero.get("inflow", "none"), aero.get("circulation", "quasi_steady"))
-    rows = [[f"mjhover ({model})", *(f"{ours[k]:+.3f}" for k in names)],
+    rows = [[f"mjhover ({_model_label(report)})", *(f"{ours[k]:+.3f}" for k in names)],
             [f"Sun & Xiong 2005 (CFD) [{ref['derivatives_tag']}]",
              *(f"{ref['derivatives'][k]:+.3f}" for k in names)],
             ["ratio", *(f"{ratios['derivatives'][k]:.2f}" for k in names)]]
